@@ -1,0 +1,46 @@
+"""The one place where JAX is imported.
+
+JAX, diffrax and CoolProp are heavy to import, so metacap-sim loads them only on the paths that
+need them. Every module that needs JAX calls :func:`jax_numpy` (or :func:`jax_module`), which
+switches on float64 once, before any array is made, and turns on JAX's persistent compilation
+cache in ``$METACAP_SIM_CACHE_DIR`` (default ``~/.cache/metacap-sim/jax``; set the variable to
+``off`` to disable it).
+"""
+
+import os
+from pathlib import Path
+
+_configured = False
+
+
+def jax_module():
+    """Return the ``jax`` module, configured for float64 and the compilation cache."""
+    global _configured
+    import jax
+
+    if not _configured:
+        jax.config.update("jax_enable_x64", True)
+        cache = os.environ.get("METACAP_SIM_CACHE_DIR", "")
+        if cache.lower() != "off":
+            path = Path(cache) if cache else Path.home() / ".cache" / "metacap-sim" / "jax"
+            try:
+                path.mkdir(parents=True, exist_ok=True)
+                jax.config.update("jax_compilation_cache_dir", str(path))
+                jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+            except OSError:
+                pass  # a read-only home: run without the cache rather than fail
+        _configured = True
+    return jax
+
+
+def jax_numpy():
+    """Return ``jax.numpy`` with float64 enabled."""
+    jax_module()
+    import jax.numpy as jnp
+
+    return jnp
+
+
+def is_jax_array(x) -> bool:
+    """True for JAX arrays and tracers, without importing JAX when it is not loaded."""
+    return type(x).__module__.startswith("jax")

@@ -1,0 +1,54 @@
+"""The ``metacap-sim`` command. Each sub-command lives in a module of this package.
+
+Every error the user can cause (bad file, bad value, unknown name) ends as one line on stderr
+and exit status 2; nothing the user wrote is overwritten unless they name it as an output.
+"""
+
+import sys
+
+import click
+
+from ..errors import MetacapError
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="metacap-sim")
+def cli():
+    """Reduced-order simulator of snapping metacaps, gas chambers, orifices and actuators.
+
+    All inputs accept units ("90 mL", "50kPa"); bare numbers are read in the unit each
+    option's help names. JSON output is always SI.
+    """
+
+
+def _register():
+    from . import energy, laws  # noqa: F401  (each module adds its commands to `cli`)
+
+    for optional in ("simulate", "valve"):
+        try:
+            __import__(f"{__name__}.{optional}")
+        except ModuleNotFoundError as err:
+            if err.name != f"{__name__}.{optional}":
+                raise
+
+
+def fail(message):
+    """Print one error line and exit with status 2."""
+    click.echo(f"metacap-sim: error: {message}", err=True)
+    sys.exit(2)
+
+
+def main(argv=None):
+    """Entry point of the console script."""
+    _register()
+    try:
+        code = cli.main(args=argv, prog_name="metacap-sim", standalone_mode=False)
+    except click.exceptions.Exit as exit_:
+        code = exit_.exit_code
+    except click.Abort:
+        fail("aborted")
+    except click.ClickException as err:
+        fail(err.format_message())
+    except MetacapError as err:
+        fail(str(err))
+    sys.exit(code or 0)

@@ -1,0 +1,27 @@
+"""Option types shared by the sub-commands: quantities with units, parsed at the edge."""
+
+import click
+
+from ..errors import MetacapError
+from ..units import parse_list, parse_quantity
+
+
+class Quantity(click.ParamType):
+    """A number with an optional unit, converted to SI (bare numbers are in ``default``)."""
+
+    name = "quantity"
+
+    def __init__(self, kind, default, many=False):
+        self.kind, self.default, self.many = kind, default, many
+
+    def convert(self, value, param, ctx):
+        if not isinstance(value, str):
+            return value
+        label = f"--{param.name.replace('_', '-')}" if param else "value"
+        try:
+            if self.many:
+                return parse_list(value, self.kind, self.default, label)
+            return parse_quantity(value, self.kind, self.default, label)
+        except MetacapError as err:
+            self.fail(str(err), param, ctx)
+

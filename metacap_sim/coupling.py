@@ -1,0 +1,147 @@
+"""A cap coupled to a bending actuator through a shared fluid (the paper's eq. 3).
+
+Both sit at one pressure: P_cap(x) = P_act(y), x and y their volume changes [m^3]. With the
+actuator monotone, y(x) = P_act^-1(P_cap(x)) and the equilibrium path is parametrised by x.
+Along it one quantity is conserved during a snap:
+
+- incompressible fluid:  Phi(x) = x + y(x)   (the injected volume dV, fixed);
+- gas of volume Vg + x + y on p V^n = const:  Phi(x) = (P0 + P_cap(x))^(1/n) (Vg + x + y(x)),
+  proportional to the gas mass^(1/n) (n = 1: mass times R T).
+
+Point I (onset) is the cap's first pressure peak (``peak``) or the first maximum of Phi
+(``stability``: where the cap softens faster than the actuator and the gas stiffen, i.e.
+P_cap' + P_act' < 0 for the incompressible case). Point II (landing) is the first stable
+equilibrium beyond I at the same Phi: the first upward crossing Phi(x) = Phi(x_I) after Phi has
+dropped below it. The actuator releases dE_act = E_act(y_I) - E_act(y_II) [J].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import SceneError
+from .gas import IdealGas
+from .numerics import bisect, law_grid
+from .snap import NO_PEAK, ONSETS
+from .units import P_ATM
+
+LEAVES_ACTUATOR = ("the coupled path leaves the actuator's table (the cap pressure is outside "
+                   "the actuator's pressure range) before a landing is found")
+NO_LANDING = "no stable landing inside the cap's table"
+NO_INSTABILITY = "the coupled system stays stable along the whole path (nothing snaps)"
+
+
+@dataclass(frozen=True)
+class CouplingResult:
+    """Points I and II of a coupled snap (SI); None fields where there is no snap."""
+
+    snaps: bool
+    reason: str | None
+    fluid: str
+    gas_volume: float | None
+    cap_dv: tuple = (None, None)  # (I, II)
+    act_dv: tuple = (None, None)
+    p: tuple = (None, None)
+    de_actuator: float | None = None
+    de_cap: float | None = None
+
+    def to_dict(self):
+        """The JSON contract of ``metacap-sim couple --json``."""
+        def point(k):
+            if not self.snaps:
+                return None
+            return {"cap_dv_m3": self.cap_dv[k], "act_dv_m3": self.act_dv[k], "p_pa": self.p[k]}
+
+        total = self.cap_dv[0] + self.act_dv[0] if self.snaps else None
+        return {"snaps": self.snaps, "reason": self.reason, "fluid": self.fluid,
+                "gas_volume_m3": self.gas_volume, "total_dv_m3": total, "I": point(0),
+                "II": point(1), "de_actuator_j": self.de_actuator, "de_cap_j": self.de_cap}
+
+
+def actuator_volume(actuator, p):
+    """y = P_act^-1(p) [m^3] for a monotone actuator; NaN outside its pressure range."""
+    p = np.asarray(p, dtype=float)
+    lo, hi = 0.0, actuator.dv_max
+    inside = (p >= actuator.pressure(lo)) & (p <= actuator.pressure(hi))
+    target = np.where(inside, p, actuator.pressure(0.5 * hi))
+    y = bisect(lambda x: actuator.pressure(x) - target, np.full(p.shape, lo),
+                np.full(p.shape, hi))
+    return np.where(inside, y, np.nan)
+
+
+def couple(cap, actuator, *, gas_volume=None, gas=None, onset="peak", p0=P_ATM):
+    """Snap of ``cap`` coupled to ``actuator``: incompressible fluid when ``gas_volume`` is
+    None, else gas of volume ``gas_volume`` [m^3] (at the undeformed state) on ``gas``."""
+    if onset not in ONSETS:
+        raise SceneError(f"onset '{onset}': choose one of {', '.join(ONSETS)}")
+    if gas_volume is not None and not (np.isfinite(gas_volume) and gas_volume > 0):
+        raise SceneError(f"gas volume {gas_volume} m^3: must be > 0 (or omit it for an "
+                         "incompressible fluid)")
+    act_feats = actuator.features()
+    if act_feats.law_class != "monotone" or np.any(actuator.stiffness(actuator.dv) <= 0):
+        raise SceneError(f"actuator '{actuator.name}' must have a strictly increasing law "
+                         f"(it is {act_feats.law_class})")
+    gas = gas or IdealGas()
+    fluid = "incompressible" if gas_volume is None else "gas"
+    empty = CouplingResult(False, None, fluid, gas_volume)
+    feats = cap.features()
+    if not feats.peaks:
+        return _replace(empty, NO_PEAK)
+    x_pk = feats.peaks[0].dv
+    grid = law_grid(cap, 0.0, cap.dv_max, minimum=2000)
+
+    def phi(x):
+        y = actuator_volume(actuator, cap.pressure(x))
+        if gas_volume is None:
+            return x + y
+        n = getattr(gas, "n", 1.0)
+        return (p0 + cap.pressure(x)) ** (1.0 / n) * (gas_volume + x + y)
+
+    values = phi(grid)
+    after = grid > x_pk
+    if onset == "peak":
+        x_on = x_pk
+    else:
+        falling = np.flatnonzero(after & (np.diff(values, append=np.inf) < 0))
+        if not falling.size:
+            return _replace(empty, NO_INSTABILITY)
+        k = falling[0]
+        from scipy.optimize import minimize_scalar
+
+        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+        x_on = minimize_scalar(lambda x: -float(phi(x)), bounds=(lo, hi), method="bounded",
+                               options={"xatol": 1e-13}).x
+    level = float(phi(x_on))
+    beyond = grid > x_on
+    below = beyond & (values < level)
+    if not below.any():
+        return _replace(empty, NO_INSTABILITY)
+    first_below = int(np.argmax(below))
+    nan_after = np.flatnonzero(beyond & np.isnan(values))
+    rising = np.flatnonzero((np.arange(grid.size) > first_below) & (values >= level))
+    if nan_after.size and (not rising.size or nan_after[0] < rising[0]):
+        return _replace(empty, LEAVES_ACTUATOR)
+    if not rising.size:
+        return _replace(empty, NO_LANDING)
+    k = rising[0]
+    x_land = float(bisect(lambda x: phi(x) - level, np.array(grid[k - 1]),
+                           np.array(grid[k])))
+    xs = np.array([x_on, x_land])
+    ps = cap.pressure(xs)
+    ys = actuator_volume(actuator, ps)
+    return CouplingResult(
+        snaps=True, reason=None, fluid=fluid, gas_volume=gas_volume,
+        cap_dv=tuple(map(float, xs)), act_dv=tuple(map(float, ys)), p=tuple(map(float, ps)),
+        de_actuator=float(actuator.energy(ys[0]) - actuator.energy(ys[1])),
+        de_cap=float(cap.energy(xs[0]) - cap.energy(xs[1])))
+
+
+def _replace(result, reason):
+    return CouplingResult(False, reason, result.fluid, result.gas_volume)
+
+
+def couple_sweep(cap, actuator, gas_volumes, **options):
+    """:func:`couple` for each gas volume [m^3] in ``gas_volumes``; a list of results."""
+    return [couple(cap, actuator, gas_volume=float(vg), **options) for vg in gas_volumes]

@@ -1,0 +1,144 @@
+"""Features of a P-V law: peaks, valleys, zeros, class, everted state and energies.
+
+All features are computed exactly on the piecewise-cubic interpolant (roots of cubic and
+quadratic pieces), never on a sampled copy of it.
+
+Definitions (volumes dV [m^3], gauge pressures P [Pa], energies [J], E(dV) = int_0^dV P):
+- peak: local maximum of P; valley: local minimum of P.
+- class: ``monotone`` (no peak), ``bistable`` (P returns to zero after the first peak: an
+  everted equilibrium exists), ``monostable`` (a peak and a valley with P > 0 after it).
+- everted state: the first upward zero of P after the first downward zero past the peak.
+- energy barrier E_b = E(z_down) - E(z_everted): the energy needed to leave the everted state
+  back toward the undeformed one; stored energy E_r = E(z_everted), released when the everted
+  state returns to the undeformed one.
+- loop energy of a pressure-controlled cycle: inflate along the law to the peak, jump at the
+  peak pressure to the later branch, deflate to the valley, jump back at the valley pressure;
+  the enclosed area, dissipated per cycle, is
+      W = [E(dV_pk) - E(dV_b) + P_pk (dV_j - dV_pk)] - [E(dV_j) - E(dV_v) + P_v (dV_v - dV_b)]
+  with dV_j the landing of the forward jump (P = P_pk beyond the valley) and dV_b that of the
+  backward jump (P = P_v before the peak).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Point:
+    """A point on a law: volume change [m^3] and gauge pressure [Pa]."""
+
+    dv: float
+    p: float
+
+    def to_dict(self):
+        return {"dv_m3": self.dv, "p_pa": self.p}
+
+
+@dataclass(frozen=True)
+class LawFeatures:
+    """What a law is: see the module docstring for the definitions."""
+
+    law: str
+    law_class: str
+    peaks: tuple
+    valleys: tuple
+    zeros: tuple
+    everted_dv: float | None
+    energy_barrier: float | None
+    stored_energy: float | None
+    loop_energy: float | None
+    range: tuple
+
+    def to_dict(self):
+        """The JSON contract of ``metacap-sim characterize --json`` (SI units)."""
+        return {
+            "law": self.law,
+            "class": self.law_class,
+            "peaks": [pt.to_dict() for pt in self.peaks],
+            "valleys": [pt.to_dict() for pt in self.valleys],
+            "zeros_m3": list(self.zeros),
+            "everted_dv_m3": self.everted_dv,
+            "energy_barrier_j": self.energy_barrier,
+            "stored_energy_j": self.stored_energy,
+            "loop_energy_j": self.loop_energy,
+            "range_m3": list(self.range),
+        }
+
+
+def level_crossings(law, level=0.0, derivative=False):
+    """Volumes where P (or dP/dV) crosses ``level`` with a sign change, and their directions.
+
+    Returns (volumes [m^3], directions +1 upward / -1 downward), sorted, interior points only.
+    """
+    from scipy.interpolate import PPoly
+
+    poly = PPoly(law.coeffs, law.breaks)
+    if derivative:
+        poly = poly.derivative()
+    coeffs = poly.c.copy()
+    coeffs[-1] -= level
+    roots = PPoly(coeffs, poly.x).roots(extrapolate=False)
+    roots = np.unique(roots[np.isfinite(roots)])
+    lo, hi = law.breaks[0], law.breaks[-1]
+    eps = 1e-9 * (hi - lo)
+    roots = roots[(roots > lo + eps) & (roots < hi - eps)]
+    if roots.size > 1:  # a root on a break point can be reported by both pieces
+        roots = roots[np.concatenate(([True], np.diff(roots) > eps))]
+    probe = 1e-7 * (hi - lo)
+    f = poly if derivative else law.pressure
+    before = np.asarray(f(np.maximum(roots - probe, lo))) - level
+    after = np.asarray(f(np.minimum(roots + probe, hi))) - level
+    crossing = np.sign(before) != np.sign(after)
+    return roots[crossing], np.sign(after[crossing]).astype(int)
+
+
+def law_features(law) -> LawFeatures:
+    """Compute the :class:`LawFeatures` of ``law``."""
+    turns, direction = level_crossings(law, derivative=True)
+    peaks = tuple(Point(float(v), float(law.pressure(v))) for v in turns[direction < 0])
+    valleys = tuple(Point(float(v), float(law.pressure(v))) for v in turns[direction > 0])
+    zeros, zdir = level_crossings(law, 0.0)
+    everted = barrier = stored = None
+    if not peaks:
+        law_class = "monotone"
+    else:
+        pk = peaks[0]
+        down = zeros[(zeros > pk.dv) & (zdir < 0)]
+        if down.size:
+            law_class = "bistable"
+            up = zeros[(zeros > down[0]) & (zdir > 0)]
+            if up.size:
+                everted = float(up[0])
+                stored = float(law.energy(everted))
+                barrier = float(law.energy(down[0]) - stored)
+        else:
+            law_class = "monostable" if any(v.dv > pk.dv for v in valleys) else "monotone"
+    return LawFeatures(
+        law=law.name, law_class=law_class, peaks=peaks, valleys=valleys,
+        zeros=tuple(float(z) for z in zeros), everted_dv=everted, energy_barrier=barrier,
+        stored_energy=stored, loop_energy=_loop_energy(law, peaks, valleys),
+        range=(float(law.breaks[0]), float(law.breaks[-1])))
+
+
+def _loop_energy(law, peaks, valleys):
+    """Energy dissipated in one pressure-controlled cycle [J], or None if it has no loop."""
+    if not peaks:
+        return None
+    pk = peaks[0]
+    later = [v for v in valleys if v.dv > pk.dv]
+    if not later:
+        return None
+    va = later[0]
+    up, _ = level_crossings(law, pk.p)
+    jump_to = up[up > va.dv]
+    back, _ = level_crossings(law, va.p)
+    jump_back = back[back < pk.dv]
+    if not jump_to.size or not jump_back.size:
+        return None  # a jump would leave the table (e.g. a valley below zero pressure)
+    dv_j, dv_b = float(jump_to[0]), float(jump_back[-1])
+    work_in = law.energy(pk.dv) - law.energy(dv_b) + pk.p * (dv_j - pk.dv)
+    work_out = law.energy(dv_j) - law.energy(va.dv) + va.p * (va.dv - dv_b)
+    return float(work_in - work_out)

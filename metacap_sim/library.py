@@ -1,0 +1,44 @@
+"""The shipped reference laws and scenes, found after a plain ``pip install`` too.
+
+They live in the package data ``metacap_sim/data`` (the repository's ``data/`` folder).
+"""
+
+from __future__ import annotations
+
+import difflib
+from importlib import resources
+from pathlib import Path
+
+from .errors import PVLawError
+
+DEFAULT_LAW = "metacap_fig1"
+
+
+def data_dir() -> Path:
+    """Folder of the shipped data (``pv_curves/``, ``scenes/``)."""
+    return Path(str(resources.files("metacap_sim.data")))
+
+
+def shipped_law_names() -> list[str]:
+    """Names of the shipped P-V laws, sorted."""
+    return sorted(p.stem for p in (data_dir() / "pv_curves").glob("*.csv"))
+
+
+def get_law(name_or_path=DEFAULT_LAW, **options):
+    """A shipped law by name, or a law file by path; unknown names get the closest matches.
+
+    Keyword options go to :func:`metacap_sim.loaders.load_law`.
+    """
+    from .loaders import load_law
+
+    text = str(name_or_path)
+    shipped = data_dir() / "pv_curves" / f"{text}.csv"
+    if shipped.is_file():
+        return load_law(shipped, **options)
+    if Path(text).exists():
+        return load_law(text, **options)
+    names = shipped_law_names()
+    close = difflib.get_close_matches(text, names, n=3, cutoff=0.5)
+    hint = f"did you mean {', '.join(repr(c) for c in close)}? " if close else ""
+    raise PVLawError(f"unknown law '{text}': not a shipped law nor a file; {hint}"
+                     f"shipped laws: {', '.join(names)}")

@@ -1,0 +1,188 @@
+"""Reading P-V law files: comment-headed CSV tables and Abaqus-style XY reports.
+
+CSV: lines starting with ``#`` are comments; ``# key: value`` lines are metadata (source,
+material, shear_modulus, radius, geometry, ...). The first other line is the header; its column
+names carry the units, in any of the forms ``dV_m3``, ``dV_mL``, ``dV [mL]``, ``dV (mL)``,
+``volume_change_mL`` for the volume and ``P_Pa``, ``P_kPa``, ``P [kPa]``, ``pressure_kPa`` for the
+pressure (volume units m3, dm3, L, cm3, mL, mm3, uL; pressure units Pa, hPa, kPa, MPa, bar,
+mbar, psi). A normalised law (P/mu against dV/R^3, columns ``dV_over_R3`` and ``P_over_mu``) is
+scaled by the shear modulus mu and the radius R from the metadata or the arguments:
+dV = (dV/R^3) R^3, P = (P/mu) mu.
+
+Abaqus ``.rpt`` XY reports: two whitespace-separated columns, every line that is not two numbers
+is skipped; the caller gives the units.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from .errors import PVLawError, SceneError
+from .pvlaw import PVLaw
+from .units import parse_quantity, unit_factor
+
+_NORMALISED = {"volume": ("dv_over_r3", "dv/r^3", "dv/r3"), "pressure": ("p_over_mu", "p/mu")}
+_BRACKETED = re.compile(r"^(.*?)\s*[\[(]\s*([^\])]*)\s*[\])]\s*$")
+
+
+def load_law(path, *, name=None, volume_unit=None, pressure_unit=None, shear_modulus=None,
+             radius=None, **options) -> PVLaw:
+    """Load a P-V law from a CSV table or an Abaqus ``.rpt`` report.
+
+    ``volume_unit``/``pressure_unit`` are required for ``.rpt`` files. ``shear_modulus`` [Pa]
+    and ``radius`` [m] override the metadata of a normalised table. Other keyword arguments
+    (``interpolation``, ``extrapolate``, ``shift_pressure``, ``dv_offset``, ``p0_tol``) go to
+    :meth:`PVLaw.from_arrays`.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise PVLawError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise PVLawError(f"{path}: cannot read the file ({err})") from None
+    if path.suffix.lower() == ".rpt":
+        if not (volume_unit and pressure_unit):
+            raise PVLawError(f"{path}: an .rpt report has no units; pass volume_unit and "
+                             "pressure_unit (e.g. 'mL' and 'kPa')")
+        dv, p, lines = _read_rpt(path, text)
+        metadata, scale_v, scale_p = {}, _factor(path, volume_unit, "volume"), \
+            _factor(path, pressure_unit, "pressure")
+    else:
+        metadata, header_line, header, dv, p, lines = _read_csv(path, text)
+        scale_v, scale_p = _column_scales(path, header_line, header, metadata, shear_modulus,
+                                          radius)
+    law_name = name or metadata.get("name") or path.stem
+    return PVLaw.from_arrays([v * scale_v for v in dv], [q * scale_p for q in p],
+                             name=law_name, metadata=metadata, source=str(path), lines=lines,
+                             **options)
+
+
+def _factor(path, unit, kind):
+    try:
+        return unit_factor(unit, kind)
+    except SceneError as err:
+        raise PVLawError(f"{path}: {err}") from None
+
+
+def _numbers(path, lineno, fields):
+    values = []
+    for field in fields:
+        try:
+            values.append(float(field))
+        except ValueError:
+            raise PVLawError(f"{path} line {lineno}: cannot read '{field.strip()}' as a "
+                             "number") from None
+    return values
+
+
+def _read_csv(path, text):
+    metadata, header, header_line = {}, None, 0
+    dv, p, lines = [], [], []
+    columns = None
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line:
+            continue
+        if line.startswith("#"):
+            key, sep, value = line[1:].partition(":")
+            if sep and key.strip():
+                metadata[key.strip().lower().replace(" ", "_")] = value.strip()
+            continue
+        fields = [f.strip() for f in line.split(",")]
+        if header is None:
+            header, header_line = fields, lineno
+            columns = _pick_columns(path, lineno, header)
+            continue
+        if len(fields) != len(header):
+            raise PVLawError(f"{path} line {lineno}: {len(fields)} fields, the header has "
+                             f"{len(header)}")
+        values = _numbers(path, lineno, fields)
+        dv.append(values[columns[0]])
+        p.append(values[columns[1]])
+        lines.append(lineno)
+    if header is None:
+        raise PVLawError(f"{path}: no header line; expected e.g. 'dV_mL,P_kPa'")
+    return metadata, header_line, [header[columns[0]], header[columns[1]]], dv, p, lines
+
+
+def _classify(column):
+    """(kind, unit) of a column name: kind 'volume' or 'pressure', unit or 'normalised'."""
+    low = column.strip().lower()
+    for kind, names in _NORMALISED.items():
+        if low.replace(" ", "") in names:
+            return kind, "normalised"
+    match = _BRACKETED.match(low)
+    if match:
+        stem, unit = match.group(1), match.group(2)
+    elif "_" in low:
+        stem, unit = low.rsplit("_", 1)
+    else:
+        return None, None
+    stem = stem.strip(" _")
+    if stem in ("dv", "v", "volume", "volume_change", "dvolume", "delta_v", "cavity_volume"):
+        return "volume", unit
+    if stem in ("p", "pressure", "gauge_pressure", "cavity_pressure"):
+        return "pressure", unit
+    return None, None
+
+
+def _pick_columns(path, lineno, header):
+    found = {}
+    for i, column in enumerate(header):
+        kind, _ = _classify(column)
+        if kind and kind not in found:
+            found[kind] = i
+    if len(found) < 2:
+        raise PVLawError(
+            f"{path} line {lineno}: header '{','.join(header)}' needs a volume column and a "
+            "pressure column with units, e.g. 'dV_mL,P_kPa', 'dV [mL],P [kPa]', "
+            "'volume_change_mL,pressure_kPa' or 'dV_over_R3,P_over_mu'")
+    return found["volume"], found["pressure"]
+
+
+def _column_scales(path, lineno, header, metadata, shear_modulus, radius):
+    (_, v_unit), (_, p_unit) = _classify(header[0]), _classify(header[1])
+    where = f"{path} line {lineno}"
+    if "normalised" in (v_unit, p_unit):
+        mu = shear_modulus if shear_modulus is not None else _meta(path, metadata,
+                                                                    "shear_modulus", "pressure")
+        r = radius if radius is not None else _meta(path, metadata, "radius", "length")
+        if not (mu > 0 and r > 0):
+            raise PVLawError(f"{path}: shear modulus and radius must be > 0 to scale a "
+                             "normalised law")
+    try:
+        scale_v = r**3 if v_unit == "normalised" else unit_factor(v_unit, "volume")
+        scale_p = mu if p_unit == "normalised" else unit_factor(p_unit, "pressure")
+    except SceneError as err:
+        raise PVLawError(f"{where}: {err}") from None
+    return scale_v, scale_p
+
+
+def _meta(path, metadata, key, kind):
+    if key not in metadata:
+        raise PVLawError(f"{path}: a normalised law needs '# {key}: ...' in its header or the "
+                         f"{key} argument")
+    try:
+        return parse_quantity(metadata[key], kind, {"pressure": "Pa", "length": "m"}[kind], key)
+    except SceneError as err:
+        raise PVLawError(f"{path}: {err}") from None
+
+
+def _read_rpt(path, text):
+    dv, p, lines = [], [], []
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        fields = raw.split()
+        if len(fields) != 2:
+            continue
+        try:
+            x, y = float(fields[0]), float(fields[1])
+        except ValueError:
+            continue
+        dv.append(x)
+        p.append(y)
+        lines.append(lineno)
+    if not dv:
+        raise PVLawError(f"{path}: no two-column numeric rows found in the report")
+    return dv, p, lines

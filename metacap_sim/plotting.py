@@ -1,0 +1,112 @@
+"""Figures. Matplotlib is imported only when a figure is drawn, with the Agg backend."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_laws(laws, path):
+    """P(dV) of each law with its peaks, valleys and everted state, and its energy E(dV)."""
+    plt = _pyplot()
+    fig, (ax_p, ax_e) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for law in laws:
+        feats = law.features()
+        dv = np.linspace(0.0, law.dv_max, 600)
+        (line,) = ax_p.plot(dv * 1e6, law.pressure(dv) * 1e-3,
+                            label=f"{law.name} ({feats.law_class})")
+        ax_e.plot(dv * 1e6, law.energy(dv) * 1e3, color=line.get_color())
+        for pts, marker in ((feats.peaks, "^"), (feats.valleys, "v")):
+            if pts:
+                ax_p.plot([q.dv * 1e6 for q in pts], [q.p * 1e-3 for q in pts], marker,
+                          color=line.get_color(), ms=7)
+        if feats.everted_dv is not None:
+            ax_p.plot(feats.everted_dv * 1e6, 0.0, "o", color="k", ms=6)
+    ax_p.axhline(0.0, color="0.6", lw=0.8)
+    ax_p.set(xlabel="volume change dV [mL]", ylabel="gauge pressure P [kPa]",
+             title="P-V laws (^ peak, v valley, o everted state)")
+    ax_e.set(xlabel="volume change dV [mL]", ylabel="strain energy E [mJ]",
+             title="E(dV) = integral of P dV")
+    ax_p.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_snap(law, result, gas, path):
+    """Two panels: the paper's Fig. 3d view (the law, the gas curve from the onset for each V0,
+    the landings, the released air energy shaded) and its Fig. 3f view (dE, dE_air, dE_cap
+    against V0 over a range spanning the requested volumes)."""
+    from .snap import predict_snap
+
+    plt = _pyplot()
+    fig, (ax, ax_e) = plt.subplots(1, 2, figsize=(11.5, 4.4))
+    dv = np.linspace(0.0, law.dv_max, 600)
+    ax.plot(dv * 1e6, law.pressure(dv) * 1e-3, "k", lw=1.8, label=law.name)
+    p0 = result.p0
+    for i in np.flatnonzero(result.snaps):
+        on, post, v0 = result.onset_dv[i], result.post_dv[i], result.v0[i]
+        p_s = p0 + result.onset_p[i]
+        xs = np.linspace(on, post, 200) if result.direction == "forward" else \
+            np.linspace(post, on, 200)
+        gauge = gas.pressure(p_s, v0 + on, v0 + xs) - p0
+        (line,) = ax.plot(xs * 1e6, gauge * 1e-3, "--", label=f"gas, V0 = {v0 * 1e6:.4g} mL")
+        ax.fill_between(xs * 1e6, 0.0, gauge * 1e-3, color=line.get_color(), alpha=0.15)
+        ax.plot([on * 1e6, post * 1e6], [result.onset_p[i] * 1e-3, result.post_p[i] * 1e-3],
+                "o", color=line.get_color())
+    ax.axhline(0.0, color="0.6", lw=0.8)
+    ax.set(xlabel="cap volume change dV [mL]", ylabel="gauge pressure [kPa]",
+           title=f"snap on a closed chamber ({result.gas}, onset {result.onset})")
+    ax.legend(fontsize=8)
+    lo = min(5e-6, float(result.v0.min()))
+    hi = max(200e-6, float(result.v0.max()))
+    sweep = predict_snap(law, np.geomspace(lo, hi, 120), gas=gas, onset=result.onset, p0=p0,
+                         direction=result.direction)
+    v = sweep.v0 * 1e6
+    ax_e.plot(v, sweep.de_total * 1e3, "k", label="dE = dE_air + dE_cap")
+    ax_e.plot(v, sweep.de_air * 1e3, label="dE_air")
+    ax_e.plot(v, sweep.de_cap * 1e3, label="dE_cap")
+    if sweep.critical_v0:
+        ax_e.axvline(sweep.critical_v0 * 1e6, color="0.5", ls=":", label="critical V0*")
+    ax_e.axhline(0.0, color="0.6", lw=0.8)
+    ax_e.set(xscale="log", xlabel="chamber volume V0 [mL]", ylabel="energy released [mJ]",
+             title="energy release against chamber volume")
+    ax_e.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_coupling(cap, actuator, result, path):
+    """The paper's Fig. 4c/d view: cap and actuator laws with points I and II, and the
+    actuator's released energy shaded."""
+    plt = _pyplot()
+    fig, (ax_c, ax_a) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for ax, law in ((ax_c, cap), (ax_a, actuator)):
+        dv = np.linspace(0.0, law.dv_max, 500)
+        ax.plot(dv * 1e6, law.pressure(dv) * 1e-3, "k", lw=1.6)
+        ax.set(xlabel=f"{law.name} volume change [mL]", ylabel="gauge pressure [kPa]")
+        ax.axhline(0.0, color="0.6", lw=0.8)
+    if result.snaps:
+        for k, label in enumerate(("I", "II")):
+            for ax, dv in ((ax_c, result.cap_dv[k]), (ax_a, result.act_dv[k])):
+                ax.plot(dv * 1e6, result.p[k] * 1e-3, "o", color="C3")
+                ax.annotate(label, (dv * 1e6, result.p[k] * 1e-3), textcoords="offset points",
+                            xytext=(6, 6))
+        ys = np.linspace(min(result.act_dv), max(result.act_dv), 200)
+        ax_a.fill_between(ys * 1e6, 0.0, actuator.pressure(ys) * 1e-3, color="C0", alpha=0.25,
+                          label=f"actuator release {result.de_actuator * 1e3:.1f} mJ")
+        ax_a.legend(fontsize=8)
+    ax_c.set_title(f"cap ({result.fluid})")
+    ax_a.set_title("actuator")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

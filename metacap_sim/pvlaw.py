@@ -1,0 +1,278 @@
+"""Tabulated pressure-volume laws P(dV) of caps and actuators.
+
+A law gives the gauge pressure P [Pa] inside a cap or actuator as a function of its volume
+change dV [m^3] from the undeformed state (dV >= 0), as a volume-controlled FE run or a bench
+test reports it. The table is validated at load time and interpolated by a piecewise cubic
+(C2 spline by default, PCHIP or a smoothing spline on request), which also gives
+
+    dP/d(dV)  [Pa/m^3]   and   E(dV) = integral_0^dV P(v) dv  [J]   (exact antiderivative).
+
+Evaluation works on floats and NumPy arrays, and on JAX arrays inside ``jax.jit``.
+Outside the table the law raises by default; ``extrapolate="linear"`` continues with the end
+slope and ``"clip"`` holds the end pressure. JAX code cannot raise on traced values, so there
+the "error" policy falls back to linear continuation; the dynamic solvers check the range of
+their trajectories afterwards and raise :class:`SolverError` when a trajectory left the table.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._jax import is_jax_array
+from .errors import PVLawError
+
+INTERPOLATIONS = ("cubic", "pchip", "smoothing")
+EXTRAPOLATIONS = ("error", "linear", "clip")
+
+
+@dataclass(frozen=True)
+class PVLaw:
+    """A validated, interpolated P-V law. Build it with :meth:`from_arrays` or a loader.
+
+    Attributes: ``name``; ``dv`` and ``p``, the table [m^3], [Pa]; ``breaks`` and ``coeffs``,
+    the piecewise cubic P = sum_k c[k] (dV - b_i)^(3-k) on [b_i, b_i+1]; ``energy_at_breaks``
+    [J]; ``interpolation``; ``extrapolate``; ``metadata`` (the file's ``# key: value`` lines).
+    """
+
+    name: str
+    dv: np.ndarray
+    p: np.ndarray
+    breaks: np.ndarray
+    coeffs: np.ndarray
+    energy_at_breaks: np.ndarray
+    interpolation: str = "cubic"
+    extrapolate: str = "error"
+    metadata: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_arrays(cls, dv, p, *, name="law", interpolation="cubic", extrapolate="error",
+                    metadata=None, source=None, lines=None, p0_tol=None, shift_pressure=False,
+                    dv_offset=None, smoothing=None) -> PVLaw:
+        """Validate a table (dV [m^3], P [Pa]) and build its interpolant.
+
+        Checks: at least 4 points, all finite, dV strictly increasing (exact duplicate rows are
+        dropped with a warning), dV[0] = 0 (``dv_offset`` = a number or ``"first"`` shifts it),
+        |P(0)| <= ``p0_tol`` (default 1e-4 max|P|; ``shift_pressure=True`` subtracts P(0)).
+        ``source`` and ``lines`` (file name and 1-based line of each row) go into messages.
+        ``smoothing`` is the smoothing-spline penalty; None chooses it by generalised
+        cross-validation (see :func:`_smoothing_ppoly`).
+        """
+        where = source or name
+        if interpolation not in INTERPOLATIONS:
+            raise PVLawError(f"{where}: interpolation '{interpolation}' is not one of "
+                             f"{', '.join(INTERPOLATIONS)}")
+        if extrapolate not in EXTRAPOLATIONS:
+            raise PVLawError(f"{where}: extrapolate '{extrapolate}' is not one of "
+                             f"{', '.join(EXTRAPOLATIONS)}")
+        try:
+            dv = np.array(dv, dtype=float).ravel()
+            p = np.array(p, dtype=float).ravel()
+        except (TypeError, ValueError) as err:
+            raise PVLawError(f"{where}: table values are not numbers ({err})") from None
+        if dv.shape != p.shape:
+            raise PVLawError(f"{where}: {dv.size} volume values but {p.size} pressure values")
+        lines = np.arange(1, dv.size + 1) if lines is None else np.asarray(lines)
+
+        def at(i):
+            return f"{where} line {int(lines[i])}" if source else f"{where} row {i}"
+
+        for values, what in ((dv, "dV"), (p, "P")):
+            bad = np.flatnonzero(~np.isfinite(values))
+            if bad.size:
+                raise PVLawError(f"{at(bad[0])}: {what} = {values[bad[0]]} is not finite; "
+                                 "every value must be a finite number")
+        # exact duplicate rows are dropped, with a warning
+        if dv.size > 1:
+            dup = np.flatnonzero((np.diff(dv) == 0) & (np.diff(p) == 0)) + 1
+            if dup.size:
+                warnings.warn(f"{at(dup[0])}: {dup.size} exact duplicate row(s) removed",
+                              stacklevel=2)
+                keep = np.ones(dv.size, bool)
+                keep[dup] = False
+                dv, p, lines = dv[keep], p[keep], lines[keep]
+        if dv.size < 4:
+            raise PVLawError(f"{where}: {dv.size} points; a P-V law needs at least 4")
+        steps = np.diff(dv)
+        bad = np.flatnonzero(steps <= 0)
+        if bad.size:
+            i = bad[0] + 1
+            raise PVLawError(f"{at(i)}: dV = {dv[i]:.6g} m^3 after {dv[i - 1]:.6g} m^3; "
+                             "dV must be strictly increasing")
+        if dv_offset is not None:
+            dv = dv - (dv[0] if dv_offset == "first" else float(dv_offset))
+        span = dv[-1] - dv[0]
+        if abs(dv[0]) > 1e-9 * span:
+            raise PVLawError(f"{at(0)}: the table starts at dV = {dv[0]:.6g} m^3; it must start "
+                             "at 0 (the undeformed state), or pass dv_offset='first'")
+        dv[0] = 0.0
+        tol = 1e-4 * np.max(np.abs(p)) if p0_tol is None else float(p0_tol)
+        if shift_pressure:
+            p = p - p[0]
+        elif abs(p[0]) > tol:
+            raise PVLawError(f"{at(0)}: P(0) = {p[0]:.6g} Pa; a law must start at zero gauge "
+                             f"pressure (|P(0)| <= {tol:.3g} Pa), or pass shift_pressure=True")
+        if not np.any(p != 0):
+            raise PVLawError(f"{where}: every pressure is zero")
+
+        breaks, coeffs = _build_ppoly(dv, p, interpolation, smoothing)
+        energy = _energy_at_breaks(breaks, coeffs)
+        meta = dict(metadata or {})
+        if source:
+            meta.setdefault("file", str(source))
+        return cls(name=name, dv=dv, p=p, breaks=breaks, coeffs=coeffs,
+                   energy_at_breaks=energy, interpolation=interpolation,
+                   extrapolate=extrapolate, metadata=meta)
+
+    def with_options(self, *, interpolation=None, extrapolate=None) -> PVLaw:
+        """The same table with another interpolation or range policy."""
+        return PVLaw.from_arrays(self.dv, self.p, name=self.name, metadata=self.metadata,
+                                 interpolation=interpolation or self.interpolation,
+                                 extrapolate=extrapolate or self.extrapolate)
+
+    # ------------------------------------------------------------------ evaluation
+    @property
+    def dv_max(self) -> float:
+        """Largest tabulated volume change [m^3]."""
+        return float(self.breaks[-1])
+
+    def pressure(self, dv):
+        """Gauge pressure P(dV) [Pa] of the interpolant at volume change ``dv`` [m^3]."""
+        return self._evaluate(dv, 0)
+
+    def stiffness(self, dv):
+        """dP/d(dV) [Pa/m^3] at ``dv`` [m^3]."""
+        return self._evaluate(dv, 1)
+
+    def energy(self, dv):
+        """Strain energy E(dV) = integral_0^dV P dv' [J] (exact for the interpolant)."""
+        return self._evaluate(dv, -1)
+
+    def _evaluate(self, dv, order):
+        if is_jax_array(dv):
+            from ._jax import jax_numpy
+
+            xp = jax_numpy()
+        else:
+            xp = np
+            dv = np.asarray(dv, dtype=float)
+            if self.extrapolate == "error":
+                self._check_range(dv)
+        breaks, coeffs = xp.asarray(self.breaks), xp.asarray(self.coeffs)
+        inside = xp.clip(dv, breaks[0], breaks[-1])
+        beyond = dv - inside  # zero inside the table
+        n = self.breaks.size - 1
+        i = xp.clip(xp.searchsorted(breaks, inside, side="right") - 1, 0, n - 1)
+        t = inside - breaks[i]
+        c0, c1, c2, c3 = (coeffs[k][i] for k in range(4))
+        p_in = ((c0 * t + c1) * t + c2) * t + c3
+        slope_in = (3 * c0 * t + 2 * c1) * t + c2
+        slope_out = slope_in * (self.extrapolate != "clip")
+        if order == 0:
+            return p_in + slope_out * beyond
+        if order == 1:
+            return xp.where(beyond == 0, slope_in, slope_out)
+        e_in = xp.asarray(self.energy_at_breaks)[i] + (((c0 / 4 * t + c1 / 3) * t + c2 / 2) * t + c3) * t
+        return e_in + p_in * beyond + 0.5 * slope_out * beyond**2
+
+    def _check_range(self, dv):
+        lo, hi = self.breaks[0], self.breaks[-1]
+        pad = 1e-12 * (hi - lo)
+        outside = (dv < lo - pad) | (dv > hi + pad) | np.isnan(dv)
+        if np.any(outside):
+            bad = float(np.asarray(dv)[outside].flat[0])
+            raise PVLawError(
+                f"law '{self.name}': dV = {bad * 1e6:.6g} mL is outside its table "
+                f"[{lo * 1e6:.6g}, {hi * 1e6:.6g}] mL; extend the table or choose "
+                "extrapolate='linear' or 'clip'")
+
+    # ------------------------------------------------------------------ features
+    def features(self):
+        """Peaks, valleys, zeros, class and energies of the law; see :mod:`features`."""
+        from .features import law_features
+
+        return law_features(self)
+
+    def __repr__(self):
+        return (f"PVLaw('{self.name}', {self.dv.size} points, dV in [0, "
+                f"{self.dv_max * 1e6:.4g}] mL, {self.interpolation})")
+
+
+def _build_ppoly(dv, p, interpolation, smoothing):
+    """Piecewise-cubic coefficients (shape (4, n)) for the chosen interpolation."""
+    from scipy.interpolate import CubicSpline, PchipInterpolator, PPoly
+
+    if interpolation == "cubic":
+        poly = CubicSpline(dv, p)
+    elif interpolation == "pchip":
+        poly = PchipInterpolator(dv, p)
+    else:
+        poly = PPoly.from_spline(_smoothing_ppoly(dv, p, smoothing))
+        # a B-spline's PPoly repeats boundary knots; keep the pieces inside the table
+        keep = np.flatnonzero(np.diff(poly.x) > 0)
+        poly = PPoly(poly.c[:, keep], np.append(poly.x[keep], poly.x[keep[-1] + 1]))
+        # the law passes through zero at the origin by construction
+        poly.c[-1] -= poly(0.0)
+    return np.ascontiguousarray(poly.x, dtype=float), np.ascontiguousarray(poly.c, dtype=float)
+
+
+def _smoothing_ppoly(dv, p, lam):
+    """Cubic smoothing spline of noisy data.
+
+    Minimises sum (P_i - s(dV_i))^2 + lam * integral s''^2. With ``lam=None`` the penalty is
+    chosen by generalised cross-validation (scipy's ``make_smoothing_spline``); if that curve
+    still has spurious extrema, i.e. local extrema whose prominence is below four times the
+    residual noise, lam is raised by factors of 2 until no such extremum is left, so the
+    smoothed law keeps the extrema of the underlying curve and invents none.
+    """
+    from scipy.interpolate import make_smoothing_spline
+
+    scale = dv[-1]
+    x = dv / scale  # a well-scaled abscissa for the penalty
+    spline = make_smoothing_spline(x, p, lam=lam)
+    if lam is None:
+        threshold = 4 * np.std(p - spline(x))
+        if _has_spurious_extrema(spline, x, threshold):
+            lam_now = _gcv_lambda(spline, x, p)
+            while _has_spurious_extrema(spline, x, threshold) and lam_now < 1e6:
+                lam_now *= 2.0
+                spline = make_smoothing_spline(x, p, lam=lam_now)
+    # back to physical dV: s(dV) = spline(dV / scale)
+    spline.t = spline.t * scale
+    return spline
+
+
+def _gcv_lambda(spline, x, p):
+    """Recover a penalty of the order chosen by GCV, as a starting point for the search."""
+    from scipy.interpolate import make_smoothing_spline
+
+    target = np.sum((p - spline(x)) ** 2)
+    for lam in 10.0 ** np.arange(-12, 4, 0.25):
+        if np.sum((p - make_smoothing_spline(x, p, lam=lam)(x)) ** 2) >= target:
+            return lam
+    return 1e4
+
+
+def _has_spurious_extrema(spline, x, threshold):
+    fine = np.linspace(x[0], x[-1], 20 * x.size)
+    y = spline(fine)
+    turns = np.flatnonzero(np.diff(np.sign(np.diff(y))) != 0) + 1
+    values = np.concatenate(([y[0]], y[turns], [y[-1]]))
+    return bool(np.any(np.abs(np.diff(values))[1:-1] < threshold)) if turns.size else False
+
+
+def _energy_at_breaks(breaks, coeffs):
+    """E at each break point: cumulative exact integrals of the cubic pieces [J]."""
+    h = np.diff(breaks)
+    c0, c1, c2, c3 = coeffs
+    pieces = (((c0 / 4 * h + c1 / 3) * h + c2 / 2) * h + c3) * h
+    return np.concatenate(([0.0], np.cumsum(pieces)))
+
+
+def finite_or_none(x):
+    """A float for JSON output, or None for a missing value."""
+    return None if x is None or not math.isfinite(x) else float(x)

@@ -1,0 +1,93 @@
+"""Physical constants and the parsing of quantities written with units ("90 mL", "0.5 L/min").
+
+Inside metacap-sim every number is SI (Pa, m^3, kg, s, K, J). Units appear only at the edges:
+the CLI, scene files and tables. A small explicit table is used instead of a general unit
+library so that the quasi-static CLI starts in a fraction of a second.
+"""
+
+import math
+import re
+
+from .errors import SceneError
+
+P_ATM = 101325.0  # ambient pressure [Pa]
+T_REF = 293.15  # reference temperature [K]
+R_AIR = 287.05  # specific gas constant of air [J/(kg K)]
+R_CO2 = 188.92  # specific gas constant of CO2 [J/(kg K)]
+GAMMA_AIR = 1.4  # heat capacity ratio of air [-]
+RHO_ISO8778 = 1.185  # ISO 8778 standard reference density of air [kg/m^3]
+
+_UNITS = {
+    "volume": {"m3": 1.0, "dm3": 1e-3, "l": 1e-3, "cm3": 1e-6, "cc": 1e-6, "ml": 1e-6,
+               "mm3": 1e-9, "ul": 1e-9},
+    "pressure": {"pa": 1.0, "hpa": 1e2, "kpa": 1e3, "mpa": 1e6, "bar": 1e5, "mbar": 1e2,
+                 "psi": 6894.757293168},
+    "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "min": 60.0, "h": 3600.0},
+    "mass": {"kg": 1.0, "g": 1e-3, "mg": 1e-6},
+    "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6},
+    "mass_flow": {"kg/s": 1.0, "g/s": 1e-3, "mg/s": 1e-6, "g/min": 1e-3 / 60, "kg/min": 1.0 / 60},
+    # standard volumetric flow at the ISO 8778 reference density, converted to kg/s
+    "standard_flow": {"m3/s": RHO_ISO8778, "l/s": 1e-3 * RHO_ISO8778,
+                      "l/min": 1e-3 / 60 * RHO_ISO8778, "ml/min": 1e-6 / 60 * RHO_ISO8778,
+                      "slpm": 1e-3 / 60 * RHO_ISO8778, "sccm": 1e-6 / 60 * RHO_ISO8778},
+    "conductance": {"m3/(s*pa)": 1.0, "dm3/(s*bar)": 1e-8, "l/(s*bar)": 1e-8},
+    "temperature": {"k": 1.0},
+    "inertance": {"pa*s2/m3": 1.0, "kg/m4": 1.0},
+    "damping": {"pa*s/m3": 1.0, "kg/(m4*s)": 1.0},
+    "dimensionless": {"": 1.0},
+}
+
+_NUMBER = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
+
+
+def _normalise_unit(unit: str) -> str:
+    unit = unit.strip().lower().replace(" ", "").replace("^", "").replace("**", "")
+    unit = unit.replace("µ", "u").replace("·", "*")
+    return unit
+
+
+def unit_factor(unit: str, kind: str) -> float:
+    """Factor that converts a value in ``unit`` to SI for a quantity of ``kind``."""
+    table = _UNITS[kind]
+    key = _normalise_unit(unit)
+    if key not in table:
+        valid = ", ".join(u for u in table if u) or "(none)"
+        raise SceneError(f"unknown {kind} unit '{unit}'; valid units: {valid}")
+    return table[key]
+
+
+def parse_quantity(text, kind: str, default_unit: str, name: str = "value") -> float:
+    """Parse ``text`` (a number, or a number followed by a unit) into SI.
+
+    A bare number is read in ``default_unit``. Units accepted for each kind are those of the
+    module table (for ``mass_flow``, standard volumetric flows such as ``0.5L/min`` are also
+    accepted and converted with the ISO 8778 density 1.185 kg/m^3).
+    """
+    if isinstance(text, (int, float)) and not isinstance(text, bool):
+        value, unit = float(text), ""
+    else:
+        match = _NUMBER.match(str(text))
+        if match is None:
+            raise SceneError(f"{name}: cannot read '{text}' as a number with an optional unit")
+        value, unit = float(match.group(1)), match.group(2)
+    if not unit:
+        unit = default_unit
+    if kind == "mass_flow" and _normalise_unit(unit) in _UNITS["standard_flow"]:
+        factor = _UNITS["standard_flow"][_normalise_unit(unit)]
+    else:
+        try:
+            factor = unit_factor(unit, kind)
+        except SceneError as err:
+            raise SceneError(f"{name}: {err}") from None
+    result = value * factor
+    if not math.isfinite(result):
+        raise SceneError(f"{name}: '{text}' is not a finite number")
+    return result
+
+
+def parse_list(text: str, kind: str, default_unit: str, name: str) -> list[float]:
+    """Parse a comma-separated list of quantities, e.g. ``"10mL,0.09L"``."""
+    items = [item for item in str(text).split(",") if item.strip()]
+    if not items:
+        raise SceneError(f"{name}: expected a comma-separated list of values, got '{text}'")
+    return [parse_quantity(item, kind, default_unit, name) for item in items]
