@@ -1,18 +1,21 @@
 """A cap coupled to a bending actuator through a shared fluid (the paper's eq. 3).
 
-Both sit at one pressure: P_cap(x) = P_act(y), x and y their volume changes [m^3]. With the
-actuator monotone, y(x) = P_act^-1(P_cap(x)) and the equilibrium path is parametrised by x.
-Along it one quantity is conserved during a snap:
+Both sit at one pressure at equilibrium: P_cap(x) = P_act(y), x and y their volume changes
+[m^3]. During a snap one quantity is conserved:
 
-- incompressible fluid:  Phi(x) = x + y(x)   (the injected volume dV, fixed);
-- gas of volume Vg + x + y on p V^n = const:  Phi(x) = (P0 + P_cap(x))^(1/n) (Vg + x + y(x)),
-  proportional to the gas mass^(1/n) (n = 1: mass times R T).
+- incompressible fluid: the injected volume dV = x + y;
+- gas of volume Vg + x + y on p V^n = const: the gas mass, Phi = p^(1/n) (Vg + x + y).
 
-Point I (onset) is the cap's first pressure peak (``peak``) or the first maximum of Phi
-(``stability``: where the cap softens faster than the actuator and the gas stiffen, i.e.
-P_cap' + P_act' < 0 for the incompressible case). Point II (landing) is the first stable
-equilibrium beyond I at the same Phi: the first upward crossing Phi(x) = Phi(x_I) after Phi has
-dropped below it. The actuator releases dE_act = E_act(y_I) - E_act(y_II) [J].
+Before the snap the system follows its equilibrium path, parametrised by x with
+y(x) = P_act^-1(P_cap(x)) (a monotone actuator). Point I (onset) is the cap's first pressure
+peak (``peak``) or the first maximum of the conserved quantity along that path (``stability``;
+incompressible: P_cap' + P_act' < 0, the cap softens faster than the actuator stiffens).
+
+During the jump the actuator and gas follow the cap: at cap volume x the fluid pressure is
+P_f(x) = P_act(dV - x) (incompressible), or the root y of P_act(y) = P_gas(Vg + x + y) at fixed
+gas mass (gas), and the cap is driven by D(x) = P_f(x) - P_cap(x). Point II (landing) is the
+first x beyond I where D goes from + to -: the first stable equilibrium. The actuator releases
+dE_act = E_act(y_I) - E_act(y_II) [J].
 """
 
 from __future__ import annotations
@@ -100,11 +103,10 @@ def couple(cap, actuator, *, gas_volume=None, gas=None, onset="peak", p0=P_ATM):
         return (p0 + cap.pressure(x)) ** (1.0 / n) * (gas_volume + x + y)
 
     values = phi(grid)
-    after = grid > x_pk
     if onset == "peak":
         x_on = x_pk
     else:
-        falling = np.flatnonzero(after & (np.diff(values, append=np.inf) < 0))
+        falling = np.flatnonzero((grid > x_pk) & (np.diff(values, append=np.inf) < 0))
         if not falling.size:
             return _replace(empty, NO_INSTABILITY)
         k = falling[0]
@@ -113,29 +115,61 @@ def couple(cap, actuator, *, gas_volume=None, gas=None, onset="peak", p0=P_ATM):
         lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
         x_on = minimize_scalar(lambda x: -float(phi(x)), bounds=(lo, hi), method="bounded",
                                options={"xatol": 1e-13}).x
-    level = float(phi(x_on))
-    beyond = grid > x_on
-    below = beyond & (values < level)
-    if not below.any():
-        return _replace(empty, NO_INSTABILITY)
-    first_below = int(np.argmax(below))
-    nan_after = np.flatnonzero(beyond & np.isnan(values))
-    rising = np.flatnonzero((np.arange(grid.size) > first_below) & (values >= level))
-    if nan_after.size and (not rising.size or nan_after[0] < rising[0]):
+    p_on = float(cap.pressure(x_on))
+    y_on = float(actuator_volume(actuator, p_on))
+    fluid_volume = _follower(actuator, gas, p0, gas_volume, x_on, y_on, p_on)
+
+    def drive(x):
+        """D = P_fluid - P_cap [Pa] at cap volume x during the jump (NaN: outside a table)."""
+        y = fluid_volume(x)
+        d = actuator.pressure(np.nan_to_num(y)) - cap.pressure(x)
+        return np.where(np.isnan(y), np.nan, d)
+
+    ahead = grid[grid > x_on]
+    d = drive(ahead)
+    positive = d > 0
+    before = np.concatenate(([onset == "stability"], positive[:-1]))
+    landing = before & ~positive & ~np.isnan(d)
+    lost = np.isnan(d)
+    if not landing.any():
+        return _replace(empty, LEAVES_ACTUATOR if lost.any() else NO_LANDING)
+    k = int(np.argmax(landing))
+    if lost[:k].any():
         return _replace(empty, LEAVES_ACTUATOR)
-    if not rising.size:
-        return _replace(empty, NO_LANDING)
-    k = rising[0]
-    x_land = float(bisect(lambda x: phi(x) - level, np.array(grid[k - 1]),
-                           np.array(grid[k])))
+    lo = np.array(x_on if k == 0 else ahead[k - 1])
+    x_land = float(bisect(drive, lo, np.array(ahead[k])))
     xs = np.array([x_on, x_land])
+    ys = np.array([y_on, float(fluid_volume(np.array(x_land)))])
     ps = cap.pressure(xs)
-    ys = actuator_volume(actuator, ps)
     return CouplingResult(
         snaps=True, reason=None, fluid=fluid, gas_volume=gas_volume,
         cap_dv=tuple(map(float, xs)), act_dv=tuple(map(float, ys)), p=tuple(map(float, ps)),
         de_actuator=float(actuator.energy(ys[0]) - actuator.energy(ys[1])),
         de_cap=float(cap.energy(xs[0]) - cap.energy(xs[1])))
+
+
+def _follower(actuator, gas, p0, gas_volume, x_on, y_on, p_on):
+    """y(x) [m^3]: the actuator volume while the cap jumps, at fixed volume or gas mass."""
+    if gas_volume is None:
+        total = x_on + y_on
+
+        def incompressible(x):
+            y = total - x
+            return np.where((y >= 0) & (y <= actuator.dv_max), y, np.nan)
+
+        return incompressible
+    p_s, v_s = p0 + p_on, gas_volume + x_on + y_on
+
+    def balance(x, y):
+        return actuator.pressure(y) - (gas.pressure(p_s, v_s, gas_volume + x + y) - p0)
+
+    def with_gas(x):
+        x = np.asarray(x, dtype=float)
+        lo, hi = np.zeros_like(x), np.full_like(x, actuator.dv_max)
+        ok = (balance(x, lo) <= 0) & (balance(x, hi) >= 0)
+        return np.where(ok, bisect(lambda y: balance(x, y), lo, hi), np.nan)
+
+    return with_gas
 
 
 def _replace(result, reason):

@@ -102,3 +102,152 @@ def iso6358_mass_flow(p_up, p_down, c, b=0.5, m=0.5, temperature=T_REF, laminar_
         phi = xp.where(r > laminar_ratio, phi_l * (1.0 - r) / (1.0 - laminar_ratio), phi)
     q = c * hi * RHO_ISO8778 * xp.sqrt(T_REF / temperature) * phi
     return xp.where(p_up >= p_down, q, -q)
+
+
+# --------------------------------------------------------------------------- sources
+#
+# A source feeds a chamber. Its law gives the mass flow q [kg/s] into the chamber from the
+# chamber's absolute pressure p [Pa], the chamber temperature T [K] (for flow reversing through
+# an orifice) and the mass it has delivered so far [kg] (for sources of finite content). Numbers
+# may be floats or JAX values (so a sweep can vmap over them); checks skip traced values.
+# ``temperature`` is the temperature of the gas the source delivers (used by the energy
+# equation), ``gas_constant`` its R [J/(kg K)].
+
+
+def _check(name, value, ok, rule):
+    if not is_jax_array(value) and not (math.isfinite(value) and ok(value)):
+        raise SceneError(f"{name} = {value}: {rule}")
+
+
+@dataclass(frozen=True)
+class ConstantMassFlow:
+    """Constant mass flow:  q = q_m  [kg/s]."""
+
+    q: float
+    temperature: float = T_REF
+    gas_constant: float = R_AIR
+
+    def __post_init__(self):
+        _check("mass flow", self.q, lambda v: True, "must be a finite number in kg/s")
+
+    def mass_flow(self, p, temperature, delivered):
+        return self.q + 0.0 * p
+
+
+@dataclass(frozen=True)
+class StandardFlow:
+    """Constant standard volumetric flow Q_n [m^3/s] at the ISO 8778 reference:
+    q = rho0 Q_n  [kg/s],  rho0 = 1.185 kg/m^3 (1 L/min = 1.975e-5 kg/s)."""
+
+    q_standard: float
+    temperature: float = T_REF
+    gas_constant: float = R_AIR
+
+    def __post_init__(self):
+        _check("standard flow", self.q_standard, lambda v: True, "must be finite, in m^3/s")
+
+    def mass_flow(self, p, temperature, delivered):
+        return RHO_ISO8778 * self.q_standard + 0.0 * p
+
+
+@dataclass(frozen=True)
+class Pump:
+    """Pump with a linear pressure-flow curve between free flow and stall:
+
+        q = rho0 Q_free max(0, 1 - (p - P0)/P_stall)   [kg/s]
+
+    Q_free [m^3/s] is the free (standard, ISO 8778) flow at zero gauge pressure, P_stall [Pa]
+    the gauge pressure at which the flow stops; the pump does not run backwards.
+    """
+
+    free_flow: float
+    stall_pressure: float
+    p0: float = 101325.0
+    temperature: float = T_REF
+    gas_constant: float = R_AIR
+
+    def __post_init__(self):
+        _check("pump free_flow", self.free_flow, lambda v: v > 0, "must be > 0 m^3/s")
+        _check("pump stall_pressure", self.stall_pressure, lambda v: v > 0, "must be > 0 Pa")
+
+    def mass_flow(self, p, temperature, delivered):
+        xp = _xp(p, self.free_flow, self.stall_pressure)
+        return RHO_ISO8778 * self.free_flow * xp.maximum(
+            0.0, 1.0 - (p - self.p0) / self.stall_pressure)
+
+
+@dataclass(frozen=True)
+class RegulatedSupply:
+    """Supply held at the gauge pressure P_set by a (relieving) regulator, feeding through an
+    ISO 6358 inlet orifice:
+
+        q = q_ISO6358(P0 + P_set, p; C, b, m, T_up)   [kg/s]
+
+    with T_up the supply temperature for inflow and the chamber's for backflow (the relieving
+    regulator takes gas back when the chamber is above the set pressure).
+    """
+
+    pressure: float
+    orifice: Orifice
+    p0: float = 101325.0
+    temperature: float = T_REF
+    gas_constant: float = R_AIR
+
+    def __post_init__(self):
+        _check("supply pressure", self.pressure, lambda v: v > -self.p0,
+               "must be above vacuum (gauge Pa)")
+
+    def supply_pressure(self, delivered):
+        """Absolute pressure upstream of the orifice [Pa]."""
+        return self.p0 + self.pressure
+
+    def mass_flow(self, p, temperature, delivered):
+        xp = _xp(p, temperature)
+        p_up = self.supply_pressure(delivered) + 0.0 * p
+        t_up = xp.where(p_up >= p, self.temperature, temperature)
+        o = self.orifice
+        return iso6358_mass_flow(p_up, p, o.c, o.b, o.m, t_up, o.laminar_ratio)
+
+
+@dataclass(frozen=True)
+class CO2Canister(RegulatedSupply):
+    """A CO2 canister of finite content ``mass`` [kg] behind a regulator and an inlet orifice.
+
+    While liquid remains the canister sits at the saturation pressure p_sat(T) (CoolProp,
+    evaluated once when the source is built); the regulator delivers
+        p_up = min(P0 + P_set, p_sat)
+    and the flow is that of :class:`RegulatedSupply` times a cut-off that ramps from 1 to 0 over
+    the last 1 % of the content, q -> q clip((mass - delivered)/(0.01 mass), 0, 1), so the
+    supply ends when the content is used up (the short vapour-only tail is neglected).
+    R = 188.92 J/(kg K); a chamber of air counts the CO2 by its content m R (see chamber).
+    """
+
+    mass: float = 0.016
+    saturation_pressure: float | None = None
+    gas_constant: float = 188.92
+
+    def __post_init__(self):
+        super().__post_init__()
+        _check("canister mass", self.mass, lambda v: v > 0, "must be > 0 kg")
+        if self.saturation_pressure is None:
+            object.__setattr__(self, "saturation_pressure",
+                               co2_saturation_pressure(self.temperature))
+
+    def supply_pressure(self, delivered):
+        xp = _xp(delivered, self.pressure)
+        return xp.minimum(self.p0 + self.pressure, self.saturation_pressure)
+
+    def mass_flow(self, p, temperature, delivered):
+        xp = _xp(p, delivered)
+        left = xp.clip((self.mass - delivered) / (0.01 * self.mass), 0.0, 1.0)
+        return super().mass_flow(p, temperature, delivered) * left
+
+
+def co2_saturation_pressure(temperature=T_REF):
+    """Vapour pressure of CO2 [Pa] at ``temperature`` [K] (CoolProp; below 304.13 K)."""
+    if not (216.6 < float(temperature) < 304.13):
+        raise SceneError(f"CO2 canister temperature {temperature} K: must be between the "
+                         "triple point 216.6 K and the critical point 304.1 K")
+    from CoolProp.CoolProp import PropsSI
+
+    return float(PropsSI("P", "T", float(temperature), "Q", 0, "CarbonDioxide"))

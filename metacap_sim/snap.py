@@ -111,8 +111,9 @@ def _h(law, gas, p0, dv):
 def critical_volume(law, gas=IdealGas(), p0=P_ATM, features=None):
     """Critical chamber volume V0* = min over the descending branch of h(dV) [m^3].
 
-    Below V0* the closed chamber never loses stability (no `stability` snap). None if the law
-    has no peak.
+    Below V0* the closed chamber never loses stability (no `stability` snap). When the
+    descending branch is so steep that h < 0 somewhere, every chamber snaps and V0* = 0.
+    None if the law has no peak or its descending branch is never steep enough (no V0 snaps).
     """
     from scipy.optimize import minimize_scalar
 
@@ -127,7 +128,7 @@ def critical_volume(law, gas=IdealGas(), p0=P_ATM, features=None):
     lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
     res = minimize_scalar(lambda x: float(_h(law, gas, p0, x)), bounds=(lo, hi),
                           method="bounded", options={"xatol": 1e-12 * law.dv_max})
-    return float(min(res.fun, h[k]))
+    return max(float(min(res.fun, h[k])), 0.0)
 
 
 def predict_snap(law, v0, *, gas=None, onset="stability", p0=P_ATM, direction="forward",

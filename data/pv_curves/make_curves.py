@@ -255,7 +255,7 @@ def build(prm):
         ("metacap_fig1", f_meta, x_meta, 400, "dV_mL,P_kPa", dict(
             source="constructed smooth law (not FE output) with the shape of Fig. 1d (red) of "
                    "Jin, Yang et al. 2023, calibrated so the isothermal peak-onset Boyle snap "
-                   "model gives the paper's energies at V0 = 10 and 90 mL within 0.01 %; "
+                   "model gives the paper's four energies (V0 = 10 and 90 mL, P0 = 101.3 kPa) within 0.01 %; "
                    f"make_curves.metacap({meta_prm})",
             **mat,
             geometry=f"{base_geo}, phi_o=5.0 deg, phi_c=8.0 deg, t_c/R=0.133, phi_r=47.85 deg, "
@@ -341,12 +341,12 @@ def check_metacap(sp, v_end):
     # V0 sweep: every landing inside the table, moving smoothly with V0
     V0s = np.linspace(5.0, 200.0, 391)
     vt = np.array([snap(sp, v_end, V0 * ML)["vt"] / ML for V0 in V0s])
-    jump = np.max(np.abs(np.diff(vt)))
-    smooth = jump < 0.2 and vt.max() < v_end / ML
+    jump = np.max(np.diff(vt))
+    smooth = np.all(np.diff(vt) > 0) and jump < 0.5 and vt.max() < v_end / ML
     ok &= smooth
     print(f"  V0 sweep 5..200 mL (0.5 mL steps): landing {vt[0]:.3f} .. {vt[-1]:.3f} mL "
           f"(P {sp(vt[0] * ML) / KPA:.3f} .. {sp(vt[-1] * ML) / KPA:.3f} kPa), table ends at "
-          f"{v_end / ML:.3f} mL, largest step {jump:.4f} mL  {'OK' if smooth else 'FAIL'}")
+          f"{v_end / ML:.3f} mL, increasing, largest step {jump:.4f} mL  {'OK' if smooth else 'FAIL'}")
     return ok
 
 

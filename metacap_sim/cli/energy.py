@@ -5,6 +5,7 @@ import json
 
 import click
 
+from ..errors import SceneError
 from ..library import DEFAULT_LAW, get_law
 from ..units import P_ATM
 from . import cli
@@ -48,6 +49,9 @@ def energy(law, v0, gas, n, fluid, onset, p0, reverse, as_json, csv_path, plot_p
     if n is not None and gas != "polytropic":
         raise click.UsageError("--n goes with --gas polytropic")
     law_obj = get_law(law)
+    if not law_obj.features().peaks:
+        raise SceneError(f"law '{law_obj.name}' has no pressure peak, so nothing snaps "
+                         f"(class {law_obj.features().law_class}); choose a snapping law")
     gas_model = make_gas(gas, n=n, fluid=fluid)
     result = predict_snap(law_obj, v0, gas=gas_model, onset=onset, p0=p0,
                           direction="reverse" if reverse else "forward")

@@ -1,0 +1,589 @@
+"""Oscillating valve: a monostable cap whose aperture a membrane seals until the cap everts.
+
+Quasi-static model (DESIGN.md, "Oscillating valve (quasi-static form)"), SI units throughout:
+
+- the cap sits on its law P(x), x = cap volume change [m^3]; the chamber gas of volume V0 + x
+  is isothermal at T, so the gas mass along the law is
+      m(x) = (P0 + P(x)) (V0 + x) / (R T)                                        [kg];
+- the aperture is shut while x < x_open and open while x > x_open (default: midway between
+  the law's peak and valley volumes);
+- charging climbs the undeformed branch from the reverse landing x_b to the mass maximum x_s
+  (forward stability limit), the cap jumps at fixed mass to the forward landing x_f on the
+  everted branch; discharging follows the everted branch down to the mass minimum x_r
+  (reverse stability limit), and the cap jumps back at fixed mass to x_b;
+- along a branch dm/dt = q_in(p) - o(x) q_out(p), o = 1 when open, p = P0 + P(x), so the time
+  spent between two volumes is
+      t = integral m'(x) / |q_in - o q_out| dx ,  m'(x) = (P'(x)(V0 + x) + P0 + P(x)) / (R T).
+  With a constant inflow and a shut aperture this is the mass difference over the inflow.
+  The other integrals use composite Gauss-Legendre quadrature (``PANELS`` x 8 nodes).
+- q_out is the ISO 6358 flow of :mod:`metacap_sim.flow` from the chamber to ambient. C and b
+  are air values; another gas of constant R passes s = sqrt(R_air / R) times the air mass
+  flow (same choked volume flow; the ~2 % change of the critical flow function with gamma is
+  neglected). The same factor applies to a supply through an inlet orifice.
+
+The cycle exists when every branch is travelled in its direction: the net flow must stay
+positive while charging (else nothing opens: no inflow, or a supply below the peak pressure)
+and negative while discharging (else the open valve passes the whole inflow and never
+closes). :func:`quasistatic_cycle` is vectorised over the inflow; :func:`period_function`
+gives the same period as a jit-compiled, differentiable JAX function of (V0, C, q_in).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from .errors import SceneError
+from .flow import Orifice, iso6358_mass_flow
+from .units import P_ATM, R_AIR, R_CO2, T_REF
+
+GASES = {"air": R_AIR, "co2": R_CO2}
+MODELS = ("quasistatic", "hybrid", "inertial")
+CANISTER_MASS = 12e-3  # a standard CO2 cartridge [kg]
+PANELS = 32
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
+
+NO_INFLOW = "no inflow: the chamber never charges, so the valve stays shut"
+STALLS_OPEN = ("the open aperture passes the whole inflow at {p:.3g} kPa on the everted "
+               "branch, above the snap-back point: the valve opens once and never closes")
+RELIEF = ("the membrane opens at the threshold before the snap and the aperture passes the "
+          "whole inflow there: the valve settles open as a relief valve")
+THROTTLES = ("the membrane shuts at the opening threshold before the reverse snap: the valve "
+             "throttles at the threshold instead of oscillating")
+
+
+def _supply_reason(p_supply, p_peak):
+    return (f"supply pressure {p_supply / 1e3:.3g} kPa does not exceed the opening (peak) "
+            f"pressure {p_peak / 1e3:.3g} kPa: the cap never snaps open")
+
+
+# ---------------------------------------------------------------------------- inflows
+@dataclass(frozen=True)
+class MassInflow:
+    """A constant mass inflow q_in [kg/s] (one value or an array for a sweep)."""
+
+    rate: np.ndarray
+
+    def __post_init__(self):
+        rate = np.atleast_1d(np.asarray(self.rate, dtype=float))
+        if rate.ndim != 1 or not np.all(np.isfinite(rate)) or np.any(rate < 0):
+            raise SceneError(f"inflow {self.rate}: must be finite mass flows >= 0 kg/s")
+        object.__setattr__(self, "rate", rate)
+
+    @property
+    def size(self):
+        return self.rate.size
+
+    def mass_flow(self, p, valve):
+        """q_in [kg/s], shape (inflows, pressures), independent of the chamber pressure p."""
+        return np.broadcast_to(self.rate[:, None], (self.size, np.size(p)))
+
+
+@dataclass(frozen=True)
+class SupplyInflow:
+    """A regulated supply at gauge pressure P_s [Pa] (array for a sweep) feeding the chamber
+    through an inlet orifice: q_in(p) = s ISO6358(P0 + P_s -> p) [kg/s] (negative if p > P0 + P_s).
+    """
+
+    pressure: np.ndarray
+    inlet: Orifice
+
+    def __post_init__(self):
+        ps = np.atleast_1d(np.asarray(self.pressure, dtype=float))
+        if ps.ndim != 1 or not np.all(np.isfinite(ps)):
+            raise SceneError(f"supply pressure {self.pressure}: must be finite gauge Pa")
+        object.__setattr__(self, "pressure", ps)
+
+    @property
+    def size(self):
+        return self.pressure.size
+
+    def mass_flow(self, p, valve):
+        """q_in [kg/s], shape (supplies, pressures), at chamber pressures p [Pa absolute]."""
+        p = np.atleast_1d(p)
+        up = valve.p0 + self.pressure[:, None]
+        return valve.flow_scale * self.inlet.mass_flow(up, p[None, :], valve.temperature)
+
+
+# ---------------------------------------------------------------------------- the valve
+@dataclass(frozen=True)
+class Thresholds:
+    """The four states of the quasi-static cycle (volumes [m^3], gauge pressures [Pa], gas
+    masses [kg]): charge start = reverse landing, open onset = forward stability limit, open
+    landing = forward landing, close onset = reverse stability limit. ``reason`` is None when
+    both snaps exist."""
+
+    reason: str | None
+    dv: dict = field(default_factory=dict)
+    p: dict = field(default_factory=dict)
+    mass: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Valve:
+    """A monostable cap ``law`` on a chamber of volume ``chamber`` [m^3] with an aperture
+    ``orifice`` (:class:`~metacap_sim.flow.Orifice`, ISO 6358 air values) to ambient.
+
+    ``gas``: ``"air"`` or ``"co2"``; ``open_dv``: the opening threshold x_open [m^3] (strictly
+    between the law's first peak and the valley after it; default midway); ``p0`` ambient [Pa];
+    ``temperature`` [K].
+    """
+
+    law: object
+    chamber: float
+    orifice: Orifice
+    gas: str = "air"
+    open_dv: float | None = None
+    p0: float = P_ATM
+    temperature: float = T_REF
+
+    def __post_init__(self):
+        if not (math.isfinite(self.chamber) and self.chamber > 0):
+            raise SceneError(f"chamber volume {self.chamber} m^3: must be > 0")
+        if self.gas not in GASES:
+            raise SceneError(f"gas '{self.gas}': choose one of {', '.join(GASES)}")
+        feats = self.law.features()
+        later = [v for v in feats.valleys if feats.peaks and v.dv > feats.peaks[0].dv]
+        if not later:
+            raise SceneError(f"law '{self.law.name}' is {feats.law_class}: a valve needs a "
+                             "monostable cap (a pressure peak, then a valley above zero)")
+        peak, valley = feats.peaks[0], later[0]
+        object.__setattr__(self, "_peak", peak)
+        object.__setattr__(self, "_valley", valley)
+        if self.open_dv is None:
+            object.__setattr__(self, "open_dv", 0.5 * (peak.dv + valley.dv))
+        elif not (peak.dv < self.open_dv < valley.dv):
+            raise SceneError(f"opening threshold {self.open_dv * 1e6:.4g} mL: must lie between "
+                             f"the peak ({peak.dv * 1e6:.4g} mL) and the valley "
+                             f"({valley.dv * 1e6:.4g} mL) of law '{self.law.name}'")
+
+    @property
+    def gas_constant(self):
+        """Specific gas constant R [J/(kg K)]."""
+        return GASES[self.gas]
+
+    @property
+    def flow_scale(self):
+        """s = sqrt(R_air / R): mass flow of this gas over that of air through an ISO 6358
+        orifice at the same pressures [-]."""
+        return math.sqrt(R_AIR / self.gas_constant)
+
+    @property
+    def peak(self):
+        """First pressure peak of the law (the opening side)."""
+        return self._peak
+
+    @property
+    def valley(self):
+        """The valley after the peak (about the snap-back pressure)."""
+        return self._valley
+
+    def mass(self, dv, chamber=None):
+        """Gas mass along the law m = (P0 + P(dv)) (V0 + dv) / (R T) [kg], dv [m^3]."""
+        v0 = self.chamber if chamber is None else chamber
+        return (self.p0 + self.law.pressure(dv)) * (v0 + dv) / (self.gas_constant * self.temperature)
+
+    def mass_slope(self, dv, chamber=None):
+        """dm/d(dv) = (P'(dv)(V0 + dv) + P0 + P(dv)) / (R T) [kg/m^3]."""
+        v0 = self.chamber if chamber is None else chamber
+        law = self.law
+        return (law.stiffness(dv) * (v0 + dv) + self.p0 + law.pressure(dv)) / (
+            self.gas_constant * self.temperature)
+
+    def outflow(self, p, c=None):
+        """Mass flow out of the open aperture q_out = s ISO6358(p -> P0) [kg/s], p absolute
+        [Pa]; ``c`` overrides the conductance [m^3/(s Pa)] (for the JAX version)."""
+        o = self.orifice
+        return self.flow_scale * iso6358_mass_flow(p, self.p0, o.c if c is None else c, o.b,
+                                                   o.m, self.temperature, o.laminar_ratio)
+
+    @cached_property
+    def thresholds(self) -> Thresholds:
+        """Onsets and landings of both snaps, from :func:`metacap_sim.snap.predict_snap`."""
+        from .gas import IdealGas
+        from .snap import predict_snap
+
+        fwd = predict_snap(self.law, self.chamber, gas=IdealGas(), p0=self.p0)
+        rev = predict_snap(self.law, self.chamber, gas=IdealGas(), p0=self.p0,
+                           direction="reverse")
+        if not (fwd.snaps[0] and rev.snaps[0]):
+            why = fwd.reason[0] or rev.reason[0]
+            return Thresholds(reason=f"no snap at V0 = {self.chamber * 1e6:.4g} mL: {why}")
+        dv = {"charge_start": float(rev.post_dv[0]), "open_onset": float(fwd.onset_dv[0]),
+              "open_landing": float(fwd.post_dv[0]), "close_onset": float(rev.onset_dv[0])}
+        return Thresholds(reason=None, dv=dv,
+                          p={k: float(self.law.pressure(x)) for k, x in dv.items()},
+                          mass={k: float(self.mass(x)) for k, x in dv.items()})
+
+    def inflow_range(self):
+        """(q_min, q_max) [kg/s]: the constant mass inflows for which the valve oscillates
+        (exclusive bounds), or None when the cap does not snap on this chamber.
+
+        q_min = q_out(P(x_open)) when the threshold lies before the forward stability limit
+        (else 0); q_max = min of q_out along the open part of the everted branch (its pressure
+        minimum, the valley), 0 when the membrane shuts before the reverse snap.
+        """
+        th = self.thresholds
+        if th.reason:
+            return None
+        x_open, dv = self.open_dv, th.dv
+        q_min = float(self.outflow(self.p0 + self.law.pressure(x_open))) \
+            if x_open < dv["open_onset"] else 0.0
+        if x_open > dv["close_onset"]:
+            return q_min, 0.0
+        _, p_min = _branch_minimum(self, dv["close_onset"], dv["open_landing"])
+        return q_min, float(self.outflow(self.p0 + p_min))
+
+    def supply_range(self, inlet):
+        """(P_min, P_max) [Pa gauge]: supply pressures through the ``inlet`` orifice for which
+        the valve oscillates; P_min is the peak pressure, P_max solves q_in = q_out at the
+        everted branch's pressure minimum. None when the cap does not snap."""
+        from scipy.optimize import brentq
+
+        th = self.thresholds
+        if th.reason:
+            return None
+        _, p_min = _branch_minimum(self, max(self.open_dv, th.dv["close_onset"]),
+                                   th.dv["open_landing"])
+        p_min += self.p0
+        q_out = float(self.outflow(p_min))
+
+        def excess(ps):
+            return float(SupplyInflow(ps, inlet).mass_flow(p_min, self)[0, 0]) - q_out
+
+        hi = max(2.0 * self.peak.p, 1e4)
+        while excess(hi) < 0:
+            hi *= 2.0
+            if hi > 1e9:
+                return self.peak.p, math.inf
+        return self.peak.p, float(brentq(excess, p_min - self.p0, hi, xtol=1e-6))
+
+
+def _branch_minimum(valve, a, b):
+    """(volume [m^3], gauge pressure [Pa]) of the law's lowest pressure on [a, b] on the
+    everted side: the valley when it lies inside, else an end."""
+    xv = valve.valley.dv
+    candidates = [a, b] + ([xv] if a < xv < b else [])
+    return min(((x, float(valve.law.pressure(x))) for x in candidates), key=lambda c: c[1])
+
+
+def _nodes(xp, a, b):
+    """Composite Gauss-Legendre nodes and weights on [a, b]: PANELS panels of 8 points."""
+    h = (b - a) / PANELS
+    left = a + h * xp.arange(PANELS)
+    x = (left[:, None] + 0.5 * h * (1.0 + xp.asarray(_GL_X))[None, :]).ravel()
+    w = xp.tile(0.5 * h * xp.asarray(_GL_W), PANELS)
+    return x, w
+
+
+# ---------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class ValveResult:
+    """Cycle of a valve at each inflow of a sweep (SI; NaN where it does not oscillate).
+
+    Any model level fills it: ``model`` names which. ``inflow`` [kg/s] is the given mass flow
+    or, for a supply, the cycle-mean inflow; ``supply_p`` [Pa gauge] for supply sweeps.
+    ``open_p`` / ``close_p`` [Pa gauge]: chamber pressure when the aperture opens / shuts.
+    ``mass_per_cycle`` [kg]: gas in (= out) per cycle; ``endurance`` [s]: a canister of
+    ``canister`` kg at that consumption.
+    """
+
+    law: str
+    model: str
+    inflow: np.ndarray
+    oscillates: np.ndarray
+    reason: tuple
+    t_charge: np.ndarray
+    t_discharge: np.ndarray
+    t_open: np.ndarray
+    open_p: np.ndarray
+    close_p: np.ndarray
+    mass_per_cycle: np.ndarray
+    canister: float = CANISTER_MASS
+    supply_p: np.ndarray | None = None
+
+    @property
+    def period(self):
+        return self.t_charge + self.t_discharge
+
+    @property
+    def frequency(self):
+        return 1.0 / self.period
+
+    @property
+    def duty(self):
+        return self.t_open / self.period
+
+    @property
+    def endurance(self):
+        return self.canister / self.mass_per_cycle * self.period
+
+    def rows(self):
+        """One dict per inflow with the keys of the CLI's JSON contract (None where n/a)."""
+        def val(a, i):
+            x = float(a[i])
+            return x if self.oscillates[i] and math.isfinite(x) else None
+
+        rows = []
+        for i in range(self.oscillates.size):
+            row = {"inflow_kg_s": val(self.inflow, i) if self.supply_p is not None
+                   else float(self.inflow[i]),
+                   "oscillates": bool(self.oscillates[i]), "reason": self.reason[i]}
+            if self.supply_p is not None:
+                row["supply_p_pa"] = float(self.supply_p[i])
+            for key, arr in (("frequency_hz", self.frequency), ("period_s", self.period),
+                             ("t_charge_s", self.t_charge), ("t_discharge_s", self.t_discharge),
+                             ("duty", self.duty), ("open_p_pa", self.open_p),
+                             ("close_p_pa", self.close_p),
+                             ("mass_per_cycle_kg", self.mass_per_cycle),
+                             ("endurance_s", self.endurance)):
+                row[key] = val(arr, i)
+            rows.append(row)
+        return rows
+
+
+def _segment(valve, inflow, a, b, is_open, charging):
+    """Time [s] and inflow mass [kg] on the branch piece [a, b], per inflow (arrays).
+
+    t = sum_k w_k m'(x_k) / |net(x_k)|, net = q_in - o q_out (> 0 charging, < 0 discharging);
+    M_in = sum_k w_k m'(x_k) q_in(x_k) / |net(x_k)|.
+    """
+    n = inflow.size
+    if b <= a:
+        return np.zeros(n), np.zeros(n)
+    x, w = _nodes(np, a, b)
+    p = valve.p0 + valve.law.pressure(x)
+    q_in = inflow.mass_flow(p, valve)
+    net = q_in - (valve.outflow(p)[None, :] if is_open else 0.0)
+    net = net if charging else -net
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dt = np.where(net > 0, w * valve.mass_slope(x) / net, np.inf)
+    return dt.sum(axis=1), (dt * q_in).sum(axis=1)
+
+
+def quasistatic_cycle(valve: Valve, inflow, canister=CANISTER_MASS) -> ValveResult:
+    """The quasi-static cycle of ``valve`` for each inflow of ``inflow`` (a
+    :class:`MassInflow`, a :class:`SupplyInflow`, or mass flows [kg/s]).
+
+    t_charge = time from x_b to x_s, t_discharge = from x_f to x_r (module docstring), period
+    T = t_charge + t_discharge, duty = t_open / T, gas per cycle = integral of q_in over T.
+    """
+    if not isinstance(inflow, (MassInflow, SupplyInflow)):
+        inflow = MassInflow(inflow)
+    if not (math.isfinite(canister) and canister > 0):
+        raise SceneError(f"canister mass {canister} kg: must be > 0")
+    n = inflow.size
+    nan = np.full(n, np.nan)
+    supply = inflow.pressure if isinstance(inflow, SupplyInflow) else None
+    th = valve.thresholds
+    if th.reason:
+        return ValveResult(valve.law.name, "quasistatic",
+                           inflow.rate if supply is None else nan, np.zeros(n, bool),
+                           (th.reason,) * n, nan, nan, nan, nan, nan, nan, canister, supply)
+    law, dv, x_open = valve.law, th.dv, valve.open_dv
+    opens_at = min(x_open, dv["open_onset"])   # the aperture opens here while charging
+    shuts_at = max(x_open, dv["close_onset"])  # and shuts here while discharging
+
+    # ---- regimes: the net flow must keep its sign on each piece (worst point in brackets)
+    def q_in(x):
+        return inflow.mass_flow(valve.p0 + law.pressure(x), valve)[:, 0]
+
+    reason = [None] * n
+    stalled = q_in(valve.peak.dv) <= 0  # the highest pressure of the charge
+    opens_early = x_open < dv["open_onset"]
+    relief = opens_early & (q_in(x_open) <= valve.outflow(valve.p0 + law.pressure(x_open)))
+    x_low, p_low = _branch_minimum(valve, shuts_at, dv["open_landing"])
+    never_closes = q_in(x_low) >= valve.outflow(valve.p0 + p_low)
+    throttles = x_open > dv["close_onset"]
+    for i in range(n):
+        if stalled[i]:
+            reason[i] = NO_INFLOW if supply is None else _supply_reason(supply[i], valve.peak.p)
+        elif relief[i]:
+            reason[i] = RELIEF
+        elif throttles:
+            reason[i] = THROTTLES
+        elif never_closes[i]:
+            reason[i] = STALLS_OPEN.format(p=p_low / 1e3)
+    ok = np.array([r is None for r in reason])
+
+    # ---- times and inflow mass on each piece
+    if supply is None:
+        m_shut = np.full(n, valve.mass(opens_at) - th.mass["charge_start"])
+        t_shut = m_shut / np.where(ok, inflow.rate, 1.0)
+    else:
+        t_shut, m_shut = _segment(valve, inflow, dv["charge_start"], opens_at, False, True)
+    t_early, m_early = _segment(valve, inflow, opens_at, dv["open_onset"], True, True)
+    t_dis, m_dis = _segment(valve, inflow, shuts_at, dv["open_landing"], True, False)
+    mask = np.where(ok, 1.0, np.nan)
+    t_charge = (t_shut + t_early) * mask
+    t_discharge = t_dis * mask
+    mass = (m_shut + m_early + m_dis) * mask
+    mean_inflow = inflow.rate if supply is None else mass / (t_charge + t_discharge)
+    return ValveResult(law.name, "quasistatic", mean_inflow, ok, tuple(reason), t_charge,
+                       t_discharge, (t_early + t_dis) * mask, law.pressure(opens_at) * mask,
+                       law.pressure(shuts_at) * mask, mass, canister, supply)
+
+
+def cycle_trace(valve: Valve, inflow: float, points=200):
+    """One quasi-static cycle at a constant inflow [kg/s], for plotting: (t [s], P [Pa gauge],
+    dv [m^3]), from the reverse landing through both snaps (time by the trapezoidal rule of
+    dt = dm / net flow on ``points`` volumes per branch)."""
+    result = quasistatic_cycle(valve, inflow)
+    if not result.oscillates[0]:
+        raise SceneError(f"no cycle at inflow {inflow:g} kg/s: {result.reason[0]}")
+    dv = valve.thresholds.dv
+    up = np.linspace(dv["charge_start"], dv["open_onset"], points)
+    down = np.linspace(dv["open_landing"], dv["close_onset"], points)
+    pieces, t0 = [], 0.0
+    for xs, charging in ((up, True), (down, False)):
+        p = valve.p0 + valve.law.pressure(xs)
+        net = inflow - valve.outflow(p) * (xs > valve.open_dv)
+        rate = valve.mass_slope(xs) / np.abs(net)
+        t = t0 + np.concatenate(([0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.abs(np.diff(xs)))))
+        pieces.append((t, xs))
+        t0 = t[-1]
+    t = np.concatenate([pc[0] for pc in pieces] + [[t0]])
+    x = np.concatenate([pc[1] for pc in pieces] + [[dv["charge_start"]]])
+    return t, valve.law.pressure(x), x
+
+
+# ---------------------------------------------------------------------------- JAX version
+def _jax_root(jax, f, lo, hi, increasing, iterations=64):
+    """Root of f on [lo, hi] (one sign change, f increasing or not): bisection without
+    gradient, then one Newton step x - f(x)/f'(x), which carries the implicit-function
+    derivative dx/dtheta = -f_theta / f_x to the parameters f closes over."""
+    jnp, lax = jax.numpy, jax.lax
+
+    def body(_, bracket):
+        a, b = bracket
+        mid = 0.5 * (a + b)
+        below = (f(mid) > 0) == increasing  # the root lies below mid
+        return jnp.where(below, a, mid), jnp.where(below, mid, b)
+
+    a, b = lax.fori_loop(0, iterations, body,
+                         (lax.stop_gradient(lo), lax.stop_gradient(hi)))
+    x = lax.stop_gradient(0.5 * (a + b))
+    return x - f(x) / jax.grad(f)(x)
+
+
+def _fold_split(valve):
+    """x_h = argmin of h(x) = -x - (P0 + P)/P' between peak and valley [m^3]: the volume that
+    separates the forward and reverse stability limits for every V0 > V0* (it does not depend
+    on V0)."""
+    from scipy.optimize import minimize_scalar
+
+    law, lo, hi = valve.law, valve.peak.dv, valve.valley.dv
+    grid = np.linspace(lo, hi, 2001)[1:-1]
+    h = -grid - (valve.p0 + law.pressure(grid)) / law.stiffness(grid)
+    k = int(np.argmin(h))
+    res = minimize_scalar(lambda x: float(-x - (valve.p0 + law.pressure(x)) / law.stiffness(x)),
+                          bounds=(grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]),
+                          method="bounded", options={"xatol": 1e-14})
+    return float(res.x)
+
+
+def period_function(valve: Valve):
+    """A jit-compiled JAX function ``period(chamber [m^3], orifice_c [m^3/(s Pa)],
+    inflow [kg/s]) -> T [s]`` of the quasi-static cycle with a constant inflow, differentiable
+    in all three (``jax.grad``, ``jax.vmap``).
+
+    The four cycle volumes are found by bisection refined by a Newton step (gradients by the
+    implicit function theorem): the stability limits as the roots of
+    g(x) = P'(x)(V0 + x) + P0 + P(x) on [x_peak, x_h] and [x_h, x_valley], the landings as the
+    roots of m(x) - m(onset) on [x_r, dv_max] and [0, x_s]. It assumes the oscillating regime
+    with the threshold inside the snap window (x_s < x_open < x_r); outside it the value is
+    meaningless, so check with :func:`quasistatic_cycle` first.
+    """
+    from ._jax import jax_module
+
+    jax = jax_module()
+    jnp = jax.numpy
+    law, p0 = valve.law, valve.p0
+    x_pk, x_v, x_h, x_max = valve.peak.dv, valve.valley.dv, _fold_split(valve), law.dv_max
+
+    def period(chamber, orifice_c, inflow):
+        chamber, orifice_c, inflow = (jnp.asarray(v, dtype=float)
+                                      for v in (chamber, orifice_c, inflow))
+
+        def g(x):
+            return law.stiffness(x) * (chamber + x) + p0 + law.pressure(x)
+
+        def m(x):
+            return valve.mass(x, chamber)
+
+        x_s = _jax_root(jax, g, jnp.asarray(x_pk), jnp.asarray(x_h), increasing=False)
+        x_r = _jax_root(jax, g, jnp.asarray(x_h), jnp.asarray(x_v), increasing=True)
+        m_s, m_r = m(x_s), m(x_r)
+        x_f = _jax_root(jax, lambda x: m(x) - m_s, x_r, jnp.asarray(x_max), increasing=True)
+        x_b = _jax_root(jax, lambda x: m(x) - m_r, jnp.asarray(0.0), x_s, increasing=True)
+        t_charge = (m_s - m(x_b)) / inflow
+        x, w = _nodes(jnp, x_r, x_f)
+        q_out = valve.outflow(p0 + law.pressure(x), orifice_c)
+        t_discharge = jnp.sum(w * valve.mass_slope(x, chamber) / (q_out - inflow))
+        return t_charge + t_discharge
+
+    return jax.jit(period)
+
+
+# ---------------------------------------------------------------------------- inverse problems
+def _frequency(valve, inflow):
+    r = quasistatic_cycle(valve, inflow)
+    return np.where(r.oscillates, r.frequency, 0.0)
+
+
+def inflow_for_frequency(valve: Valve, frequency: float, branch="low", grid=400):
+    """The constant inflow [kg/s] at which ``valve`` oscillates at ``frequency`` [Hz].
+
+    f(q) rises from 0 (charge-limited, f ~ q / (m_s - m_b)) to a maximum and falls back to 0
+    at q_max (the discharge stalls), so a target below the maximum has two inflows:
+    ``branch="low"`` (default) or ``"high"``. Root by Brent's method on the NumPy model.
+    """
+    from scipy.optimize import brentq
+
+    if branch not in ("low", "high"):
+        raise SceneError(f"branch '{branch}': choose 'low' or 'high'")
+    limits = valve.inflow_range()
+    if not limits or limits[1] <= limits[0]:
+        raise SceneError("this valve does not oscillate at any constant inflow")
+    q = np.linspace(*limits, grid + 2)[1:-1]
+    f = _frequency(valve, q)
+    k = int(np.argmax(f))
+    if not (0 < frequency < f[k]):
+        raise SceneError(f"target {frequency:g} Hz: this valve reaches at most "
+                         f"{f[k]:.4g} Hz (at {q[k]:.4g} kg/s)")
+    lo, hi = (limits[0], q[k]) if branch == "low" else (q[k], limits[1])
+    return float(brentq(lambda x: float(_frequency(valve, x)[0]) - frequency,
+                        lo + 1e-12 * (hi - lo), hi - 1e-12 * (hi - lo), xtol=1e-16, rtol=1e-12))
+
+
+def orifice_for_frequency(valve: Valve, inflow: float, frequency: float):
+    """The aperture conductance C [m^3/(s Pa)] (b, m of ``valve.orifice`` kept) at which
+    ``valve`` oscillates at ``frequency`` [Hz] with a constant ``inflow`` [kg/s].
+
+    f rises monotonically with C, from 0 where the open aperture just passes the inflow at the
+    branch's pressure minimum, toward the charge-limited q / (m_s - m_b). Brent's method.
+    """
+    from dataclasses import replace
+
+    from scipy.optimize import brentq
+
+    def with_c(c):
+        return replace(valve, orifice=replace(valve.orifice, c=c))
+
+    q_max = valve.inflow_range()
+    if q_max is None:
+        raise SceneError(valve.thresholds.reason)
+    c_min = valve.orifice.c * inflow / q_max[1]  # q_out is proportional to C
+    th = valve.thresholds
+    f_top = inflow / (th.mass["open_onset"] - th.mass["charge_start"])
+    if not (0 < frequency < f_top):
+        raise SceneError(f"target {frequency:g} Hz: at {inflow:g} kg/s the valve stays below "
+                         f"its charge-limited {f_top:.4g} Hz whatever the aperture")
+    hi = 2.0 * c_min
+    while _frequency(with_c(hi), inflow)[0] < frequency:
+        hi *= 2.0
+    return float(brentq(lambda c: float(_frequency(with_c(c), inflow)[0]) - frequency,
+                        c_min * (1 + 1e-9), hi, rtol=1e-12))
