@@ -26,7 +26,7 @@ import numpy as np
 
 from .errors import SceneError
 from .gas import IdealGas
-from .numerics import bisect, law_grid
+from .numerics import find_root, law_grid
 from .snap import NO_PEAK, ONSETS
 from .units import P_ATM
 
@@ -69,7 +69,7 @@ def actuator_volume(actuator, p):
     lo, hi = 0.0, actuator.dv_max
     inside = (p >= actuator.pressure(lo)) & (p <= actuator.pressure(hi))
     target = np.where(inside, p, actuator.pressure(0.5 * hi))
-    y = bisect(lambda x: actuator.pressure(x) - target, np.full(p.shape, lo),
+    y = find_root(lambda x: actuator.pressure(x) - target, np.full(p.shape, lo),
                 np.full(p.shape, hi))
     return np.where(inside, y, np.nan)
 
@@ -137,7 +137,7 @@ def couple(cap, actuator, *, gas_volume=None, gas=None, onset="peak", p0=P_ATM):
     if lost[:k].any():
         return _replace(empty, LEAVES_ACTUATOR)
     lo = np.array(x_on if k == 0 else ahead[k - 1])
-    x_land = float(bisect(drive, lo, np.array(ahead[k])))
+    x_land = float(find_root(drive, lo, np.array(ahead[k])))
     xs = np.array([x_on, x_land])
     ys = np.array([y_on, float(fluid_volume(np.array(x_land)))])
     ps = cap.pressure(xs)
@@ -167,7 +167,7 @@ def _follower(actuator, gas, p0, gas_volume, x_on, y_on, p_on):
         x = np.asarray(x, dtype=float)
         lo, hi = np.zeros_like(x), np.full_like(x, actuator.dv_max)
         ok = (balance(x, lo) <= 0) & (balance(x, hi) >= 0)
-        return np.where(ok, bisect(lambda y: balance(x, y), lo, hi), np.nan)
+        return np.where(ok, find_root(lambda y: balance(x, y), lo, hi), np.nan)
 
     return with_gas
 

@@ -168,7 +168,7 @@ class PVLaw:
         n = self.breaks.size - 1
         i = xp.clip(xp.searchsorted(breaks, inside, side="right") - 1, 0, n - 1)
         t = inside - breaks[i]
-        c0, c1, c2, c3 = (coeffs[k][i] for k in range(4))
+        c0, c1, c2, c3 = coeffs[:, i]
         p_in = ((c0 * t + c1) * t + c2) * t + c3
         slope_in = (3 * c0 * t + 2 * c1) * t + c2
         slope_out = slope_in * (self.extrapolate != "clip")

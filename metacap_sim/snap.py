@@ -19,7 +19,9 @@ the same conditions read in the other direction: onset at the last dV before the
 where g < 0, landing at the first dV below it where D goes from - to +.
 
 Everything is vectorised over V0: the sign structure of D is found on a grid of the law's break
-points (refined where the table is coarse), then each root is refined by bisection.
+points (refined where the table is coarse), then each root is refined by a bracketed
+root finder (Illinois). For laws with one peak and one valley a faster path needs only
+bracketed roots per V0 (see ``_snap_simple``).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import numpy as np
 
 from .errors import SceneError
 from .gas import IdealGas
-from .numerics import bisect, law_grid
+from .numerics import find_root, law_grid
 from .units import P_ATM
 
 ONSETS = ("stability", "peak")
@@ -91,21 +93,68 @@ def _check_inputs(v0, onset, p0):
     return v0
 
 
-def _branch(law, features):
-    """(first peak, end of the descending branch after it) in m^3, or None without a peak."""
-    if not features.peaks:
-        return None
-    pk = features.peaks[0].dv
-    later = [v.dv for v in features.valleys if v.dv > pk]
-    return pk, (later[0] if later else law.dv_max)
-
-
 def _h(law, gas, p0, dv):
     """h(dV) = -dV - K/P' where P' < 0, +inf elsewhere [m^3]: g < 0  <=>  V0 > h."""
     slope = law.stiffness(dv)
     k = gas.bulk_modulus(p0 + law.pressure(dv))
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(slope < 0, -dv - k / np.where(slope < 0, slope, -1.0), np.inf)
+
+
+def _g(law, gas, p0, v0, dv):
+    """g = P'(dV)(V0 + dV) + K(P0 + P(dV)) [Pa]: the closed chamber is stable where g > 0."""
+    return law.stiffness(dv) * (v0 + dv) + gas.bulk_modulus(p0 + law.pressure(dv))
+
+
+@dataclass(frozen=True)
+class _Branch:
+    """The descending branch of a law seen by a gas: h(dV) cut into monotone pieces.
+
+    On each piece h = V0 has at most one root; between consecutive roots g keeps its sign and
+    the drive D = P_gas - P is monotone (D' = -g/V). For laws with one peak and no second one
+    (``simple``), each V0 then needs only bracketed roots (see ``_snap_simple``).
+    """
+
+    pk: float
+    end: float
+    v0_star: float
+    pieces: tuple  # ((x ascending, h monotone), ...)
+    simple: bool
+
+
+def _branch_of(law, gas, p0, features):
+    """The :class:`_Branch` of ``law`` for ``gas`` at ambient ``p0``; None without a peak."""
+    from scipy.optimize import minimize_scalar
+
+    if not features.peaks:
+        return None
+    pk = features.peaks[0].dv
+    later = [v.dv for v in features.valleys if v.dv > pk]
+    end = later[0] if later else law.dv_max
+    x = law_grid(law, pk, end, minimum=800)[1:-1]  # h = +inf at both ends (P' = 0)
+    h = _h(law, gas, p0, x)
+    x, h = x[np.isfinite(h)], h[np.isfinite(h)]
+    if x.size < 3:
+        return _Branch(pk, end, np.inf, (), False)
+    # split h at its extrema, each refined by a bounded scalar search
+    turns = np.flatnonzero(np.diff(np.sign(np.diff(h))) != 0) + 1
+    cuts = []
+    for k in turns:
+        sign = 1.0 if h[k] < h[k - 1] else -1.0  # +1 at a minimum, -1 at a maximum
+        res = minimize_scalar(lambda v: sign * float(_h(law, gas, p0, v)),
+                              bounds=(x[k - 1], x[k + 1]), method="bounded",
+                              options={"xatol": 1e-12 * law.dv_max})
+        cuts.append((res.x, sign * res.fun) if sign * res.fun < sign * h[k] else (x[k], h[k]))
+    pieces, start = [], (pk, np.inf)
+    for cut in cuts + [(end, np.inf)]:
+        inside = (x > start[0]) & (x < cut[0])
+        pieces.append((np.concatenate(([start[0]], x[inside], [cut[0]])),
+                       np.concatenate(([start[1]], h[inside], [cut[1]]))))
+        start = cut
+    v0_star = float(min(np.min(h), *(c[1] for c in cuts))) if cuts else float(np.min(h))
+    simple = (len(features.peaks) == 1 and len(features.valleys) <= 1
+              and all(v.dv > pk for v in features.valleys))
+    return _Branch(pk, end, v0_star, tuple(pieces), simple)
 
 
 def critical_volume(law, gas=IdealGas(), p0=P_ATM, features=None):
@@ -115,20 +164,75 @@ def critical_volume(law, gas=IdealGas(), p0=P_ATM, features=None):
     descending branch is so steep that h < 0 somewhere, every chamber snaps and V0* = 0.
     None if the law has no peak or its descending branch is never steep enough (no V0 snaps).
     """
-    from scipy.optimize import minimize_scalar
+    branch = _branch_of(law, gas, p0, features or law.features())
+    if branch is None or not np.isfinite(branch.v0_star):
+        return None
+    return max(branch.v0_star, 0.0)
 
-    branch = _branch(law, features or law.features())
-    if branch is None:
-        return None
-    grid = law_grid(law, *branch)
-    h = _h(law, gas, p0, grid)
-    k = int(np.argmin(h))
-    if not np.isfinite(h[k]):
-        return None
-    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
-    res = minimize_scalar(lambda x: float(_h(law, gas, p0, x)), bounds=(lo, hi),
-                          method="bounded", options={"xatol": 1e-12 * law.dv_max})
-    return max(float(min(res.fun, h[k])), 0.0)
+
+def _stability_roots(law, gas, p0, v0, br):
+    """Roots of h(dV) = V0 on each monotone piece of h [m^3], shape (V0, pieces), NaN where a
+    piece has none: the volumes where the closed chamber gains or loses stability."""
+    roots = np.full((v0.size, len(br.pieces)), np.nan)
+    for col, (x, h) in enumerate(br.pieces):
+        rising = h[-1] > h[0]
+        lo_h, hi_h = (h[0], h[-1]) if rising else (h[-1], h[0])
+        rows = np.flatnonzero((v0 > lo_h) & (v0 < hi_h))
+        if not rows.size:
+            continue
+        v = v0[rows]
+        key = h if rising else -h
+        j = np.clip(np.searchsorted(key, v if rising else -v), 1, x.size - 1)
+        roots[rows, col] = find_root(lambda d: _g(law, gas, p0, v, d), x[j - 1], x[j])
+    return roots
+
+
+def _snap_simple(law, gas, p0, v0, onset, direction, br):
+    """Onset and landing on a law with a single peak. The stability roots cut the volume axis
+    into pieces on which D = P_gas - P is monotone, so the landing (the first + to - change
+    of D in the snap direction) lies in the first piece whose ends have D > 0 and D <= 0."""
+    n = v0.size
+    roots = _stability_roots(law, gas, p0, v0, br)
+    has_root = np.isfinite(roots).any(axis=1)
+    if direction == "forward":
+        start = np.full(n, br.pk) if onset == "peak" else np.nanmin(
+            np.where(has_root[:, None], roots, np.inf), axis=1)
+        ends = np.column_stack((roots, np.full(n, law.dv_max)))
+        ends = np.where(ends > start[:, None], ends, np.inf)
+        pts = np.sort(np.column_stack((start, ends)), axis=1)
+        sign = 1.0
+    else:
+        start = np.nanmax(np.where(has_root[:, None], roots, -np.inf), axis=1)
+        ends = np.column_stack((roots, np.zeros(n)))
+        ends = np.where(ends < start[:, None], ends, -np.inf)
+        pts = -np.sort(-np.column_stack((start, ends)), axis=1)
+        sign = -1.0
+    valid = has_root & np.isfinite(start)
+    start = np.where(valid, start, br.pk)
+    p_s, v_s = p0 + law.pressure(start), v0 + start
+
+    def drive(x, rows=slice(None)):
+        """sign (P_gas - P) [Pa]: > 0 pushes the cap on in the snap direction."""
+        return sign * (gas.pressure(p_s[rows], v_s[rows], v0[rows] + x) - p0 - law.pressure(x))
+
+    finite = np.isfinite(pts)
+    d = np.where(finite, drive(np.where(finite, pts, start[:, None]).T).T, np.nan)
+    # D vanishes at the onset itself; a rounding error there must not count as a push
+    threshold = np.zeros(pts.shape[1] - 1)
+    threshold[0] = 1e-9 * (p0 + np.abs(law.p).max())
+    crossing = (d[:, :-1] > threshold) & (d[:, 1:] <= 0) & finite[:, 1:]
+    found = valid & crossing.any(axis=1)
+    k = np.argmax(crossing, axis=1)
+    rows = np.flatnonzero(found)
+    post = np.full(n, np.nan)
+    if rows.size:
+        lo, hi = pts[rows, k[rows]], pts[rows, k[rows] + 1]
+        post[rows] = find_root(lambda x: drive(x, rows), lo, hi)
+    last = np.where(finite, d, -np.inf).max(axis=1, initial=-np.inf)
+    d_end = np.take_along_axis(d, (finite.sum(axis=1) - 1)[:, None], axis=1)[:, 0]
+    reason = [None if found[i] else (BEYOND if valid[i] and d_end[i] > 0 and last[i] > 0
+                                     else TOO_SMALL) for i in range(n)]
+    return np.where(valid, start, np.nan), post, reason
 
 
 def predict_snap(law, v0, *, gas=None, onset="stability", p0=P_ATM, direction="forward",
@@ -144,22 +248,22 @@ def predict_snap(law, v0, *, gas=None, onset="stability", p0=P_ATM, direction="f
     if direction not in ("forward", "reverse"):
         raise SceneError(f"direction '{direction}': choose 'forward' or 'reverse'")
     features = law.features()
-    critical = critical_volume(law, gas, p0, features)
-    branch = _branch(law, features)
-    nan = np.full(v0.size, np.nan)
-    out = {k: nan.copy() for k in ("onset_dv", "post_dv")}
-    reason = [NO_PEAK] * v0.size
-    if branch is not None and not (direction == "reverse" and branch[1] >= law.dv_max):
+    br = _branch_of(law, gas, p0, features)
+    on = np.full(v0.size, np.nan)
+    post = on.copy()
+    if br is None:
+        reason = [NO_PEAK] * v0.size
+    elif direction == "reverse" and br.end >= law.dv_max:
+        reason = [NO_VALLEY] * v0.size
+    elif br.simple:
+        on, post, reason = _snap_simple(law, gas, p0, v0, onset, direction, br)
+    else:
+        reason = [None] * v0.size
         for start in range(0, v0.size, chunk):
             part = slice(start, start + chunk)
-            on, post, why = _snap_chunk(law, gas, p0, v0[part], onset, direction, branch,
-                                        critical)
-            out["onset_dv"][part], out["post_dv"][part] = on, post
-            reason[part] = why
-    elif branch is not None:
-        reason = [NO_VALLEY] * v0.size
-    snaps = np.isfinite(out["post_dv"])
-    on, post = out["onset_dv"], out["post_dv"]
+            on[part], post[part], reason[part] = _snap_general(law, gas, p0, v0[part], onset,
+                                                               direction, br)
+    snaps = np.isfinite(post)
     safe_on, safe_post = np.where(snaps, on, 0.0), np.where(snaps, post, 0.0)
     p_on = law.pressure(safe_on)
     v_s, v_t = v0 + safe_on, v0 + safe_post
@@ -172,12 +276,13 @@ def predict_snap(law, v0, *, gas=None, onset="stability", p0=P_ATM, direction="f
         reason=tuple(None if s else r for s, r in zip(snaps, reason)),
         onset_dv=on * mask, onset_p=p_on * mask, post_dv=post * mask,
         post_p=law.pressure(safe_post) * mask, de_air=de_air * mask, de_cap=de_cap * mask,
-        critical_v0=critical)
+        critical_v0=None if br is None or not np.isfinite(br.v0_star) else max(br.v0_star, 0.0))
 
 
-def _snap_chunk(law, gas, p0, v0, onset, direction, branch, critical):
-    """Onset and landing volumes for a chunk of V0 values (NaN and a reason where none)."""
-    pk, end = branch
+def _snap_general(law, gas, p0, v0, onset, direction, br):
+    """Onset and landing for any law, by scanning the sign of D on a grid (for laws with
+    several peaks or valleys): slower than :func:`_snap_simple`, which it checks in the tests."""
+    pk, end = br.pk, br.end
     n = v0.size
     reason = [None] * n
     onset_dv = np.full(n, np.nan)
@@ -194,8 +299,7 @@ def _snap_chunk(law, gas, p0, v0, onset, direction, branch, critical):
         ok = k < grid.size
         k = np.clip(k, 1, grid.size - 1)
         lo, hi = grid[k - 1], grid[k]
-
-        onset_dv = np.where(ok, bisect(lambda x: _h(law, gas, p0, x) - v0, lo, hi), np.nan)
+        onset_dv = np.where(ok, find_root(lambda x: _g(law, gas, p0, v0, x), lo, hi), np.nan)
         for i in np.flatnonzero(~ok):
             reason[i] = TOO_SMALL
     # ---- landing: first sign change of D beyond the onset in the snap direction
@@ -229,11 +333,9 @@ def _snap_chunk(law, gas, p0, v0, onset, direction, branch, critical):
     k = np.argmax(landing, axis=1)
     lo = np.where(k == first_ahead, start, grid[np.maximum(k - 1, 0)])
     hi = grid[k]
-    post = np.where(found, bisect(drive, lo, hi), np.nan)
+    post = np.where(found, find_root(drive, lo, hi), np.nan)
     for i in np.flatnonzero(valid & ~found):
         reason[i] = BEYOND if np.all(positive[i][ahead[i]][-1:]) else TOO_SMALL
-    if critical is not None:
-        for i in np.flatnonzero(~found):
-            if v0[i] <= critical:
-                reason[i] = TOO_SMALL
+    for i in np.flatnonzero(~found & (v0 <= br.v0_star)):
+        reason[i] = TOO_SMALL
     return onset_dv, post, reason

@@ -203,3 +203,21 @@ def test_bad_gas_models():
         make_gas("vdw")
     with pytest.raises(SceneError, match="fluid 'Unobtainium'"):
         RealGasIsotherm("Unobtainium")
+
+
+@pytest.mark.parametrize("name", ["metacap_fig1", "valve_cap", "swimmer_cap", "thin_cap"])
+@pytest.mark.parametrize("onset, direction", [("stability", "forward"), ("peak", "forward"),
+                                              ("stability", "reverse")])
+def test_fast_path_agrees_with_the_grid_scan(name, onset, direction):
+    """The monotone-piece algorithm used for single-peak laws against the general grid scan."""
+    from metacap_sim.snap import _branch_of, _snap_general
+
+    law = get_law(name)
+    v0 = np.geomspace(1, 2000, 600) * ML
+    fast = predict_snap(law, v0, onset=onset, direction=direction)
+    branch = _branch_of(law, IdealGas(), 101325.0, law.features())
+    assert branch.simple
+    _, post, reason = _snap_general(law, IdealGas(), 101325.0, v0, onset, direction, branch)
+    np.testing.assert_array_equal(np.isfinite(fast.post_dv), np.isfinite(post))
+    np.testing.assert_allclose(fast.post_dv, post, rtol=1e-9, equal_nan=True)
+    assert list(fast.reason) == [None if np.isfinite(p) else r for p, r in zip(post, reason)]
