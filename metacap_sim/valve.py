@@ -41,14 +41,14 @@ from .flow import Orifice, iso6358_mass_flow
 from .units import P_ATM, R_AIR, R_CO2, T_REF
 
 GASES = {"air": R_AIR, "co2": R_CO2}
-MODELS = ("quasistatic", "hybrid", "inertial")
 CANISTER_MASS = 12e-3  # a standard CO2 cartridge [kg]
 PANELS = 32
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 
 NO_INFLOW = "no inflow: the chamber never charges, so the valve stays shut"
-STALLS_OPEN = ("the open aperture passes the whole inflow at {p:.3g} kPa on the everted "
-               "branch, above the snap-back point: the valve opens once and never closes")
+STALLS_OPEN = ("the open aperture passes the whole inflow before the cap reaches its reverse "
+               "snap (at most {q:.3g} kg/s at the branch's lowest pressure, {p:.3g} kPa): the "
+               "valve opens once and never closes")
 RELIEF = ("the membrane opens at the threshold before the snap and the aperture passes the "
           "whole inflow there: the valve settles open as a relief valve")
 THROTTLES = ("the membrane shuts at the opening threshold before the reverse snap: the valve "
@@ -77,6 +77,10 @@ class MassInflow:
     def size(self):
         return self.rate.size
 
+    def take(self, index):
+        """The inflows at ``index``."""
+        return MassInflow(self.rate[index])
+
     def mass_flow(self, p, valve):
         """q_in [kg/s], shape (inflows, pressures), independent of the chamber pressure p."""
         return np.broadcast_to(self.rate[:, None], (self.size, np.size(p)))
@@ -100,6 +104,10 @@ class SupplyInflow:
     @property
     def size(self):
         return self.pressure.size
+
+    def take(self, index):
+        """The supplies at ``index``."""
+        return SupplyInflow(self.pressure[index], self.inlet)
 
     def mass_flow(self, p, valve):
         """q_in [kg/s], shape (supplies, pressures), at chamber pressures p [Pa absolute]."""
@@ -406,47 +414,53 @@ def quasistatic_cycle(valve: Valve, inflow, canister=CANISTER_MASS) -> ValveResu
         elif throttles:
             reason[i] = THROTTLES
         elif never_closes[i]:
-            reason[i] = STALLS_OPEN.format(p=p_low / 1e3)
+            reason[i] = STALLS_OPEN.format(q=float(valve.outflow(valve.p0 + p_low)),
+                                           p=p_low / 1e3)
     ok = np.array([r is None for r in reason])
 
-    # ---- times and inflow mass on each piece
+    # ---- times and inflow mass on each piece, for the oscillating inflows only
+    idx = np.flatnonzero(ok)
+    live = inflow.take(idx)
     if supply is None:
-        m_shut = np.full(n, valve.mass(opens_at) - th.mass["charge_start"])
-        t_shut = m_shut / np.where(ok, inflow.rate, 1.0)
+        m_shut = np.full(idx.size, valve.mass(opens_at) - th.mass["charge_start"])
+        t_shut = m_shut / live.rate
     else:
-        t_shut, m_shut = _segment(valve, inflow, dv["charge_start"], opens_at, False, True)
-    t_early, m_early = _segment(valve, inflow, opens_at, dv["open_onset"], True, True)
-    t_dis, m_dis = _segment(valve, inflow, shuts_at, dv["open_landing"], True, False)
-    mask = np.where(ok, 1.0, np.nan)
-    t_charge = (t_shut + t_early) * mask
-    t_discharge = t_dis * mask
-    mass = (m_shut + m_early + m_dis) * mask
+        t_shut, m_shut = _segment(valve, live, dv["charge_start"], opens_at, False, True)
+    t_early, m_early = _segment(valve, live, opens_at, dv["open_onset"], True, True)
+    t_dis, m_dis = _segment(valve, live, shuts_at, dv["open_landing"], True, False)
+    t_charge, t_discharge, t_open, mass = (nan.copy() for _ in range(4))
+    t_charge[idx], t_discharge[idx] = t_shut + t_early, t_dis
+    t_open[idx], mass[idx] = t_early + t_dis, m_shut + m_early + m_dis
     mean_inflow = inflow.rate if supply is None else mass / (t_charge + t_discharge)
+    mask = np.where(ok, 1.0, np.nan)
     return ValveResult(law.name, "quasistatic", mean_inflow, ok, tuple(reason), t_charge,
-                       t_discharge, (t_early + t_dis) * mask, law.pressure(opens_at) * mask,
+                       t_discharge, t_open, law.pressure(opens_at) * mask,
                        law.pressure(shuts_at) * mask, mass, canister, supply)
 
 
-def cycle_trace(valve: Valve, inflow: float, points=200):
-    """One quasi-static cycle at a constant inflow [kg/s], for plotting: (t [s], P [Pa gauge],
-    dv [m^3]), from the reverse landing through both snaps (time by the trapezoidal rule of
-    dt = dm / net flow on ``points`` volumes per branch)."""
+def cycle_trace(valve: Valve, inflow, points=200):
+    """One quasi-static cycle for plotting: (t [s], P [Pa gauge], dv [m^3]) from the reverse
+    landing through both snaps and back. ``inflow``: one mass flow [kg/s] or a one-element
+    :class:`MassInflow` / :class:`SupplyInflow`. Time by the trapezoidal rule of
+    dt = m'(x) dx / |q_in - o q_out| on ``points`` volumes per branch."""
+    if not isinstance(inflow, (MassInflow, SupplyInflow)):
+        inflow = MassInflow(inflow)
     result = quasistatic_cycle(valve, inflow)
-    if not result.oscillates[0]:
-        raise SceneError(f"no cycle at inflow {inflow:g} kg/s: {result.reason[0]}")
+    if inflow.size != 1 or not result.oscillates[0]:
+        raise SceneError(f"cycle_trace needs one oscillating inflow: {result.reason[0]}")
     dv = valve.thresholds.dv
-    up = np.linspace(dv["charge_start"], dv["open_onset"], points)
-    down = np.linspace(dv["open_landing"], dv["close_onset"], points)
-    pieces, t0 = [], 0.0
-    for xs, charging in ((up, True), (down, False)):
+    t0, times, volumes = 0.0, [], []
+    for a, b in ((dv["charge_start"], dv["open_onset"]), (dv["open_landing"], dv["close_onset"])):
+        xs = np.linspace(a, b, points)
         p = valve.p0 + valve.law.pressure(xs)
-        net = inflow - valve.outflow(p) * (xs > valve.open_dv)
+        net = inflow.mass_flow(p, valve)[0] - valve.outflow(p) * (xs > valve.open_dv)
         rate = valve.mass_slope(xs) / np.abs(net)
-        t = t0 + np.concatenate(([0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.abs(np.diff(xs)))))
-        pieces.append((t, xs))
-        t0 = t[-1]
-    t = np.concatenate([pc[0] for pc in pieces] + [[t0]])
-    x = np.concatenate([pc[1] for pc in pieces] + [[dv["charge_start"]]])
+        steps = 0.5 * (rate[1:] + rate[:-1]) * np.abs(np.diff(xs))
+        times.append(t0 + np.concatenate(([0.0], np.cumsum(steps))))
+        volumes.append(xs)
+        t0 = times[-1][-1]
+    t = np.concatenate(times + [[t0]])
+    x = np.concatenate(volumes + [[dv["charge_start"]]])
     return t, valve.law.pressure(x), x
 
 
@@ -586,4 +600,4 @@ def orifice_for_frequency(valve: Valve, inflow: float, frequency: float):
     while _frequency(with_c(hi), inflow)[0] < frequency:
         hi *= 2.0
     return float(brentq(lambda c: float(_frequency(with_c(c), inflow)[0]) - frequency,
-                        c_min * (1 + 1e-9), hi, rtol=1e-12))
+                        c_min * (1 + 1e-9), hi, xtol=1e-14 * c_min, rtol=1e-12))
