@@ -11,18 +11,19 @@ def law_grid(law, lo, hi, minimum=400):
     return np.unique(np.concatenate(([lo, hi], pts, extra)))
 
 
-def find_root(f, lo, hi, xtol=1e-15, max_iter=100):
+def find_root(f, lo, hi, xtol=1e-14, max_iter=100):
     """Vectorised bracketed root of f on [lo, hi] (f(lo), f(hi) of opposite signs or zero).
 
     The Illinois variant of regula falsi: superlinear on smooth functions, and the bracket is
-    kept, so it never leaves [lo, hi]. Stops when every bracket is narrower than
-    ``xtol`` (relative to its position, absolute for brackets at zero) or hits an exact zero.
+    kept, so it never leaves [lo, hi]. A bracket is done when its last step or its width is
+    below ``xtol`` relative to the root (absolute for roots at zero), or f hits zero.
     """
     a, b = np.array(lo, dtype=float), np.array(hi, dtype=float)
     fa, fb = f(a), f(b)
+    step = np.abs(b - a)
     for _ in range(max_iter):
-        width = np.abs(b - a)
-        done = (width <= xtol * np.maximum(np.abs(b), np.abs(a)) + 1e-300) | (fb == 0) | (fa == 0)
+        scale = xtol * np.maximum(np.abs(a), np.abs(b)) + 1e-300
+        done = (step <= scale) | (np.abs(b - a) <= scale) | (fb == 0) | (fa == 0)
         if np.all(done):
             break
         denom = np.where(fb != fa, fb - fa, 1.0)
@@ -32,5 +33,25 @@ def find_root(f, lo, hi, xtol=1e-15, max_iter=100):
         crossed = np.sign(fc) != np.sign(fb)
         a, fa = (np.where(done, a, np.where(crossed, b, a)),
                  np.where(done, fa, np.where(crossed, fb, 0.5 * fa)))
+        step = np.where(done, step, np.abs(c - b))
         b, fb = np.where(done, b, c), np.where(done, fb, fc)
     return np.where(fa == 0, a, b)
+
+
+def narrow_bracket(f_at, grid, left, right, f_left_sign):
+    """Shrink brackets [left, right] of a function with one sign change to one grid interval.
+
+    ``f_at(i)`` gives the function at ``grid[i]`` for each bracket (i an index array), so a
+    caller can use values tabulated on the grid; ``f_left_sign`` is its sign at ``left``. A
+    vectorised binary search over the grid points inside each bracket; returns the new ends.
+    """
+    lo = np.searchsorted(grid, left, side="right") - 1  # grid[lo] <= left: virtual end
+    hi = np.searchsorted(grid, right, side="left")  # grid[hi] >= right: virtual end
+    while np.any(active := hi - lo > 1):
+        mid = (lo + hi) // 2
+        same = np.sign(f_at(np.clip(mid, 0, grid.size - 1))) == f_left_sign
+        lo = np.where(active & same, mid, lo)
+        hi = np.where(active & ~same, mid, hi)
+    new_left = np.maximum(left, grid[np.clip(lo, 0, grid.size - 1)])
+    new_right = np.minimum(right, grid[np.clip(hi, 0, grid.size - 1)])
+    return new_left, new_right

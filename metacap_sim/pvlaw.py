@@ -142,17 +142,22 @@ class PVLaw:
 
     def pressure(self, dv):
         """Gauge pressure P(dV) [Pa] of the interpolant at volume change ``dv`` [m^3]."""
-        return self._evaluate(dv, 0)
+        return self._evaluate(dv, (0,))[0]
 
     def stiffness(self, dv):
         """dP/d(dV) [Pa/m^3] at ``dv`` [m^3]."""
-        return self._evaluate(dv, 1)
+        return self._evaluate(dv, (1,))[0]
 
     def energy(self, dv):
         """Strain energy E(dV) = integral_0^dV P dv' [J] (exact for the interpolant)."""
-        return self._evaluate(dv, -1)
+        return self._evaluate(dv, (-1,))[0]
 
-    def _evaluate(self, dv, order):
+    def pressure_and_stiffness(self, dv):
+        """(P [Pa], dP/d(dV) [Pa/m^3]) at ``dv`` [m^3], sharing one table look-up."""
+        return self._evaluate(dv, (0, 1))
+
+    def _evaluate(self, dv, orders):
+        """The requested derivatives (0: P, 1: P', -1: E) at dv, with the range policy."""
         if is_jax_array(dv):
             from ._jax import jax_numpy
 
@@ -172,12 +177,17 @@ class PVLaw:
         p_in = ((c0 * t + c1) * t + c2) * t + c3
         slope_in = (3 * c0 * t + 2 * c1) * t + c2
         slope_out = slope_in * (self.extrapolate != "clip")
-        if order == 0:
-            return p_in + slope_out * beyond
-        if order == 1:
-            return xp.where(beyond == 0, slope_in, slope_out)
-        e_in = xp.asarray(self.energy_at_breaks)[i] + (((c0 / 4 * t + c1 / 3) * t + c2 / 2) * t + c3) * t
-        return e_in + p_in * beyond + 0.5 * slope_out * beyond**2
+        out = []
+        for order in orders:
+            if order == 0:
+                out.append(p_in + slope_out * beyond)
+            elif order == 1:
+                out.append(xp.where(beyond == 0, slope_in, slope_out))
+            else:
+                e_in = xp.asarray(self.energy_at_breaks)[i] + (
+                    ((c0 / 4 * t + c1 / 3) * t + c2 / 2) * t + c3) * t
+                out.append(e_in + p_in * beyond + 0.5 * slope_out * beyond**2)
+        return out
 
     def _check_range(self, dv):
         lo, hi = self.breaks[0], self.breaks[-1]

@@ -32,7 +32,7 @@ import numpy as np
 
 from .errors import SceneError
 from .gas import IdealGas
-from .numerics import find_root, law_grid
+from .numerics import find_root, law_grid, narrow_bracket
 from .units import P_ATM
 
 ONSETS = ("stability", "peak")
@@ -103,7 +103,8 @@ def _h(law, gas, p0, dv):
 
 def _g(law, gas, p0, v0, dv):
     """g = P'(dV)(V0 + dV) + K(P0 + P(dV)) [Pa]: the closed chamber is stable where g > 0."""
-    return law.stiffness(dv) * (v0 + dv) + gas.bulk_modulus(p0 + law.pressure(dv))
+    p, slope = law.pressure_and_stiffness(dv)
+    return slope * (v0 + dv) + gas.bulk_modulus(p0 + p)
 
 
 @dataclass(frozen=True)
@@ -211,9 +212,10 @@ def _snap_simple(law, gas, p0, v0, onset, direction, br):
     start = np.where(valid, start, br.pk)
     p_s, v_s = p0 + law.pressure(start), v0 + start
 
-    def drive(x, rows=slice(None)):
+    def drive(x, rows=slice(None), p_cap=None):
         """sign (P_gas - P) [Pa]: > 0 pushes the cap on in the snap direction."""
-        return sign * (gas.pressure(p_s[rows], v_s[rows], v0[rows] + x) - p0 - law.pressure(x))
+        p_cap = law.pressure(x) if p_cap is None else p_cap
+        return sign * (gas.pressure(p_s[rows], v_s[rows], v0[rows] + x) - p0 - p_cap)
 
     finite = np.isfinite(pts)
     d = np.where(finite, drive(np.where(finite, pts, start[:, None]).T).T, np.nan)
@@ -226,8 +228,13 @@ def _snap_simple(law, gas, p0, v0, onset, direction, br):
     rows = np.flatnonzero(found)
     post = np.full(n, np.nan)
     if rows.size:
-        lo, hi = pts[rows, k[rows]], pts[rows, k[rows] + 1]
-        post[rows] = find_root(lambda x: drive(x, rows), lo, hi)
+        ends = pts[rows, k[rows]], pts[rows, k[rows] + 1]
+        left, right = np.minimum(*ends), np.maximum(*ends)
+        p_breaks = law.pressure(law.breaks)
+        left, right = narrow_bracket(
+            lambda i: drive(law.breaks[i], rows, p_breaks[i]), law.breaks, left, right,
+            np.sign(drive(left, rows)))
+        post[rows] = find_root(lambda x: drive(x, rows), left, right)
     last = np.where(finite, d, -np.inf).max(axis=1, initial=-np.inf)
     d_end = np.take_along_axis(d, (finite.sum(axis=1) - 1)[:, None], axis=1)[:, 0]
     reason = [None if found[i] else (BEYOND if valid[i] and d_end[i] > 0 and last[i] > 0
