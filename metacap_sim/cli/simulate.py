@@ -1,0 +1,92 @@
+"""``metacap-sim simulate``: time-domain run of a scene (TOML file or shipped scene name)."""
+
+import json
+
+import click
+
+from . import cli
+from .options import Quantity
+
+
+@cli.command()
+@click.argument("scene")
+@click.option("--t1", type=Quantity("time", "s"), default=None,
+              help="End time (bare number in s; default: the scene's t1).")
+@click.option("--model", type=click.Choice(["hybrid", "inertial"]), default=None,
+              help="Cap model (default: the scene's).")
+@click.option("--solver", default=None,
+              help="diffrax solver: tsit5, dopri5, dopri8, kvaerno5, kvaerno5-chord, kvaerno3 "
+                   "(default: tsit5 for hybrid, kvaerno5 for inertial).")
+@click.option("--rtol", type=float, default=None, help="Relative tolerance.")
+@click.option("--atol", type=float, default=None, help="Absolute tolerance (scaled states).")
+@click.option("-o", "--output", "csv_path", type=click.Path(dir_okay=False),
+              help="Write the time series as CSV (SI units in the header).")
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
+              help="Write a PNG of pressure and cap volume against time.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
+def simulate(scene, t1, model, solver, rtol, atol, csv_path, plot_path, as_json):
+    """Simulate SCENE (a shipped scene name such as gripper_90mL, or a TOML path)."""
+    from ..dynamics import simulate as run
+    from ..scene import load_scene
+
+    result = run(load_scene(scene), t1, model=model, solver=solver, rtol=rtol, atol=atol)
+    if csv_path:
+        result.to_csv(csv_path)
+    if plot_path:
+        _plot(result, plot_path)
+    if as_json:
+        click.echo(json.dumps(result.to_dict(), indent=2))
+        return
+    st = result.stats
+    click.echo(f"scene {result.scene}: {result.model} model, {result.solver}, t1 = "
+               f"{result.t1:g} s; {st['steps']} steps ({st['rejected_steps']} rejected), "
+               f"compile {st['compile_s']:.2f} s, run {st['run_s'] * 1e3:.1f} ms")
+    for ev in result.events:
+        extra = (f", rise time {ev['duration_s'] * 1e3:.3f} ms" if "duration_s" in ev else "")
+        click.echo(f"  {ev['kind']} at t = {ev['t_s']:.6g} s: P = {ev['p_pa'] / 1e3:.3f} kPa, "
+                   f"cap {ev['dv_before_m3'] * 1e6:.3f} -> {ev['dv_after_m3'] * 1e6:.3f} mL"
+                   + extra)
+    if not result.events:
+        click.echo("  no snap")
+    fin = result.final()
+    click.echo(f"  final: P = {fin['p_gauge_pa'] / 1e3:.3f} kPa, cap {fin['cap_dv_m3'] * 1e6:.3f}"
+               f" mL, gas {fin['gas_mass_kg'] * 1e3:.5g} g")
+
+
+def _plot(result, path):
+    """Pressure and cap volume against time, with a zoom on the first snap."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = result.series
+    zoom = bool(result.events)
+    fig, axes = plt.subplots(2, 2 if zoom else 1, figsize=(10 if zoom else 6, 6),
+                             sharex="col", squeeze=False)
+    spans = [(s["t"][0], s["t"][-1])]
+    if zoom:
+        ev = result.events[0]
+        width = max(10 * ev.get("duration_s", 0.0), 0.01 * result.t1)
+        spans.append((ev["t_s"] - width, ev["t_s"] + 2 * width))
+    for col, (lo, hi) in enumerate(spans):
+        sel = (s["t"] >= lo) & (s["t"] <= hi)
+        axes[0, col].plot(s["t"][sel], s["p_gauge"][sel] / 1e3, ".-" if col else "-", ms=2)
+        axes[1, col].plot(s["t"][sel], s["cap_dv"][sel] * 1e6, ".-" if col else "-", ms=2,
+                          label="cap")
+        if s["actuator_dv"].any():
+            axes[1, col].plot(s["t"][sel], s["actuator_dv"][sel] * 1e6, label="actuator")
+            axes[1, col].legend()
+        axes[1, col].set_xlabel("time [s]")
+        for ev in result.events:
+            for ax in axes[:, col]:
+                if lo <= ev["t_s"] <= hi:
+                    ax.axvline(ev["t_s"], color="0.6", lw=0.8, ls="--")
+    axes[0, 0].set_ylabel("gauge pressure [kPa]")
+    axes[1, 0].set_ylabel("volume change [mL]")
+    axes[0, 0].set_title(f"{result.scene} ({result.model})")
+    if zoom:
+        axes[0, 1].set_title("around the first snap")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,465 @@
+"""Scenes: one chamber with its cap (and actuator), the sources feeding it and the vents.
+
+A scene is built in Python from the component classes below, or read from a small TOML file
+whose quantities carry their units::
+
+    name = "gripper_90mL"
+    t1 = "4 s"
+    model = "hybrid"
+
+    [components.pump]
+    type = "pump"
+    free_flow = "1.5 L/min"
+    stall_pressure = "70 kPa"
+
+    [components.chamber]
+    type = "chamber"
+    volume = "90 mL"
+
+    [components.cap]
+    type = "cap"
+    law = "metacap_fig1"
+
+    [[connections]]            # a source feeds the chamber
+    from = "pump"
+    to = "chamber"
+
+    [[connections]]            # the cap sits on the chamber
+    from = "cap"
+    to = "chamber"
+
+Vents connect ``from = "chamber"``, ``to = "ambient"``, ``via = "<orifice component>"``.
+Unknown keys, missing parameters, impossible values and dangling connections raise
+:class:`SceneError` naming the key, its table and the valid choices.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import difflib
+import math
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import MetacapError, SceneError
+from .flow import CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply
+from .units import GAMMA_AIR, P_ATM, R_AIR, RHO_ISO8778, T_REF, parse_quantity
+
+GASES = ("isothermal", "polytropic", "energy")
+
+
+@dataclass(frozen=True)
+class Chamber:
+    """Rigid chamber of volume ``volume`` [m^3], starting at the gauge pressure ``pressure``
+    [Pa] (default 0: ambient) and ``temperature`` [K]. ``gas``: ``isothermal``, ``polytropic`` (index ``n``) or ``energy`` (energy equation
+    with wall heat transfer ``heat_transfer`` = hA [W/K] to a wall at ``wall_temperature``)."""
+
+    volume: float
+    gas: str = "isothermal"
+    n: float = GAMMA_AIR
+    temperature: float = T_REF
+    wall_temperature: float = T_REF
+    heat_transfer: float = 0.0
+    gas_constant: float = R_AIR
+    gamma: float = GAMMA_AIR
+    pressure: float = 0.0
+
+    def __post_init__(self):
+        _positive("chamber", "volume", self.volume, "m^3")
+        if not (math.isfinite(self.pressure) and self.pressure >= 0):
+            raise SceneError(f"[chamber] pressure = {self.pressure}: the initial gauge pressure "
+                             "must be >= 0 Pa (below the cap's first peak)")
+        if self.gas not in GASES:
+            raise SceneError(f"[chamber] gas = '{self.gas}'{_closest(self.gas, GASES)}: "
+                             f"choose one of {', '.join(GASES)}")
+        if not (math.isfinite(self.n) and self.n >= 1):
+            raise SceneError(f"[chamber] n = {self.n}: the polytropic index must be >= 1")
+        for key in ("temperature", "wall_temperature", "gas_constant"):
+            _positive("chamber", key, getattr(self, key), "SI")
+        if not (math.isfinite(self.heat_transfer) and self.heat_transfer >= 0):
+            raise SceneError(f"[chamber] heat_transfer = {self.heat_transfer}: must be >= 0 W/K")
+        if not (1 < self.gamma < 2):
+            raise SceneError(f"[chamber] gamma = {self.gamma}: must be in (1, 2)")
+
+
+@dataclass(frozen=True)
+class Cap:
+    """A cap with its P-V law. Inertial model: inertance M [Pa s^2/m^3] and damping c
+    [Pa s/m^3]; None derives them:
+
+        M = 4 rho t / (3 pi a^2)          (paraboloidal deflection w = w0 (1 - r^2/a^2) of a
+                                            shell of density rho, thickness t, radius a:
+                                            kinetic energy = M (dx/dt)^2 / 2)
+        c = 2 zeta sqrt(k0 M)             (damping ratio zeta of the cap + trapped gas,
+                                            linearised at the start: k0 = P'(0) + n P0/V0)
+
+    For the Elite Double 32 metacap (rho = 1150 kg/m^3, t = 0.075 R = 2.25 mm, a = 30 mm):
+    M = 1.2e3 Pa s^2/m^3. The default zeta = 1 (critical damping at the start).
+    """
+
+    law: object
+    inertance: float | None = None
+    damping: float | None = None
+    damping_ratio: float = 1.0
+    density: float = 1150.0
+    thickness: float = 2.25e-3
+    radius: float = 30e-3
+
+    def __post_init__(self):
+        for key in ("density", "thickness", "radius"):
+            _positive("cap", key, getattr(self, key), "SI")
+        if self.inertance is not None:
+            _positive("cap", "inertance", self.inertance, "Pa s^2/m^3")
+        if self.damping is not None and not (math.isfinite(self.damping) and self.damping >= 0):
+            raise SceneError(f"[cap] damping = {self.damping}: must be >= 0 Pa s/m^3")
+        if not (math.isfinite(self.damping_ratio) and self.damping_ratio >= 0):
+            raise SceneError(f"[cap] damping_ratio = {self.damping_ratio}: must be >= 0")
+
+    def default_inertance(self):
+        """M = 4 rho t / (3 pi a^2) [Pa s^2/m^3] (see the class docstring)."""
+        return 4.0 * self.density * self.thickness / (3.0 * math.pi * self.radius**2)
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """A bending actuator with a monotone P-V law, on the chamber's gas."""
+
+    law: object
+
+    def __post_init__(self):
+        if self.law.features().peaks:
+            raise SceneError(f"[actuator] law '{self.law.name}' has a pressure peak; an "
+                             "actuator law must be monotone")
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A chamber with a cap, optional actuator, named sources and named vents (Orifice)."""
+
+    chamber: Chamber
+    cap: Cap
+    sources: dict = dataclasses.field(default_factory=dict)
+    vents: dict = dataclasses.field(default_factory=dict)
+    actuator: Actuator | None = None
+    name: str = "scene"
+    model: str = "hybrid"
+    t1: float = 1.0
+    p0: float = P_ATM
+    description: str = ""
+
+    def __post_init__(self):
+        _positive("scene", "p0", self.p0, "Pa")
+        _positive("scene", "t1", self.t1, "s")
+        clash = set(self.sources) & set(self.vents)
+        if clash:
+            raise SceneError(f"[scene] component name '{sorted(clash)[0]}' is used twice")
+
+    def devices(self):
+        """[(name, kind, device)]: sources (kind ``source``) then vents (kind ``vent``)."""
+        return ([(n, "source", d) for n, d in self.sources.items()]
+                + [(n, "vent", d) for n, d in self.vents.items()])
+
+    # ------------------------------------------------------------------ parameters
+    _CHAMBER_KEYS = {"chamber.volume": "v0", "chamber.n": "n", "chamber.temperature": "t0",
+                     "chamber.wall_temperature": "t_wall", "chamber.heat_transfer": "ha",
+                     "chamber.gas_constant": "r", "chamber.gamma": "gamma", "p0": "p0",
+                     "chamber.pressure": "p_init",
+                     "cap.inertance": "inertance", "cap.damping": "damping",
+                     "cap.damping_ratio": "damping_ratio"}
+
+    def parameters(self):
+        """Every number of the scene as a flat dict (the solver's ``prm``; vmappable)."""
+        ch, cap = self.chamber, self.cap
+        prm = {"v0": ch.volume, "n": ch.n, "t0": ch.temperature, "t_wall": ch.wall_temperature,
+               "ha": ch.heat_transfer, "r": ch.gas_constant, "gamma": ch.gamma, "p0": self.p0,
+               "p_init": ch.pressure,
+               "inertance": cap.inertance or cap.default_inertance(),
+               "damping": -1.0 if cap.damping is None else cap.damping,
+               "damping_ratio": cap.damping_ratio}
+        for name, _, device in self.devices():
+            prm.update(_numbers(device, name))
+        return {k: float(v) for k, v in prm.items()}
+
+    def parameter_key(self, name):
+        """The ``prm`` key of a parameter named ``chamber.volume``, ``pump.free_flow``, ..."""
+        keys = self.parameters()
+        if name in self._CHAMBER_KEYS:
+            return self._CHAMBER_KEYS[name]
+        if name in keys:
+            return name
+        valid = sorted(set(self._CHAMBER_KEYS) | {k for k in keys if "." in k})
+        raise SceneError(f"parameter '{name}'{_closest(name, valid)}: valid names: "
+                         f"{', '.join(valid)}")
+
+    def device_with(self, name, prm):
+        """The device ``name`` with its numbers taken from ``prm`` (which may be traced)."""
+        device = self.sources.get(name) or self.vents[name]
+        return _with_numbers(device, name, prm)
+
+    def structure_key(self):
+        """What the compiled solver depends on besides ``prm`` (hashable)."""
+        def law_key(law):
+            return None if law is None else (law.name, law.coeffs.tobytes(), law.breaks.tobytes())
+
+        return (law_key(self.cap.law), law_key(self.actuator.law if self.actuator else None),
+                self.chamber.gas,
+                tuple((n, k, type(d).__name__, _static(d)) for n, k, d in self.devices()))
+
+
+def _numbers(obj, prefix):
+    out = {}
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, Orifice):
+            out.update(_numbers(value, f"{prefix}.{f.name}"))
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            out[f"{prefix}.{f.name}"] = value
+    return out
+
+
+def _with_numbers(obj, prefix, prm):
+    new = copy.copy(obj)  # frozen dataclass: set fields without re-validating traced values
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        key = f"{prefix}.{f.name}"
+        if isinstance(value, Orifice):
+            object.__setattr__(new, f.name, _with_numbers(value, key, prm))
+        elif key in prm:
+            object.__setattr__(new, f.name, prm[key])
+    return new
+
+
+def _static(obj):
+    return tuple((f.name, getattr(obj, f.name) is None) for f in dataclasses.fields(obj))
+
+
+def _positive(table, key, value, unit):
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise SceneError(f"[{table}] {key} = {value}: must be a finite number > 0 ({unit})")
+
+
+def _closest(word, choices):
+    close = difflib.get_close_matches(str(word), list(choices), n=1, cutoff=0.5)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+# ============================================================================ TOML
+# Parameter schema of each component type: key -> (kind, default unit, default value); a
+# default of REQUIRED means the key must be given. Kinds are those of units.parse_quantity,
+# plus "text", "law", "number" (a bare float), "w/k" and "kg/m3".
+REQUIRED = object()
+_ORIFICE = {"conductance": ("conductance", "dm3/(s*bar)", REQUIRED),
+            "b": ("number", "", 0.5), "m": ("number", "", 0.5)}
+SCHEMA = {
+    "chamber": {"volume": ("volume", "mL", REQUIRED), "gas": ("text", "", "isothermal"),
+                "n": ("number", "", GAMMA_AIR), "temperature": ("temperature", "K", T_REF),
+                "wall_temperature": ("temperature", "K", T_REF),
+                "heat_transfer": ("w/k", "W/K", 0.0), "pressure": ("pressure", "kPa", 0.0)},
+    "cap": {"law": ("law", "", REQUIRED), "inertance": ("inertance", "Pa*s2/m3", None),
+            "damping": ("damping", "Pa*s/m3", None), "damping_ratio": ("number", "", 1.0),
+            "density": ("kg/m3", "kg/m3", 1150.0), "thickness": ("length", "mm", 2.25e-3),
+            "radius": ("length", "mm", 30e-3)},
+    "actuator": {"law": ("law", "", REQUIRED)},
+    "pump": {"free_flow": ("mass_flow", "L/min", REQUIRED),
+             "stall_pressure": ("pressure", "kPa", REQUIRED),
+             "temperature": ("temperature", "K", T_REF)},
+    "mass_flow": {"rate": ("mass_flow", "g/s", REQUIRED),
+                  "temperature": ("temperature", "K", T_REF)},
+    "supply": {"pressure": ("pressure", "kPa", REQUIRED), **_ORIFICE,
+               "temperature": ("temperature", "K", T_REF)},
+    "co2_canister": {"mass": ("mass", "g", REQUIRED), "pressure": ("pressure", "kPa", REQUIRED),
+                     **_ORIFICE, "temperature": ("temperature", "K", T_REF)},
+    "orifice": {**_ORIFICE, "laminar_ratio": ("number", "", 0.999)},
+}
+SOURCE_TYPES = ("pump", "mass_flow", "supply", "co2_canister")
+TOP_KEYS = ("name", "description", "model", "t1", "p0", "components", "connections")
+CONNECTION_KEYS = ("from", "to", "via")
+_CUSTOM = {"w/k": {"w/k": 1.0, "mw/k": 1e-3}, "kg/m3": {"kg/m3": 1.0, "g/cm3": 1e3}}
+
+
+def _value(text, kind, unit, where):
+    if kind == "text":
+        if not isinstance(text, str):
+            raise SceneError(f"{where}: expected text, got {text!r}")
+        return text
+    if kind == "law":
+        from .library import get_law
+
+        try:
+            return get_law(text)
+        except MetacapError as err:
+            raise SceneError(f"{where}: {err}") from None
+    if kind == "number":
+        if isinstance(text, bool) or not isinstance(text, (int, float)):
+            try:
+                return float(text)
+            except (TypeError, ValueError):
+                raise SceneError(f"{where}: '{text}' is not a number") from None
+        return float(text)
+    if kind in _CUSTOM:
+        match = re.match(r"^\s*([-+0-9.eE]+)\s*(.*?)\s*$", str(text))
+        table = _CUSTOM[kind]
+        unit_text = (match.group(2) if match else "").replace(" ", "").lower() or unit.lower()
+        if match is None or unit_text.replace("^", "") not in table:
+            raise SceneError(f"{where}: cannot read '{text}'; units: {', '.join(table)}")
+        return float(match.group(1)) * table[unit_text.replace("^", "")]
+    return parse_quantity(text, kind, unit, where)
+
+
+def _read_table(table, ctype, cname):
+    """Parse one component table against its schema: {key: SI value}."""
+    schema = SCHEMA[ctype]
+    where = f"[components.{cname}]"
+    for key in table:
+        if key != "type" and key not in schema:
+            raise SceneError(f"{where}: unknown key '{key}'{_closest(key, schema)}; valid keys "
+                             f"for type '{ctype}': {', '.join(schema)}")
+    values = {}
+    for key, (kind, unit, default) in schema.items():
+        if key in table:
+            values[key] = _value(table[key], kind, unit, f"{where} {key}")
+        elif default is REQUIRED:
+            raise SceneError(f"{where}: missing parameter '{key}' (type '{ctype}' needs "
+                             f"{', '.join(k for k, v in schema.items() if v[2] is REQUIRED)})")
+        else:
+            values[key] = default
+    return values
+
+
+def _orifice(v, where):
+    try:
+        return Orifice(c=v["conductance"], b=v["b"], m=v["m"],
+                       laminar_ratio=v.get("laminar_ratio", 0.999))
+    except SceneError as err:
+        raise SceneError(f"{where}: {err}") from None
+
+
+def _source(ctype, v, p0, where):
+    try:
+        if ctype == "pump":
+            return Pump(free_flow=v["free_flow"] / RHO_ISO8778,
+                        stall_pressure=v["stall_pressure"], p0=p0, temperature=v["temperature"])
+        if ctype == "mass_flow":
+            return ConstantMassFlow(q=v["rate"], temperature=v["temperature"])
+        if ctype == "supply":
+            return RegulatedSupply(pressure=v["pressure"], orifice=_orifice(v, where), p0=p0,
+                                   temperature=v["temperature"])
+        return CO2Canister(pressure=v["pressure"], orifice=_orifice(v, where), p0=p0,
+                           temperature=v["temperature"], mass=v["mass"])
+    except SceneError as err:
+        raise SceneError(f"{where}: {err}") from None
+
+
+def scene_from_dict(data, name="scene"):
+    """Build a :class:`Scene` from the parsed TOML document ``data``."""
+    for key in data:
+        if key not in TOP_KEYS:
+            raise SceneError(f"scene '{name}': unknown top-level key '{key}'"
+                             f"{_closest(key, TOP_KEYS)}; valid keys: {', '.join(TOP_KEYS)}")
+    where = f"scene '{name}'"
+    p0 = _value(data.get("p0", P_ATM), "pressure", "Pa", f"{where} p0")
+    t1 = _value(data.get("t1", 1.0), "time", "s", f"{where} t1")
+    model = data.get("model", "hybrid")
+    if model not in ("hybrid", "inertial"):
+        raise SceneError(f"{where} model = '{model}'{_closest(model, ('hybrid', 'inertial'))}: "
+                         "choose hybrid or inertial")
+    comps = data.get("components")
+    if not isinstance(comps, dict) or not comps:
+        raise SceneError(f"{where}: missing table [components]")
+    types = {}
+    parsed = {}
+    for cname, table in comps.items():
+        if not isinstance(table, dict):
+            raise SceneError(f"[components.{cname}]: must be a table")
+        ctype = table.get("type")
+        if ctype not in SCHEMA:
+            raise SceneError(f"[components.{cname}] type = '{ctype}'{_closest(ctype, SCHEMA)}: "
+                             f"choose one of {', '.join(SCHEMA)}")
+        types[cname] = ctype
+        parsed[cname] = _read_table(table, ctype, cname)
+    for kind in ("chamber", "cap"):
+        count = sum(t == kind for t in types.values())
+        if count != 1:
+            raise SceneError(f"{where}: needs exactly one component of type '{kind}' "
+                             f"(found {count})")
+    if sum(t == "actuator" for t in types.values()) > 1:
+        raise SceneError(f"{where}: at most one component of type 'actuator'")
+    chamber_name = next(n for n, t in types.items() if t == "chamber")
+    sources, vents, attached, used = {}, {}, set(), set()
+    names = list(types) + ["ambient"]
+    for k, conn in enumerate(data.get("connections", [])):
+        cw = f"[[connections]] #{k + 1}"
+        if not isinstance(conn, dict):
+            raise SceneError(f"{cw}: must be a table with from/to")
+        for key in conn:
+            if key not in CONNECTION_KEYS:
+                raise SceneError(f"{cw}: unknown key '{key}'{_closest(key, CONNECTION_KEYS)}; "
+                                 f"valid keys: {', '.join(CONNECTION_KEYS)}")
+        for key in ("from", "to"):
+            if key not in conn:
+                raise SceneError(f"{cw}: missing '{key}'")
+        for key in CONNECTION_KEYS:
+            if key in conn and conn[key] not in names:
+                raise SceneError(f"{cw} {key} = '{conn[key]}': no such component"
+                                 f"{_closest(conn[key], names)}; components: "
+                                 f"{', '.join(names)}")
+        src, dst, via = conn["from"], conn["to"], conn.get("via")
+        kind_src = types.get(src, "ambient")
+        if dst == chamber_name and kind_src in SOURCE_TYPES and via is None:
+            sources[src] = _source(kind_src, parsed[src], p0, f"[components.{src}]")
+        elif dst == chamber_name and kind_src in ("cap", "actuator") and via is None:
+            attached.add(src)
+        elif src == chamber_name and dst == "ambient" and via and types[via] == "orifice":
+            vents[via] = _orifice(parsed[via], f"[components.{via}]")
+        else:
+            raise SceneError(f"{cw}: cannot connect '{src}' ({kind_src}) to '{dst}'"
+                             f"{f' via {via!r}' if via else ''}; allowed: source -> chamber, "
+                             "cap/actuator -> chamber, chamber -> ambient via an orifice")
+        used.update({src, dst} | ({via} if via else set()))
+    for cname in types:
+        if cname not in used:
+            raise SceneError(f"[components.{cname}]: not connected to anything (dangling); "
+                             f"add a [[connections]] entry for it")
+    cap_name = next(n for n, t in types.items() if t == "cap")
+    act_name = next((n for n, t in types.items() if t == "actuator"), None)
+    for part in (cap_name, act_name):
+        if part is not None and part not in attached:
+            raise SceneError(f"[components.{part}]: not attached to the chamber "
+                             f"(connect from = '{part}', to = '{chamber_name}')")
+    c = parsed[chamber_name]
+    chamber = Chamber(volume=c["volume"], gas=c["gas"], n=c["n"], temperature=c["temperature"],
+                      wall_temperature=c["wall_temperature"], heat_transfer=c["heat_transfer"],
+                      pressure=c["pressure"])
+    cp = parsed[cap_name]
+    cap = Cap(**{k: cp[k] for k in SCHEMA["cap"]})
+    actuator = Actuator(parsed[act_name]["law"]) if act_name else None
+    return Scene(chamber=chamber, cap=cap, sources=sources, vents=vents, actuator=actuator,
+                 name=str(data.get("name", name)), model=model, t1=t1, p0=p0,
+                 description=str(data.get("description", "")))
+
+
+def shipped_scene_names():
+    from .library import data_dir
+
+    return sorted(p.stem for p in (data_dir() / "scenes").glob("*.toml"))
+
+
+def load_scene(name_or_path) -> Scene:
+    """A shipped scene by name (``gripper_90mL``) or a TOML file by path."""
+    from .library import data_dir
+
+    text = str(name_or_path)
+    shipped = data_dir() / "scenes" / f"{text}.toml"
+    path = shipped if shipped.is_file() else Path(text)
+    if not path.is_file():
+        names = shipped_scene_names()
+        raise SceneError(f"unknown scene '{text}'{_closest(text, names)}: not a shipped scene "
+                         f"nor a file; shipped scenes: {', '.join(names)}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(f"{path}: not valid TOML ({err})") from None
+    return scene_from_dict(data, name=path.stem)

@@ -1,0 +1,113 @@
+"""Scenes: TOML parsing, the errors a user can make, and the `simulate` command."""
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from metacap_sim.cli import _register, cli
+from metacap_sim.errors import SceneError
+from metacap_sim.library import data_dir
+from metacap_sim.scene import load_scene, scene_from_dict, shipped_scene_names
+
+BASE = {
+    "name": "t", "t1": "1 s",
+    "components": {
+        "pump": {"type": "pump", "free_flow": "1.5 L/min", "stall_pressure": "70 kPa"},
+        "chamber": {"type": "chamber", "volume": "90 mL"},
+        "cap": {"type": "cap", "law": "metacap_fig1"},
+    },
+    "connections": [{"from": "pump", "to": "chamber"}, {"from": "cap", "to": "chamber"}],
+}
+
+
+def variant(**changes):
+    data = json.loads(json.dumps(BASE))
+    for path, value in changes.items():
+        *keys, last = path.split("__")
+        node = data
+        for k in keys:
+            node = node[int(k)] if isinstance(node, list) else node[k]
+        key = int(last) if isinstance(node, list) else last
+        if value is None:
+            del node[key]
+        else:
+            node[key] = value
+    return data
+
+
+def test_shipped_scenes_load_with_si_values():
+    assert {"gripper_10mL", "gripper_90mL", "swimmer"} <= set(shipped_scene_names())
+    g = load_scene("gripper_90mL")
+    assert g.chamber.volume == pytest.approx(90e-6)
+    pump = g.sources["pump"]
+    assert pump.free_flow == pytest.approx(1.5e-3 / 60)
+    assert pump.stall_pressure == pytest.approx(70e3)
+    assert g.t1 == 5.0
+    s = load_scene(data_dir() / "scenes" / "swimmer.toml")
+    assert s.actuator.law.name == "bending_actuator"
+    assert scene_from_dict(BASE).parameters()["v0"] == pytest.approx(90e-6)
+
+
+@pytest.mark.parametrize("changes, words", [
+    ({"components__chamber__volum": "90 mL"}, ["volum", "[components.chamber]", "volume"]),
+    ({"components__chamber__volume": None}, ["missing parameter 'volume'"]),
+    ({"components__chamber__volume": "-5 mL"}, ["volume", "> 0"]),
+    ({"components__pump__stall_pressure": "70 kPaa"}, ["stall_pressure", "kpa"]),
+    ({"components__pump__type": "pmp"}, ["pmp", "did you mean 'pump'"]),
+    ({"connections__0__to": "chambr"}, ["chambr", "did you mean 'chamber'"]),
+    ({"connections__1": {"from": "pump", "to": "cap"}}, ["cannot connect 'pump'"]),
+    ({"modle": "hybrid"}, ["modle", "did you mean 'model'"]),
+    ({"components__cap__law": "metacap_fig"}, ["metacap_fig1"]),
+    ({"components__vent": {"type": "orifice", "conductance": "1 dm3/(s*bar)"}},
+     ["vent", "dangling"]),
+    ({"components__chamber__gas": "adiabatic"}, ["adiabatic", "isothermal, polytropic, energy"]),
+])
+def test_bad_scenes_name_the_key(changes, words):
+    with pytest.raises(SceneError) as err:
+        scene_from_dict(variant(**changes))
+    for word in words:
+        assert word.lower() in str(err.value).lower()
+
+
+def test_vent_through_an_orifice():
+    data = variant(components__vent={"type": "orifice", "conductance": "0.5 dm3/(s*bar)"})
+    data["connections"].append({"from": "chamber", "to": "ambient", "via": "vent"})
+    scene = scene_from_dict(data)
+    assert scene.vents["vent"].c == pytest.approx(0.5e-8)
+
+
+def test_unknown_parameter_for_a_sweep():
+    with pytest.raises(SceneError, match="chamber.volume"):
+        load_scene("gripper_10mL").parameter_key("chamber.volumes")
+
+
+@pytest.fixture(scope="module")
+def runner():
+    _register()
+    return CliRunner()
+
+
+def test_cli_simulate_json_by_name(runner, tmp_path):
+    out = tmp_path / "g.csv"
+    res = runner.invoke(cli, ["simulate", "gripper_10mL", "--t1", "1s", "--json", "-o",
+                              str(out), "--plot", str(tmp_path / "g.png")])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output)
+    assert {"scene", "model", "solver", "t1_s", "stats", "events", "final"} <= set(doc)
+    (event,) = doc["events"]
+    assert {"t_s", "kind", "dv_before_m3", "dv_after_m3", "p_pa"} <= set(event)
+    assert doc["stats"]["compile_s"] >= 0 and doc["stats"]["steps"] > 0
+    header = out.read_text().splitlines()[1]
+    assert header.startswith("t_s,p_gauge_pa,cap_dv_m3")
+    assert (tmp_path / "g.png").stat().st_size > 1000
+
+
+def test_cli_errors_are_one_line_exit_2(capsys):
+    from metacap_sim.cli import main
+
+    with pytest.raises(SystemExit) as code:
+        main(["simulate", "gripper_9mL"])
+    assert code.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "gripper_90mL" in err[0]
