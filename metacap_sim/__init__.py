@@ -4,19 +4,26 @@ Importing the package is light: JAX, diffrax and CoolProp load only on the paths
 """
 
 from .coupling import CouplingResult, couple, couple_sweep
+from .dynamics import SimulationResult, simulate, sweep
 from .errors import MetacapError, PVLawError, SceneError, SolverError
 from .features import LawFeatures, law_features
-from .flow import Orifice, iso6358_mass_flow
+from .flow import (CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply, StandardFlow,
+                   iso6358_mass_flow)
 from .gas import IdealGas, RealGasIsotherm, make_gas
 from .library import DEFAULT_LAW, get_law, shipped_law_names
 from .loaders import load_law
 from .pvlaw import PVLaw
+from .scene import Actuator, Cap, Chamber, Scene, load_scene, scene_from_dict, shipped_scene_names
 from .snap import SnapResult, critical_volume, predict_snap
+from .valve import MassInflow, SupplyInflow, Valve, ValveResult, quasistatic_cycle
 
 __all__ = [
-    "DEFAULT_LAW", "CouplingResult", "IdealGas", "LawFeatures", "MetacapError", "Orifice",
-    "PVLaw", "PVLawError", "RealGasIsotherm", "SceneError", "SnapResult", "SolverError",
-    "couple", "couple_sweep", "critical_volume", "get_law", "iso6358_mass_flow", "law_features",
-    "load_law", "make_gas", "predict_snap", "shipped_law_names",
+    "Actuator", "CO2Canister", "Cap", "Chamber", "ConstantMassFlow", "CouplingResult",
+    "DEFAULT_LAW", "IdealGas", "LawFeatures", "MassInflow", "MetacapError", "Orifice", "PVLaw",
+    "PVLawError", "Pump", "RealGasIsotherm", "RegulatedSupply", "Scene", "SceneError",
+    "SimulationResult", "SnapResult", "SolverError", "StandardFlow", "SupplyInflow", "Valve",
+    "ValveResult", "couple", "couple_sweep", "critical_volume", "get_law", "iso6358_mass_flow",
+    "law_features", "load_law", "load_scene", "make_gas", "predict_snap", "quasistatic_cycle",
+    "scene_from_dict", "shipped_law_names", "shipped_scene_names", "simulate", "sweep",
 ]
 __version__ = "0.1.0"

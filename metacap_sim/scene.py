@@ -39,7 +39,6 @@ import copy
 import dataclasses
 import difflib
 import math
-import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -249,7 +248,7 @@ def _closest(word, choices):
 # ============================================================================ TOML
 # Parameter schema of each component type: key -> (kind, default unit, default value); a
 # default of REQUIRED means the key must be given. Kinds are those of units.parse_quantity,
-# plus "text", "law", "number" (a bare float), "w/k" and "kg/m3".
+# plus "text", "law" and "number" (a bare float).
 REQUIRED = object()
 _ORIFICE = {"conductance": ("conductance", "dm3/(s*bar)", REQUIRED),
             "b": ("number", "", 0.5), "m": ("number", "", 0.5)}
@@ -257,10 +256,10 @@ SCHEMA = {
     "chamber": {"volume": ("volume", "mL", REQUIRED), "gas": ("text", "", "isothermal"),
                 "n": ("number", "", GAMMA_AIR), "temperature": ("temperature", "K", T_REF),
                 "wall_temperature": ("temperature", "K", T_REF),
-                "heat_transfer": ("w/k", "W/K", 0.0), "pressure": ("pressure", "kPa", 0.0)},
+                "heat_transfer": ("heat_transfer", "W/K", 0.0), "pressure": ("pressure", "kPa", 0.0)},
     "cap": {"law": ("law", "", REQUIRED), "inertance": ("inertance", "Pa*s2/m3", None),
             "damping": ("damping", "Pa*s/m3", None), "damping_ratio": ("number", "", 1.0),
-            "density": ("kg/m3", "kg/m3", 1150.0), "thickness": ("length", "mm", 2.25e-3),
+            "density": ("density", "kg/m3", 1150.0), "thickness": ("length", "mm", 2.25e-3),
             "radius": ("length", "mm", 30e-3)},
     "actuator": {"law": ("law", "", REQUIRED)},
     "pump": {"free_flow": ("mass_flow", "L/min", REQUIRED),
@@ -277,7 +276,6 @@ SCHEMA = {
 SOURCE_TYPES = ("pump", "mass_flow", "supply", "co2_canister")
 TOP_KEYS = ("name", "description", "model", "t1", "p0", "components", "connections")
 CONNECTION_KEYS = ("from", "to", "via")
-_CUSTOM = {"w/k": {"w/k": 1.0, "mw/k": 1e-3}, "kg/m3": {"kg/m3": 1.0, "g/cm3": 1e3}}
 
 
 def _value(text, kind, unit, where):
@@ -299,13 +297,6 @@ def _value(text, kind, unit, where):
             except (TypeError, ValueError):
                 raise SceneError(f"{where}: '{text}' is not a number") from None
         return float(text)
-    if kind in _CUSTOM:
-        match = re.match(r"^\s*([-+0-9.eE]+)\s*(.*?)\s*$", str(text))
-        table = _CUSTOM[kind]
-        unit_text = (match.group(2) if match else "").replace(" ", "").lower() or unit.lower()
-        if match is None or unit_text.replace("^", "") not in table:
-            raise SceneError(f"{where}: cannot read '{text}'; units: {', '.join(table)}")
-        return float(match.group(1)) * table[unit_text.replace("^", "")]
     return parse_quantity(text, kind, unit, where)
 
 

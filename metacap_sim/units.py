@@ -34,6 +34,8 @@ _UNITS = {
     "temperature": {"k": 1.0},
     "inertance": {"pa*s2/m3": 1.0, "kg/m4": 1.0},
     "damping": {"pa*s/m3": 1.0, "kg/(m4*s)": 1.0},
+    "heat_transfer": {"w/k": 1.0, "mw/k": 1e-3},
+    "density": {"kg/m3": 1.0, "g/cm3": 1e3},
     "dimensionless": {"": 1.0},
 }
 
