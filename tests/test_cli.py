@@ -105,13 +105,14 @@ def test_plot_writes_a_picture(capsys, tmp_path):
     assert code == 0 and png.stat().st_size > 10_000
 
 
-def test_quasistatic_cli_does_not_import_jax_or_coolprop():
+def test_quasistatic_cli_does_not_import_jax_or_coolprop(tmp_path):
     code = ("import sys; from metacap_sim.cli import main\n"
             "try:\n    main(['energy', '--v0', '10,90', '--json'])\n"
             "except SystemExit:\n    pass\n"
             "print('LOADED', 'jax' in sys.modules, 'CoolProp' in sys.modules)")
+    # run outside the source tree, so the installed package is the one imported
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout
+                         check=True, cwd=tmp_path).stdout
     assert "LOADED False False" in out
 
 

@@ -262,16 +262,15 @@ def test_cli_rejects_bad_arguments(capsys, argv):
     assert err.count("\n") == 1 and err.startswith("metacap-sim: error:")
 
 
-def test_cli_cold_start_without_jax():
-    script = ("import sys, time; t = time.perf_counter()\n"
+def test_cli_cold_start_without_jax(tmp_path):
+    script = ("import sys\n"
               "from metacap_sim.cli import main\n"
               "try:\n    main(['valve', '--inflow', '2e-6,5e-6,1e-5', '--orifice-c', '2e-9',"
               " '--json'])\nexcept SystemExit:\n    pass\n"
               "heavy = [m for m in ('jax', 'CoolProp', 'diffrax') if m in sys.modules]\n"
-              "print('TIME', time.perf_counter() - t, heavy, file=sys.stderr)\n")
+              "print('HEAVY', heavy, file=sys.stderr)\n")
+    # run outside the source tree, so the installed package is the one imported
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          check=True)
+                          check=True, cwd=tmp_path)
     assert len(json.loads(done.stdout)["results"]) == 3
-    line = done.stderr.strip().splitlines()[-1].split(None, 2)
-    assert line[2] == "[]"
-    assert float(line[1]) < 2.0  # about 0.5 s on a quiet machine
+    assert done.stderr.strip().splitlines()[-1] == "HEAVY []"  # speed: see benchmarks/
