@@ -165,10 +165,11 @@ def critical_volume(law, gas=IdealGas(), p0=P_ATM, features=None):
     descending branch is so steep that h < 0 somewhere, every chamber snaps and V0* = 0.
     None if the law has no peak or its descending branch is never steep enough (no V0 snaps).
     """
-    branch = _branch_of(law, gas, p0, features or law.features())
-    if branch is None or not np.isfinite(branch.v0_star):
-        return None
-    return max(branch.v0_star, 0.0)
+    return _critical(_branch_of(law, gas, p0, features or law.features()))
+
+
+def _critical(br):
+    return None if br is None or not np.isfinite(br.v0_star) else max(br.v0_star, 0.0)
 
 
 def _stability_roots(law, gas, p0, v0, br):
@@ -283,7 +284,7 @@ def predict_snap(law, v0, *, gas=None, onset="stability", p0=P_ATM, direction="f
         reason=tuple(None if s else r for s, r in zip(snaps, reason)),
         onset_dv=on * mask, onset_p=p_on * mask, post_dv=post * mask,
         post_p=law.pressure(safe_post) * mask, de_air=de_air * mask, de_cap=de_cap * mask,
-        critical_v0=None if br is None or not np.isfinite(br.v0_star) else max(br.v0_star, 0.0))
+        critical_v0=_critical(br))
 
 
 def _snap_general(law, gas, p0, v0, onset, direction, br):
