@@ -13,6 +13,12 @@ sources and vented by ISO 6358 orifices (:mod:`metacap_sim.flow`):
   M the inertance [Pa s^2/m^3], c the damping [Pa s/m^3]. Two work integrals are carried:
   W_gas = int P_gas v dt and W_diss = int c v^2 dt, so W_gas = dE_c + M v^2/2 + W_diss.
 
+Gated vents (``Scene.gates``, the valve's aperture): a vent open only while the cap volume
+x > x_open. The gate state g (0 shut, 1 open) is a discrete state like the branch, constant
+within a segment; an event at x = x_open ends the segment where the gate switches inside a
+branch, so no step integrates across the jump of the vent flow; after a snap g is reset from
+the landing volume. Both models use it (the inertial one then runs in segments too).
+
 Restarts: the jitted run is a ``lax.scan`` over a fixed number of segments (``max_segments``),
 each one ``diffrax.diffeqsolve`` from the previous end to t1 with the branch event; once a
 segment ends without an event the remaining ones are empty solves (t0 = t1). This works under
@@ -84,6 +90,9 @@ class Model:
         self.phys = ChamberPhysics(scene.cap.law, gas,
                                    scene.actuator.law if scene.actuator else None)
         self.devices = scene.devices()  # [(name, kind, device)]
+        names = [name for name, _, _ in self.devices]
+        self.gates = tuple(names.index(name) for name in scene.gates)  # gated device indices
+        self.gate_keys = tuple(f"{name}.opens_above" for name in scene.gates)
 
     # ---------------------------------------------------------------- parameters
     def derived(self, prm):
@@ -118,15 +127,24 @@ class Model:
         return prm["m_ref"] * prm["r"] / (prm["gamma"] - 1.0) * prm["t0"]
 
     # ---------------------------------------------------------------- physics
-    def flows(self, prm, p, temperature, delivered):
+    def gate_at(self, prm, x):
+        """Gate states g_j = 1 if x > x_open_j else 0 of the gated vents at cap volume x."""
+        jnp = jax_numpy()
+        return jnp.stack([(x > prm[k]) * 1.0 for k in self.gate_keys]) if self.gates \
+            else jnp.zeros(0)
+
+    def flows(self, prm, p, temperature, delivered, gate=None):
         """Mass flow of each device into the chamber [kg/s], in the chamber's content units
-        (m R_device / R_chamber, so a CO2 source counts by its pressure contribution)."""
+        (m R_device / R_chamber, so a CO2 source counts by its pressure contribution); a gated
+        vent's flow is multiplied by its gate state g_j (0 or 1)."""
         jnp = jax_numpy()
         out = []
         for k, (name, kind, device) in enumerate(self.devices):
             device = self.scene.device_with(name, prm)
             if kind == "vent":
                 q = -device.mass_flow(p, prm["p0"], temperature)
+                if k in self.gates:
+                    q = q * gate[self.gates.index(k)]
             else:
                 q = device.mass_flow(p, temperature, delivered[k]) * (
                     device.gas_constant / prm["r"])
@@ -141,8 +159,9 @@ class Model:
                  temperature for name, kind, _ in self.devices]
         return jnp.where(q > 0, jnp.stack(temps) + 0.0 * q, temperature)
 
-    def observe(self, prm, y, branch, folds):
-        """Physical quantities of a (scaled) state: dict of scalars (SI)."""
+    def observe(self, prm, y, branch, folds, gate=None):
+        """Physical quantities of a (scaled) state: dict of scalars (SI). ``gate``: states of
+        the gated vents (default: from the cap volume)."""
         phys = self.phys
         m = y["m"] * prm["m_ref"]
         if self.model == "hybrid":
@@ -161,14 +180,16 @@ class Model:
         volume = prm["v0"] + x + act
         temperature = phys.temperature(prm, m, volume, p)
         delivered = y["q"] * prm["m_ref"]
-        q = self.flows(prm, p, temperature, delivered)
+        if gate is None:
+            gate = self.gate_at(prm, x)
+        q = self.flows(prm, p, temperature, delivered, gate)
         return {"m": m, "x": x, "v": v, "y": act, "p": p, "volume": volume, "u": u,
                 "temperature": temperature, "q": q, "delivered": delivered}
 
     def vector_field(self, t, y, args):
-        prm, branch, folds = args
+        prm, branch, folds, *gate = args  # (prm, branch, folds[, gate states])
         jax, jnp = jax_module(), jax_numpy()
-        ob = self.observe(prm, y, branch, folds)
+        ob = self.observe(prm, y, branch, folds, gate[0] if gate else None)
         q = ob["q"]
         dm = jnp.sum(q)
         out = {"m": dm / prm["m_ref"], "q": q / prm["m_ref"]}
@@ -201,10 +222,38 @@ class Model:
 
     def event_value(self, t, y, args, **kwargs):
         """Hybrid: > 0 inside the current branch, crossing 0 at its stability limit."""
-        prm, branch, folds = args
+        prm, branch, folds = args[:3]
         jnp = jax_numpy()
         m = y["m"] * prm["m_ref"]
         return jnp.where(branch == 0, folds[2] - m, m - folds[3]) / prm["m_ref"]
+
+    def cap_volume_of(self, prm, y, branch, folds):
+        """Cap volume x [m^3] of a scaled state (on ``branch`` for the hybrid model)."""
+        if self.model == "hybrid":
+            return self.phys.cap_volume(prm, y["m"] * prm["m_ref"], branch, folds)
+        return y["x"] * prm["x_ref"]
+
+    def gate_value(self, j):
+        """Event function of gate j, signed to be > 0 in the current gate state so that it
+        falls through 0 where the gate switches (a downward-crossing event).
+
+        Inertial: (x - x_open)/x_ref. Hybrid: x = F^-1(m) rises with m on a branch, so the
+        switch is where m crosses F(x_open): (m - F(x_open))/m_ref, smooth in t (x itself is
+        clamped beyond the fold); 1 (no switch) when x_open is not on the current branch.
+        """
+        jnp = jax_numpy()
+
+        def value(t, y, args, **kwargs):
+            prm, branch, folds, gate = args
+            sign = 2.0 * gate[j] - 1.0
+            x_open = prm[self.gate_keys[j]]
+            if self.model == "inertial":
+                return sign * (y["x"] * prm["x_ref"] - x_open) / prm["x_ref"]
+            on_branch = jnp.where(branch == 0, x_open < folds[0], x_open > folds[1])
+            gap = (y["m"] * prm["m_ref"] - self.phys.content(prm, x_open)) / prm["m_ref"]
+            return jnp.where(on_branch, sign * gap, 1.0)
+
+        return value
 
     def fold_state(self, prm):
         """(x_a, x_b, m_top, m_bottom, landing_up, landing_down): stability limits [m^3], the
@@ -242,19 +291,33 @@ def _segments_fn(model: Model, cfg: RunConfig):
     solver = make_solver(cfg.solver, cfg.rtol, cfg.atol)
     term = dfx.ODETerm(model.vector_field)
     controller = dfx.PIDController(rtol=cfg.rtol, atol=cfg.atol)
-    event = (dfx.Event(model.event_value, root_finder=optx.Newton(rtol=1e-12, atol=1e-14))
-             if cfg.model == "hybrid" else None)
+    hybrid = cfg.model == "hybrid"
+    # diffrax reports the first listed condition that changed sign within a step, not the
+    # earliest: the gates come first, since inside a branch a gate always switches before the
+    # branch's fold (with several gates crossing in one step, the first listed wins)
+    n_gates = len(model.gates)
+    conds = tuple(model.gate_value(j) for j in range(n_gates)) + (
+        (model.event_value,) if hybrid else ())
+    directions = (False,) * n_gates + ((None,) if hybrid else ())
+    # Newton must bring |event value| below atol: a gate's value moves at ~30/s through an
+    # inertial snap, so 1e-14 would ask for an event time below float resolution
+    atol = 1e-12 if model.gates else 1e-14
+    event = (dfx.Event(conds, root_finder=optx.Newton(rtol=1e-12, atol=atol),
+                       direction=directions) if conds else None)
 
-    def run(prm, t_start, t1, y0, branch0, fresh):
+    def run(prm, t_start, t1, y0, branch0, gate0, fresh):
         prm = model.derived(prm)
         folds = model.fold_state(prm)
         y_start = model.initial_state(prm)
         y0 = jax.tree_util.tree_map(lambda a, b: jnp.where(fresh, a, b), y_start, y0)
+        x_start = model.phys.start_volumes(prm)[0]
+        gate0 = jnp.where(fresh, model.gate_at(prm, x_start), gate0)
 
         def segment(carry, _):
-            t0, y, branch, done = carry
+            t0, y, branch, gate, done = carry
             t0 = jnp.where(done, t1, t0)
-            sol = dfx.diffeqsolve(term, solver, t0, t1, None, y, args=(prm, branch, folds),
+            sol = dfx.diffeqsolve(term, solver, t0, t1, None, y,
+                                  args=(prm, branch, folds, gate),
                                   saveat=dfx.SaveAt(t0=True, steps=True),
                                   stepsize_controller=controller, event=event,
                                   max_steps=cfg.max_steps, throw=False)
@@ -264,18 +327,27 @@ def _segments_fn(model: Model, cfg: RunConfig):
             y_end = jax.tree_util.tree_map(lambda a: a[last], sol.ys)
             hit = (sol.result == dfx.RESULTS.event_occurred) & ~done
             ok = (sol.result == dfx.RESULTS.successful) | hit | done
-            new = (t_end, y_end, jnp.where(hit, 1 - branch, branch), done | ~hit)
-            out = {"ts": sol.ts, "ys": sol.ys, "branch": branch, "hit": hit, "ok": ok,
+            mask = sol.event_mask if conds else ()
+            fold = hit & mask[n_gates] if hybrid else hit & False
+            switched = jnp.stack([hit & mk for mk in mask[:n_gates]]) if n_gates \
+                else jnp.zeros(0, bool)
+            new_branch = jnp.where(fold, 1 - branch, branch)
+            landed = model.gate_at(prm, model.cap_volume_of(prm, y_end, new_branch, folds))
+            new_gate = jnp.where(fold, landed, jnp.where(switched, 1.0 - gate, gate))
+            new = (t_end, y_end, new_branch, new_gate, done | ~hit)
+            out = {"ts": sol.ts, "ys": sol.ys, "branch": branch, "gate": gate, "hit": hit,
+                   "fold": fold, "ok": ok,
                    "active": ~done, "t_end": t_end,
                    "steps": jnp.where(done, 0, sol.stats["num_steps"]),
                    "rejected": jnp.where(done, 0, sol.stats["num_rejected_steps"]),
                    "result": jnp.asarray(sol.result._value)}
             return new, out
 
-        carry = (t_start + 0.0 * prm["v0"], y0, branch0, jnp.zeros((), bool))
+        carry = (t_start + 0.0 * prm["v0"], y0, branch0, gate0, jnp.zeros((), bool))
         carry, outs = jax.lax.scan(segment, carry, None, length=cfg.max_segments)
-        obs = jax.vmap(jax.vmap(lambda y, b: model.observe(prm, y, b, folds),
-                                in_axes=(0, None)))(outs["ys"], outs["branch"])
+        obs = jax.vmap(jax.vmap(lambda y, b, g: model.observe(prm, y, b, folds, g),
+                                in_axes=(0, None, None)))(outs["ys"], outs["branch"],
+                                                          outs["gate"])
         return outs, obs, carry, folds, prm
 
     return run
@@ -291,9 +363,9 @@ def _compiled(model: Model, cfg: RunConfig, batched: tuple | None):
     if key not in _COMPILED:
         run = _segments_fn(model, cfg)
         if batched is not None:
-            def vrun(values, prm, t_start, t1, y0, branch0, fresh):
+            def vrun(values, prm, t_start, t1, y0, branch0, gate0, fresh):
                 return jax.vmap(lambda v: run({**prm, **dict(zip(batched, v))}, t_start, t1,
-                                              y0, branch0, fresh))(values)
+                                              y0, branch0, gate0, fresh))(values)
             _COMPILED[key] = jax.jit(vrun)
         else:
             _COMPILED[key] = jax.jit(run)
@@ -375,7 +447,7 @@ def _assemble(model, outs, obs, folds, prm):
         keep = np.isfinite(o["ts"][s])
         pieces.append((s, keep))
         offset += int(keep.sum())
-        if o["hit"][s]:
+        if o["fold"][s]:
             events.append(offset - 1)  # index of the state at the event; the next is the landing
     t = np.concatenate([o["ts"][s][k] for s, k in pieces])
 
@@ -386,6 +458,10 @@ def _assemble(model, outs, obs, folds, prm):
               "cap_rate": cat("v"), "actuator_dv": cat("y"), "gas_mass": cat("m"),
               "temperature": cat("temperature"), "flows": cat("q"),
               "delivered": cat("delivered"), "volume": cat("volume")}
+    if model.gates:
+        series["gates"] = np.concatenate([np.broadcast_to(o["gate"][s], (int(k.sum()),
+                                                                         len(model.gates)))
+                                          for s, k in pieces])
     if "u" in ob:
         series["internal_energy"] = cat("u")
     if model.model == "inertial":
@@ -419,21 +495,22 @@ def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
     prm = scene.parameters()
     fn = _compiled(mdl, cfg, None)
     y0 = mdl.initial_state(mdl.derived(prm))
-    args = (prm, 0.0, t1, y0, jnp.zeros((), int), True)
+    gate0 = jnp.zeros(len(mdl.gates))
+    args = (prm, 0.0, t1, y0, jnp.zeros((), int), gate0, True)
     start = time.perf_counter()
     compiled = fn.lower(*args).compile()
     compile_time = time.perf_counter() - start
     parts, t_start, branch = [], 0.0, 0
     start = time.perf_counter()
     while True:
-        res = compiled(prm, t_start, t1, y0, jnp.asarray(branch), not parts)
+        res = compiled(prm, t_start, t1, y0, jnp.asarray(branch), gate0, not parts)
         outs, obs, carry, folds, prm_d = res
         outs["ts"].block_until_ready()
         parts.append(_Partial(*res))
         hits = np.asarray(outs["hit"])
         if not hits.all():
             break
-        t_start, y0, branch = float(carry[0]), carry[1], int(carry[2])
+        t_start, y0, branch, gate0 = float(carry[0]), carry[1], int(carry[2]), carry[3]
     run_time = time.perf_counter() - start
     return _finish(mdl, cfg, parts, scene.name, t1, compile_time, run_time)
 
@@ -453,7 +530,7 @@ def _config(scene, t1, model, solver, rtol, atol, max_steps, max_segments):
     if not (0 < rtol < 1 and 0 < atol):
         raise SceneError(f"tolerances rtol = {rtol}, atol = {atol}: need 0 < rtol < 1, atol > 0")
     max_steps = int(max_steps or default_max_steps(model, t1))
-    segments = max_segments if model == "hybrid" else 1
+    segments = max_segments if model == "hybrid" or scene.gates else 1
     cfg = RunConfig(model, solver, rtol, atol, max_steps, segments)
     return cfg, Model(scene, model), t1
 
@@ -496,6 +573,9 @@ def _finish(mdl, cfg, parts, name, t1, compile_time, run_time, lane=None):
     _check_table(mdl, series, name)
     if cfg.model == "inertial":
         events = _inertial_events(series, fold, mdl.scene.cap.law.dv_max)
+    if mdl.gates:
+        events = sorted(events + _gate_events(series, tuple(mdl.scene.gates)),
+                        key=lambda e: e["t_s"])
     stats = {"steps": steps, "rejected_steps": rejected, "compile_s": compile_time,
              "run_s": run_time, "rtol": cfg.rtol, "atol": cfg.atol,
              "max_steps": cfg.max_steps, "points": int(series["t"].size)}
@@ -539,6 +619,20 @@ def _hybrid_event(series, i):
             "dv_before_m3": float(x_before), "dv_after_m3": float(x_after),
             "p_pa": float(series["p_gauge"][i]), "p_after_pa": float(series["p_gauge"][i + 1]),
             "gas_mass_kg": float(series["gas_mass"][i])}
+
+
+def _gate_events(series, names):
+    """Switches of the gated vents: ``vent_open`` / ``vent_close`` at the last point before
+    the gate state changes (the pressure and cap volume just before the switch)."""
+    events = []
+    gates = series["gates"]
+    for j, name in enumerate(names):
+        for i in np.flatnonzero(np.diff(gates[:, j]) != 0):
+            events.append({"t_s": float(series["t"][i]),
+                           "kind": "vent_open" if gates[i + 1, j] > 0 else "vent_close",
+                           "vent": name, "p_pa": float(series["p_gauge"][i]),
+                           "dv_m3": float(series["cap_dv"][i])})
+    return events
 
 
 def _inertial_events(series, fold, dv_max):
@@ -592,7 +686,7 @@ def sweep(scene, t1, parameter, values, **options) -> list[SimulationResult]:
     values = jnp.asarray(np.asarray(values, dtype=float))[:, None]
     fn = _compiled(mdl, cfg, (key,))
     y0 = mdl.initial_state(mdl.derived(prm))
-    args = (values, prm, 0.0, t1, y0, jnp.zeros((), int), True)
+    args = (values, prm, 0.0, t1, y0, jnp.zeros((), int), jnp.zeros(len(mdl.gates)), True)
     start = time.perf_counter()
     compiled = fn.lower(*args).compile()
     compile_time = time.perf_counter() - start

@@ -29,6 +29,8 @@ whose quantities carry their units::
     to = "chamber"
 
 Vents connect ``from = "chamber"``, ``to = "ambient"``, ``via = "<orifice component>"``.
+An orifice with ``opens_above = "7.7 mL"`` is a gated vent (the valve's aperture): open while
+the cap volume change x exceeds that value, shut otherwise.
 Unknown keys, missing parameters, impossible values and dangling connections raise
 :class:`SceneError` naming the key, its table and the valid choices.
 """
@@ -136,7 +138,11 @@ class Actuator:
 
 @dataclass(frozen=True)
 class Scene:
-    """A chamber with a cap, optional actuator, named sources and named vents (Orifice)."""
+    """A chamber with a cap, optional actuator, named sources and named vents (Orifice).
+
+    ``gates`` maps a vent name to the cap volume change x_open [m^3] above which that vent is
+    open (a membrane sealing an aperture in the cap); ungated vents are always open.
+    """
 
     chamber: Chamber
     cap: Cap
@@ -148,9 +154,19 @@ class Scene:
     t1: float = 1.0
     p0: float = P_ATM
     description: str = ""
+    gates: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
         _positive("scene", "p0", self.p0, "Pa")
+        top = self.cap.law.dv_max
+        for vent, x_open in self.gates.items():
+            if vent not in self.vents:
+                raise SceneError(f"[scene] gate on '{vent}': no such vent"
+                                 f"{_closest(vent, self.vents)}; vents: "
+                                 f"{', '.join(self.vents) or 'none'}")
+            if not (isinstance(x_open, (int, float)) and 0 < x_open < top):
+                raise SceneError(f"[components.{vent}] opens_above = {x_open} m^3: must lie "
+                                 f"inside the cap's table, between 0 and {top * 1e6:.6g} mL")
         _positive("scene", "t1", self.t1, "s")
         clash = set(self.sources) & set(self.vents)
         if clash:
@@ -180,6 +196,8 @@ class Scene:
                "damping_ratio": cap.damping_ratio}
         for name, _, device in self.devices():
             prm.update(_numbers(device, name))
+        for name, x_open in self.gates.items():
+            prm[f"{name}.opens_above"] = x_open
         return {k: float(v) for k, v in prm.items()}
 
     def parameter_key(self, name):
@@ -205,7 +223,8 @@ class Scene:
 
         return (law_key(self.cap.law), law_key(self.actuator.law if self.actuator else None),
                 self.chamber.gas,
-                tuple((n, k, type(d).__name__, _static(d)) for n, k, d in self.devices()))
+                tuple((n, k, type(d).__name__, _static(d)) for n, k, d in self.devices()),
+                tuple(sorted(self.gates)))
 
 
 def _numbers(obj, prefix):
@@ -271,7 +290,8 @@ SCHEMA = {
                "temperature": ("temperature", "K", T_REF)},
     "co2_canister": {"mass": ("mass", "g", REQUIRED), "pressure": ("pressure", "kPa", REQUIRED),
                      **_ORIFICE, "temperature": ("temperature", "K", T_REF)},
-    "orifice": {**_ORIFICE, "laminar_ratio": ("number", "", 0.999)},
+    "orifice": {**_ORIFICE, "laminar_ratio": ("number", "", 0.999),
+                "opens_above": ("volume", "mL", None)},
 }
 SOURCE_TYPES = ("pump", "mass_flow", "supply", "co2_canister")
 TOP_KEYS = ("name", "description", "model", "t1", "p0", "components", "connections")
@@ -379,7 +399,7 @@ def scene_from_dict(data, name="scene"):
     if sum(t == "actuator" for t in types.values()) > 1:
         raise SceneError(f"{where}: at most one component of type 'actuator'")
     chamber_name = next(n for n, t in types.items() if t == "chamber")
-    sources, vents, attached, used = {}, {}, set(), set()
+    sources, vents, gates, attached, used = {}, {}, {}, set(), set()
     names = list(types) + ["ambient"]
     for k, conn in enumerate(data.get("connections", [])):
         cw = f"[[connections]] #{k + 1}"
@@ -405,6 +425,8 @@ def scene_from_dict(data, name="scene"):
             attached.add(src)
         elif src == chamber_name and dst == "ambient" and via and types[via] == "orifice":
             vents[via] = _orifice(parsed[via], f"[components.{via}]")
+            if parsed[via]["opens_above"] is not None:
+                gates[via] = parsed[via]["opens_above"]
         else:
             raise SceneError(f"{cw}: cannot connect '{src}' ({kind_src}) to '{dst}'"
                              f"{f' via {via!r}' if via else ''}; allowed: source -> chamber, "
@@ -429,7 +451,7 @@ def scene_from_dict(data, name="scene"):
     actuator = Actuator(parsed[act_name]["law"]) if act_name else None
     return Scene(chamber=chamber, cap=cap, sources=sources, vents=vents, actuator=actuator,
                  name=str(data.get("name", name)), model=model, t1=t1, p0=p0,
-                 description=str(data.get("description", "")))
+                 description=str(data.get("description", "")), gates=gates)
 
 
 def shipped_scene_names():

@@ -26,6 +26,14 @@ positive while charging (else nothing opens: no inflow, or a supply below the pe
 and negative while discharging (else the open valve passes the whole inflow and never
 closes). :func:`quasistatic_cycle` is vectorised over the inflow; :func:`period_function`
 gives the same period as a jit-compiled, differentiable JAX function of (V0, C, q_in).
+
+An actuator on the same gas (the untethered swimmer's fins) adds its volume y(P), with
+P_a(y) = P, to the gas volume: m(x) = (P0 + P(x)) (V0 + x + y(P(x))) / (R T); the stability
+limits are then the extrema of this m(x) and the landings its level crossings.
+
+Dynamic levels (:func:`dynamic_cycle`): the same valve as a scene of
+:mod:`metacap_sim.dynamics` (``hybrid`` or ``inertial``), run over several cycles; the
+period, charge and open times are read from the events after the start-up cycle(s).
 """
 
 from __future__ import annotations
@@ -137,7 +145,7 @@ class Valve:
 
     ``gas``: ``"air"`` or ``"co2"``; ``open_dv``: the opening threshold x_open [m^3] (strictly
     between the law's first peak and the valley after it; default midway); ``p0`` ambient [Pa];
-    ``temperature`` [K].
+    ``temperature`` [K]; ``actuator``: a monotone P-V law on the same gas (None: none).
     """
 
     law: object
@@ -147,6 +155,7 @@ class Valve:
     open_dv: float | None = None
     p0: float = P_ATM
     temperature: float = T_REF
+    actuator: object = None
 
     def __post_init__(self):
         if not (math.isfinite(self.chamber) and self.chamber > 0):
@@ -189,16 +198,31 @@ class Valve:
         """The valley after the peak (about the snap-back pressure)."""
         return self._valley
 
+    def actuator_dv(self, p_gauge):
+        """Actuator volume y(P) [m^3] with P_a(y) = P (0 for P <= 0 or without actuator)."""
+        if self.actuator is None:
+            return 0.0 * p_gauge
+        from .coupling import actuator_volume
+
+        return actuator_volume(self.actuator, np.maximum(p_gauge, 0.0))
+
     def mass(self, dv, chamber=None):
-        """Gas mass along the law m = (P0 + P(dv)) (V0 + dv) / (R T) [kg], dv [m^3]."""
+        """Gas mass along the law m = (P0 + P(dv)) (V0 + dv + y(P)) / (R T) [kg], dv [m^3]."""
         v0 = self.chamber if chamber is None else chamber
-        return (self.p0 + self.law.pressure(dv)) * (v0 + dv) / (self.gas_constant * self.temperature)
+        p = self.law.pressure(dv)
+        return (self.p0 + p) * (v0 + dv + self.actuator_dv(p)) / (
+            self.gas_constant * self.temperature)
 
     def mass_slope(self, dv, chamber=None):
-        """dm/d(dv) = (P'(dv)(V0 + dv) + P0 + P(dv)) / (R T) [kg/m^3]."""
+        """dm/d(dv) = (P'(dv)(V0 + dv + y) + (P0 + P(dv))(1 + y'(P) P'(dv))) / (R T)
+        [kg/m^3], y'(P) = 1 / P_a'(y)."""
         v0 = self.chamber if chamber is None else chamber
         law = self.law
-        return (law.stiffness(dv) * (v0 + dv) + self.p0 + law.pressure(dv)) / (
+        p, k = law.pressure(dv), law.stiffness(dv)
+        y = self.actuator_dv(p)
+        dy = 0.0 if self.actuator is None else np.where(p > 0, 1.0 / self.actuator.stiffness(y),
+                                                         0.0)
+        return (k * (v0 + dv + y) + (self.p0 + p) * (1.0 + dy * k)) / (
             self.gas_constant * self.temperature)
 
     def outflow(self, p, c=None):
@@ -214,6 +238,8 @@ class Valve:
         from .gas import IdealGas
         from .snap import predict_snap
 
+        if self.actuator is not None:
+            return _content_thresholds(self)
         fwd = predict_snap(self.law, self.chamber, gas=IdealGas(), p0=self.p0)
         rev = predict_snap(self.law, self.chamber, gas=IdealGas(), p0=self.p0,
                            direction="reverse")
@@ -270,6 +296,44 @@ class Valve:
         return self.peak.p, float(brentq(excess, p_min - self.p0, hi, xtol=1e-6))
 
 
+def _content_thresholds(valve):
+    """Thresholds from the gas content m(x) along the law (with an actuator): the stability
+    limits are its first maximum x_s and the minimum x_r after it, the landings the roots of
+    m(x) = m(x_s) beyond x_r and m(x) = m(x_r) below x_s."""
+    from scipy.optimize import brentq
+
+    from .numerics import law_grid
+
+    law = valve.law
+    grid = law_grid(law, 0.0, law.dv_max, minimum=2000)
+    slope = valve.mass_slope(grid)
+    falling = np.flatnonzero(slope < 0)
+    if not falling.size:
+        return Thresholds(reason=f"no snap at V0 = {valve.chamber * 1e6:.4g} mL: the gas "
+                          "content rises all along the law (the chamber and actuator are too "
+                          "small for the cap to snap)")
+    k = falling[0]
+    rising = np.flatnonzero((slope >= 0) & (np.arange(grid.size) > k))
+    if not rising.size:
+        return Thresholds(reason="no snap-back: the gas content falls to the end of the table")
+    j = rising[0]
+
+    def root(f, a, b):
+        return float(brentq(f, a, b, xtol=1e-16, rtol=1e-13))
+
+    x_s = root(valve.mass_slope, grid[k - 1], grid[k])
+    x_r = root(valve.mass_slope, grid[j - 1], grid[j])
+    m_s, m_r = float(valve.mass(x_s)), float(valve.mass(x_r))
+    if valve.mass(law.dv_max) < m_s:
+        return Thresholds(reason="the forward snap would land beyond the cap's table")
+    x_f = root(lambda x: valve.mass(x) - m_s, x_r, law.dv_max)
+    x_b = root(lambda x: valve.mass(x) - m_r, 0.0, x_s)
+    dv = {"charge_start": x_b, "open_onset": x_s, "open_landing": x_f, "close_onset": x_r}
+    return Thresholds(reason=None, dv=dv,
+                      p={key: float(law.pressure(x)) for key, x in dv.items()},
+                      mass={key: float(valve.mass(x)) for key, x in dv.items()})
+
+
 def _branch_minimum(valve, a, b):
     """(volume [m^3], gauge pressure [Pa]) of the law's lowest pressure on [a, b] on the
     everted side: the valley when it lies inside, else an end."""
@@ -296,7 +360,8 @@ class ValveResult:
     or, for a supply, the cycle-mean inflow; ``supply_p`` [Pa gauge] for supply sweeps.
     ``open_p`` / ``close_p`` [Pa gauge]: chamber pressure when the aperture opens / shuts.
     ``mass_per_cycle`` [kg]: gas in (= out) per cycle; ``endurance`` [s]: a canister of
-    ``canister`` kg at that consumption.
+    ``canister`` kg at that consumption. ``cycles``: for the dynamic levels, how many cycles
+    after the start-up were averaged (None for the quasi-static level).
     """
 
     law: str
@@ -312,6 +377,7 @@ class ValveResult:
     mass_per_cycle: np.ndarray
     canister: float = CANISTER_MASS
     supply_p: np.ndarray | None = None
+    cycles: np.ndarray | None = None
 
     @property
     def period(self):
@@ -349,6 +415,8 @@ class ValveResult:
                              ("mass_per_cycle_kg", self.mass_per_cycle),
                              ("endurance_s", self.endurance)):
                 row[key] = val(arr, i)
+            if self.cycles is not None:
+                row["cycles_averaged"] = int(self.cycles[i])
             rows.append(row)
         return rows
 
@@ -509,9 +577,14 @@ def period_function(valve: Valve):
     g(x) = P'(x)(V0 + x) + P0 + P(x) on [x_peak, x_h] and [x_h, x_valley], the landings as the
     roots of m(x) - m(onset) on [x_r, dv_max] and [0, x_s]. It assumes the oscillating regime
     with the threshold inside the snap window (x_s < x_open < x_r); outside it the value is
-    meaningless, so check with :func:`quasistatic_cycle` first.
+    meaningless, so check with :func:`quasistatic_cycle` first. Not for a valve with an
+    actuator.
     """
     from ._jax import jax_module
+
+    if valve.actuator is not None:
+        raise SceneError("period_function handles a bare valve; with an actuator use "
+                         "quasistatic_cycle")
 
     jax = jax_module()
     jnp = jax.numpy
@@ -601,3 +674,152 @@ def orifice_for_frequency(valve: Valve, inflow: float, frequency: float):
         hi *= 2.0
     return float(brentq(lambda c: float(_frequency(with_c(c), inflow)[0]) - frequency,
                         c_min * (1 + 1e-9), hi, xtol=1e-14 * c_min, rtol=1e-12))
+
+
+# ---------------------------------------------------------------------------- dynamic levels
+DYNAMIC_MAX_STEPS = 512  # per segment (one branch of one cycle: measured 30-70 steps)
+SHORT_RUN = "the {model} run completed {n} cycle(s) after the start-up, fewer than {want}"
+
+
+def valve_scene(valve: Valve, inflow, *, inertance=None, damping_ratio=1.0, name="valve"):
+    """The valve as a :class:`~metacap_sim.scene.Scene` for :mod:`metacap_sim.dynamics`: the
+    chamber (isothermal, gas constant of ``valve.gas``), the cap with ``inertance`` [Pa s^2/m^3]
+    and ``damping_ratio`` (inertial model), the actuator if any, a source ``feed`` (a constant
+    mass flow [kg/s], or a regulated supply through its inlet for a one-element
+    :class:`SupplyInflow`) and the vent ``aperture``, gated open while x > x_open.
+
+    Another gas than air is handled as in the quasi-static model: the air-rated conductances
+    are multiplied by s = sqrt(R_air / R), since q_ISO6358 is proportional to C.
+    """
+    from dataclasses import replace
+
+    from .flow import ConstantMassFlow, RegulatedSupply
+    from .scene import Actuator, Cap, Chamber, Scene
+
+    s, r = valve.flow_scale, valve.gas_constant
+    if isinstance(inflow, SupplyInflow):
+        feed = RegulatedSupply(pressure=float(inflow.pressure[0]), p0=valve.p0,
+                               orifice=replace(inflow.inlet, c=inflow.inlet.c * s),
+                               temperature=valve.temperature, gas_constant=r)
+    else:
+        rate = inflow.rate[0] if isinstance(inflow, MassInflow) else inflow
+        feed = ConstantMassFlow(float(rate), temperature=valve.temperature, gas_constant=r)
+    return Scene(chamber=Chamber(volume=valve.chamber, temperature=valve.temperature,
+                                 wall_temperature=valve.temperature, gas_constant=r),
+                 cap=Cap(valve.law, inertance=inertance, damping_ratio=damping_ratio),
+                 sources={"feed": feed},
+                 vents={"aperture": replace(valve.orifice, c=valve.orifice.c * s)},
+                 actuator=Actuator(valve.actuator) if valve.actuator is not None else None,
+                 gates={"aperture": valve.open_dv}, name=name, p0=valve.p0)
+
+
+def cycle_from_run(run, skip=1):
+    """Cycle figures of a dynamic valve run (a :class:`~metacap_sim.dynamics.SimulationResult`
+    of a :func:`valve_scene`), averaged over the n complete cycles after ``skip`` start-up
+    cycles. A cycle runs from one snap-back to the next (t_b,j-1 .. t_b,j), so
+
+        T = (t_b,last - t_b,skip-1) / n,   t_discharge = mean(t_b,j - t_s,j)  (snap t_s,j),
+        t_open = (1/n) integral g dt (g the aperture's gate),  M = (1/n) [D_feed]  (delivered),
+
+    all in s and kg; open/close pressures are the means at the gate's switches [Pa gauge].
+    Returns a dict with those keys and ``cycles`` = n (0 and NaNs when n < 1).
+    """
+    snaps = np.array([e["t_s"] for e in run.events if e["kind"] == "snap"])
+    backs = np.array([e["t_s"] for e in run.events if e["kind"] == "snap_back"])
+    n = backs.size - skip
+    out = {key: math.nan for key in ("period", "t_discharge", "t_open", "open_p", "close_p",
+                                     "mass")}
+    if n < 1 or skip < 1:
+        return {**out, "cycles": max(n, 0)}
+    a, b = backs[skip - 1], backs[-1]
+    inside = snaps[(snaps > a) & (snaps <= b)]
+    s = run.series
+    t, gate = s["t"], s["gates"][:, 0]
+    span = (t[:-1] >= a) & (t[1:] <= b)
+    opened = [e["p_pa"] for e in run.events
+              if e["kind"] == "vent_open" and a < e["t_s"] <= b]
+    shut = [e["p_pa"] for e in run.events if e["kind"] == "vent_close" and a < e["t_s"] <= b]
+    fed = s["delivered"][:, 0]
+    return {"period": (b - a) / n, "t_discharge": float(np.sum(backs[skip:] - inside)) / n,
+            "t_open": float(np.sum(np.diff(t) * gate[:-1] * span)) / n,
+            "open_p": float(np.mean(opened)) if opened else math.nan,
+            "close_p": float(np.mean(shut)) if shut else math.nan,
+            "mass": float(np.interp(b, t, fed) - np.interp(a, t, fed)) / n, "cycles": n}
+
+
+def dynamic_runs(valve: Valve, inflow, *, model="hybrid", cycles=4, skip=1,
+                 inertance=None, damping_ratio=1.0, **options):
+    """Time-domain runs of the valve at each inflow, in one vmapped
+    :func:`metacap_sim.dynamics.sweep` of ``model`` (``"hybrid"`` or ``"inertial"``).
+
+    The quasi-static cycle sets the horizon t1 = 1.25 (skip + cycles + 1) T_qs (the first
+    charge starts from ambient) and the regime: an inflow for which it does not oscillate is
+    not simulated. Returns (quasi-static :class:`ValveResult`, list of
+    :class:`~metacap_sim.dynamics.SimulationResult` or None per inflow). ``options`` go to
+    the sweep (solver, rtol, atol, max_steps).
+    """
+    from .dynamics import MODELS, sweep
+
+    if model not in MODELS:
+        raise SceneError(f"model '{model}': choose one of {', '.join(MODELS)} (or use "
+                         "quasistatic_cycle)")
+    if not (int(cycles) == cycles >= 1 and int(skip) == skip >= 1):
+        raise SceneError(f"cycles = {cycles}, skip = {skip}: need integers >= 1")
+    if not isinstance(inflow, (MassInflow, SupplyInflow)):
+        inflow = MassInflow(inflow)
+    qs = quasistatic_cycle(valve, inflow)
+    runs = [None] * inflow.size
+    idx = np.flatnonzero(qs.oscillates)
+    if not idx.size:
+        return qs, runs
+    t1 = 1.25 * (skip + cycles + 1) * float(np.max(qs.period[idx]))
+    segments = 2 * int(math.ceil(t1 / float(np.min(qs.period[idx])))) + 4
+    segments = 8 * int(math.ceil(segments / 8))  # few distinct shapes: fewer compiles
+    mass_flow = isinstance(inflow, MassInflow)
+    values = inflow.rate[idx] if mass_flow else inflow.pressure[idx]
+    scene = valve_scene(valve, inflow.take(idx[:1]), inertance=inertance,
+                        damping_ratio=damping_ratio)
+    options = {"max_steps": DYNAMIC_MAX_STEPS, **options}
+    done = sweep(scene, t1, "feed.q" if mass_flow else "feed.pressure", values, model=model,
+                 max_segments=segments, **options)
+    for i, run in zip(idx, done):
+        runs[i] = run
+    return qs, runs
+
+
+def dynamic_cycle(valve: Valve, inflow, *, model="hybrid", cycles=4, skip=1,
+                  canister=CANISTER_MASS, **options) -> ValveResult:
+    """The valve's cycle at each inflow from the time-domain runs of :func:`dynamic_runs`
+    (``model`` ``"hybrid"`` or ``"inertial"``; ``options``: ``inertance``, ``damping_ratio``
+    and the sweep's). At least ``cycles`` complete cycles after ``skip`` start-up cycles are
+    averaged (:func:`cycle_from_run`); an inflow that is not simulated keeps the quasi-static
+    reason.
+    """
+    if not isinstance(inflow, (MassInflow, SupplyInflow)):
+        inflow = MassInflow(inflow)
+    if not (math.isfinite(canister) and canister > 0):
+        raise SceneError(f"canister mass {canister} kg: must be > 0")
+    qs, runs = dynamic_runs(valve, inflow, model=model, cycles=cycles, skip=skip, **options)
+    n = inflow.size
+    keys = ("period", "t_discharge", "t_open", "open_p", "close_p", "mass")
+    fields = {key: np.full(n, np.nan) for key in keys}
+    counts, reason, ok = np.zeros(n, int), list(qs.reason), qs.oscillates.copy()
+    for i, run in enumerate(runs):
+        if run is None:
+            continue
+        got = cycle_from_run(run, skip)
+        counts[i] = got["cycles"]
+        if got["cycles"] < cycles:
+            ok[i] = False
+            reason[i] = SHORT_RUN.format(model=model, n=got["cycles"], want=cycles)
+            continue
+        for key in keys:
+            fields[key][i] = got[key]
+    mask = np.where(ok, 1.0, np.nan)
+    period, t_dis = fields["period"] * mask, fields["t_discharge"] * mask
+    supply = isinstance(inflow, SupplyInflow)
+    mean_inflow = fields["mass"] * mask / period if supply else inflow.rate
+    return ValveResult(valve.law.name, model, mean_inflow, ok, tuple(reason), period - t_dis,
+                       t_dis, fields["t_open"] * mask, fields["open_p"] * mask,
+                       fields["close_p"] * mask, fields["mass"] * mask, canister,
+                       inflow.pressure if supply else None, counts)

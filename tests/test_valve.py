@@ -251,8 +251,7 @@ def test_cli_supply_aperture_and_plot(capsys, tmp_path):
     ["--inflow", "1e-5kPa", "--orifice-c", "2e-9"],
     ["--inflow", "1e-5", "--orifice-c", "-2e-9"],
     ["--inflow", "1e-5", "--orifice-c", "2e-9", "--open-dv", "1mL"],
-    ["--inflow", "1e-5", "--orifice-c", "2e-9", "--model", "hybrid"],
-    ["--inflow", "1e-5", "--orifice-c", "2e-9", "--model", "inertial"],
+    ["--inflow", "1e-5", "--orifice-c", "2e-9", "--inertance", "1e3"],
     ["no_such_law", "--inflow", "1e-5", "--orifice-c", "2e-9"],
     ["bending_actuator", "--inflow", "1e-5", "--orifice-c", "2e-9"],
 ])

@@ -1,6 +1,9 @@
 """The ``valve`` command: period, duty, gas use and regimes of the oscillating valve.
 
-Only the quasi-static level runs here for now; it imports neither JAX nor CoolProp.
+The quasi-static level (the default) imports neither JAX nor CoolProp; ``--model hybrid`` and
+``--model inertial`` run the time-domain scene over ``--cycles`` cycles after the start-up one
+(:func:`metacap_sim.valve.dynamic_cycle`) and fill the same JSON rows, plus
+``cycles_averaged``.
 """
 
 import json
@@ -46,6 +49,11 @@ def _fmt(x, scale=1.0, digits=4):
               "[default: midway between the law's peak and valley].")
 @click.option("--model", type=click.Choice(["quasistatic", "hybrid", "inertial"]),
               default="quasistatic", show_default=True, help="Model level (DESIGN.md s. 2).")
+@click.option("--cycles", type=click.IntRange(min=1), default=4, show_default=True,
+              help="Hybrid/inertial: cycles averaged after the start-up cycle.")
+@click.option("--inertance", type=Quantity("inertance", "Pa*s2/m3"), default=None,
+              help="Inertial: cap inertance M (bare: Pa s^2/m^3) [default: from the cap's "
+              "shell, 1.2e3]; damping at the critical ratio.")
 @click.option("--gas", type=click.Choice(["air", "co2"]), default="air", show_default=True,
               help="Gas in the chamber (ideal, isothermal).")
 @click.option("--canister", type=Quantity("mass", "kg"), default="12g", show_default=True,
@@ -56,18 +64,16 @@ def _fmt(x, scale=1.0, digits=4):
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
               help="Write a PNG: frequency against inflow, and one cycle's pressure.")
 def valve(law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, orifice_b, aperture, cd,
-          open_dv, model, gas, canister, p0, as_json, plot_path):
+          open_dv, model, cycles, inertance, gas, canister, p0, as_json, plot_path):
     """Oscillating valve made of the monostable cap LAW on a chamber: frequency, duty cycle,
     opening and snap-back pressures, gas per cycle and canister endurance for each inflow,
     and the inflow range in which it oscillates."""
     from ..flow import Orifice
     from ..library import get_law
-    from ..valve import MassInflow, SupplyInflow, Valve, quasistatic_cycle
+    from ..valve import MassInflow, SupplyInflow, Valve, dynamic_cycle, quasistatic_cycle
 
-    if model != "quasistatic":
-        raise click.UsageError(f"--model {model} needs the time-domain dynamics "
-                               "(metacap_sim.dynamics), not wired to the valve yet; use "
-                               "--model quasistatic")
+    if inertance is not None and model != "inertial":
+        raise click.UsageError("--inertance goes with --model inertial")
     if (inflow is None) == (supply is None):
         raise click.UsageError("give the inflow: --inflow Q or --supply P with --inlet-c C")
     if (supply is None) != (inlet_c is None):
@@ -84,7 +90,11 @@ def valve(law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, orifice_b, 
     the_valve = Valve(get_law(law), chamber, orifice, gas=gas, open_dv=open_dv, p0=p0)
     source = (MassInflow(inflow) if supply is None
               else SupplyInflow(supply, Orifice(inlet_c, b=inlet_b)))
-    result = quasistatic_cycle(the_valve, source, canister=canister)
+    if model == "quasistatic":
+        result = quasistatic_cycle(the_valve, source, canister=canister)
+    else:
+        result = dynamic_cycle(the_valve, source, model=model, cycles=cycles,
+                               canister=canister, inertance=inertance)
     th = the_valve.thresholds
     if supply is None:
         limits, quantity = the_valve.inflow_range(), "inflow_kg_s"
@@ -101,7 +111,7 @@ def valve(law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, orifice_b, 
             {"quantity": quantity, "min": limits[0], "max": limits[1]},
             "results": result.rows()}, indent=2, allow_nan=False))
         return
-    click.echo(f"valve: law {result.law} on {chamber * 1e6:.4g} mL of {gas}, aperture "
+    click.echo(f"valve ({result.model}): law {result.law} on {chamber * 1e6:.4g} mL of {gas}, aperture "
                f"C = {orifice.c:.4g} m^3/(s Pa), b = {orifice.b:.3g}, membrane opens at "
                f"{the_valve.open_dv * 1e6:.4g} mL")
     if th.reason:
@@ -153,7 +163,8 @@ def _plot(the_valve, source, result, limits, path):
         given = source.rate if mass_mode else source.pressure
         ax_f.plot(given * scale, result.frequency, "o")
     ax_f.set(xlabel="inflow [mg/s]" if mass_mode else "supply pressure [kPa]",
-             ylabel="frequency [Hz]", title="quasi-static valve frequency")
+             ylabel="frequency [Hz]",
+             title=f"valve frequency (line: quasi-static, points: {result.model})")
     live = np.flatnonzero(result.oscillates)
     if live.size:
         i = live[live.size // 2]
