@@ -158,14 +158,14 @@ def _branch_of(law, gas, p0, features):
     return _Branch(pk, end, v0_star, tuple(pieces), simple)
 
 
-def critical_volume(law, gas=IdealGas(), p0=P_ATM, features=None):
+def critical_volume(law, gas=None, p0=P_ATM, features=None):
     """Critical chamber volume V0* = min over the descending branch of h(dV) [m^3].
 
     Below V0* the closed chamber never loses stability (no `stability` snap). When the
     descending branch is so steep that h < 0 somewhere, every chamber snaps and V0* = 0.
     None if the law has no peak or its descending branch is never steep enough (no V0 snaps).
     """
-    return _critical(_branch_of(law, gas, p0, features or law.features()))
+    return _critical(_branch_of(law, gas or IdealGas(), p0, features or law.features()))
 
 
 def _critical(br):

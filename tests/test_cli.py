@@ -7,28 +7,21 @@ from pathlib import Path
 
 import pytest
 
-from metacap_sim.cli import main
 
 ML = 1e-6
 
 
-def run(capsys, *argv):
-    with pytest.raises(SystemExit) as info:
-        main(list(argv))
-    out = capsys.readouterr()
-    return info.value.code, out.out, out.err
 
-
-def test_curves_lists_every_shipped_law(capsys):
-    code, out, _ = run(capsys, "curves")
+def test_curves_lists_every_shipped_law(run_cli):
+    code, out, _ = run_cli("curves")
     assert code == 0
     for name in ("metacap_fig1", "thin_cap", "thick_cap", "valve_cap", "swimmer_cap",
                  "bending_actuator"):
         assert name in out
 
 
-def test_characterize_json_contract(capsys):
-    code, out, _ = run(capsys, "characterize", "--json")
+def test_characterize_json_contract(run_cli):
+    code, out, _ = run_cli("characterize", "--json")
     data = json.loads(out)
     assert code == 0
     assert set(data) == {"law", "class", "peaks", "valleys", "zeros_m3", "everted_dv_m3",
@@ -38,8 +31,8 @@ def test_characterize_json_contract(capsys):
     assert data["peaks"][0]["p_pa"] == pytest.approx(40e3, rel=1e-3)
 
 
-def test_energy_prints_the_papers_numbers(capsys):
-    code, out, _ = run(capsys, "energy", "--v0", "10,90", "--onset", "peak", "--json")
+def test_energy_prints_the_papers_numbers(run_cli):
+    code, out, _ = run_cli("energy", "--v0", "10,90", "--onset", "peak", "--json")
     data = json.loads(out)
     assert code == 0
     assert set(data) >= {"law", "gas", "n", "onset", "p0_pa", "results", "critical_v0_m3"}
@@ -49,13 +42,13 @@ def test_energy_prints_the_papers_numbers(capsys):
     got = [(r["de_air_j"], r["de_cap_j"], r["de_total_j"]) for r in data["results"]]
     assert got[0] == pytest.approx((97.6e-3, 19.3e-3, 116.9e-3), rel=0.01)
     assert got[1] == pytest.approx((370.2e-3, -10.3e-3, 359.9e-3), rel=0.01)
-    code, text, _ = run(capsys, "energy", "--v0", "10,90", "--onset", "peak")
+    code, text, _ = run_cli("energy", "--v0", "10,90", "--onset", "peak")
     assert "97.57" in text and "370.18" in text
 
 
-def test_energy_units_csv_and_plot(capsys, tmp_path):
+def test_energy_units_csv_and_plot(run_cli, tmp_path):
     csv_path, png = tmp_path / "e.csv", tmp_path / "e.png"
-    code, out, _ = run(capsys, "energy", "--v0", "10mL,0.09L", "--gas", "polytropic", "--json",
+    code, out, _ = run_cli("energy", "--v0", "10mL,0.09L", "--gas", "polytropic", "--json",
                        "--csv", str(csv_path), "--plot", str(png))
     data = json.loads(out)
     assert code == 0 and data["n"] == 1.4
@@ -75,23 +68,23 @@ def test_energy_units_csv_and_plot(capsys, tmp_path):
     (["characterize", "/no/such/law.csv"], "unknown law"),
     (["couple", "bending_actuator", "swimmer_cap"], "strictly increasing"),
 ])
-def test_bad_input_is_one_line_and_exit_2(capsys, argv, message):
-    code, _, err = run(capsys, *argv)
+def test_bad_input_is_one_line_and_exit_2(run_cli, argv, message):
+    code, _, err = run_cli(*argv)
     assert code == 2
     assert message in err
     assert len(err.strip().splitlines()) == 1
     assert "Traceback" not in err
 
 
-def test_bad_file_names_the_line(capsys, tmp_path):
+def test_bad_file_names_the_line(run_cli, tmp_path):
     path = tmp_path / "bad.csv"
     path.write_text("dV_mL,P_kPa\n0,0\n1,2\n2,nan\n3,1\n")
-    code, _, err = run(capsys, "characterize", str(path))
+    code, _, err = run_cli("characterize", str(path))
     assert code == 2 and "line 4" in err and "not finite" in err
 
 
-def test_couple_json_contract(capsys):
-    code, out, _ = run(capsys, "couple", "--json")
+def test_couple_json_contract(run_cli):
+    code, out, _ = run_cli("couple", "--json")
     data = json.loads(out)
     assert code == 0
     assert set(data) >= {"snaps", "reason", "total_dv_m3", "I", "II", "de_actuator_j"}
@@ -99,9 +92,9 @@ def test_couple_json_contract(capsys):
     assert data["de_actuator_j"] > 0
 
 
-def test_plot_writes_a_picture(capsys, tmp_path):
+def test_plot_writes_a_picture(run_cli, tmp_path):
     png = tmp_path / "laws.png"
-    code, out, _ = run(capsys, "plot", "metacap_fig1", "thin_cap", "thick_cap", "-o", str(png))
+    code, out, _ = run_cli("plot", "metacap_fig1", "thin_cap", "thick_cap", "-o", str(png))
     assert code == 0 and png.stat().st_size > 10_000
 
 

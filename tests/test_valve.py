@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from metacap_sim.cli import main
 from metacap_sim.errors import SceneError
 from metacap_sim.flow import Orifice
 from metacap_sim.library import get_law
@@ -209,15 +208,9 @@ def test_inverse_problems_hit_their_target(valve):
         inflow_for_frequency(valve, 100.0)
 
 
-def _run(capsys, *argv):
-    with pytest.raises(SystemExit) as stop:
-        main(list(argv))
-    out = capsys.readouterr()
-    return stop.value.code, out.out, out.err
 
-
-def test_cli_json_schema(capsys):
-    code, out, _ = _run(capsys, "valve", "--inflow", "2e-6,0.5L/min,0,1", "--orifice-c",
+def test_cli_json_schema(run_cli):
+    code, out, _ = run_cli("valve", "--inflow", "2e-6,0.5L/min,0,1", "--orifice-c",
                         "0.2dm3/(s*bar)", "--orifice-b", "0.3", "--json")
     assert code == 0
     doc = json.loads(out)
@@ -231,9 +224,9 @@ def test_cli_json_schema(capsys):
     assert doc["oscillation_range"]["quantity"] == "inflow_kg_s"
 
 
-def test_cli_supply_aperture_and_plot(capsys, tmp_path):
+def test_cli_supply_aperture_and_plot(run_cli, tmp_path):
     png = tmp_path / "valve.png"
-    code, out, _ = _run(capsys, "valve", "--supply", "20kPa,50kPa", "--inlet-c", "1e-10",
+    code, out, _ = run_cli("valve", "--supply", "20kPa,50kPa", "--inlet-c", "1e-10",
                         "--aperture", "1mm", "--gas", "co2", "--plot", str(png))
     assert code == 0 and png.stat().st_size > 0
     assert "never snaps open" in out and "oscillates for supplies" in out
@@ -255,8 +248,8 @@ def test_cli_supply_aperture_and_plot(capsys, tmp_path):
     ["no_such_law", "--inflow", "1e-5", "--orifice-c", "2e-9"],
     ["bending_actuator", "--inflow", "1e-5", "--orifice-c", "2e-9"],
 ])
-def test_cli_rejects_bad_arguments(capsys, argv):
-    code, _, err = _run(capsys, "valve", *argv)
+def test_cli_rejects_bad_arguments(run_cli, argv):
+    code, _, err = run_cli("valve", *argv)
     assert code == 2
     assert err.count("\n") == 1 and err.startswith("metacap-sim: error:")
 

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from metacap_sim.cli import main
 from metacap_sim.dynamics import simulate, sweep
 from metacap_sim.flow import Orifice
 from metacap_sim.library import get_law
@@ -149,16 +148,10 @@ def test_scene_gate_is_validated(law):
         dataclasses.replace(scene, gates={"aperture": 1.0})
 
 
-def _run(capsys, *argv):
-    with pytest.raises(SystemExit) as stop:
-        main(list(argv))
-    out = capsys.readouterr()
-    return stop.value.code, out.out, out.err
 
-
-def test_cli_hybrid_json(capsys, hybrid):
+def test_cli_hybrid_json(run_cli, hybrid):
     inflows = ",".join(f"{q:g}" for q in INFLOWS) + ",1"
-    code, out, _ = _run(capsys, "valve", "--inflow", inflows, "--orifice-c", "2e-9",
+    code, out, _ = run_cli("valve", "--inflow", inflows, "--orifice-c", "2e-9",
                         "--orifice-b", "0.3", "--model", "hybrid", "--json")
     assert code == 0
     doc = json.loads(out)
@@ -177,6 +170,6 @@ def test_cli_hybrid_json(capsys, hybrid):
     ["--model", "hybrid", "--inertance", "1e3"],
     ["--model", "hybird"],
 ])
-def test_cli_dynamic_rejects_bad_arguments(capsys, argv):
-    code, _, err = _run(capsys, "valve", "--inflow", "1e-5", "--orifice-c", "2e-9", *argv)
+def test_cli_dynamic_rejects_bad_arguments(run_cli, argv):
+    code, _, err = run_cli("valve", "--inflow", "1e-5", "--orifice-c", "2e-9", *argv)
     assert code == 2 and err.startswith("metacap-sim: error:")
