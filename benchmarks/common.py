@@ -3,14 +3,14 @@
 Two kinds of runner solve THE SAME equations, the scaled JAX vector field of
 :class:`metacap_sim.dynamics.Model`:
 
-- :class:`OurRunner`: the library's own jitted solve (``dynamics._segments_fn``, the function
-  ``simulate`` compiles) with the tolerances passed as traced arguments, so one compilation
-  serves every tolerance of a sweep; results go through ``dynamics._finish`` exactly as in
-  ``simulate`` (events, checks, ``SolverError``). ``check_against_simulate`` verifies that it
-  reproduces ``simulate``. If the private hooks disappear it falls back to ``simulate``
-  (then every tolerance compiles anew).
-- :class:`ScipyRunner`: ``scipy.integrate.solve_ivp`` on ``Model.vector_field`` flattened to a
-  vector and jitted, with the analytic Jacobian ``jax.jacfwd`` of it (for Radau/BDF/LSODA); the
+- :class:`OurRunner`: the library's public hook ``dynamics.make_run`` (what ``simulate``
+  runs): tolerances are traced arguments of the jitted solve, so one compilation serves every
+  tolerance of a sweep; results go through ``Run.result`` exactly as in ``simulate`` (events,
+  checks, ``SolverError``). ``check_against_simulate`` verifies that it reproduces
+  ``simulate``.
+- :class:`ScipyRunner`: ``scipy.integrate.solve_ivp`` on the public ``dynamics.flat_problem``
+  (``Model.vector_field`` flattened to a vector and jitted, with the analytic Jacobian
+  ``jax.jacfwd`` of it, for Radau/BDF/LSODA); the
   hybrid model's snaps are terminal ``solve_ivp`` events on ``Model.event_value`` followed by a
   restart on the other branch at the same state (the jump is a change of branch at fixed gas
   mass), the inertial model's snap time the crossing of the stability limit x_a (an event).
@@ -30,7 +30,6 @@ from pathlib import Path
 import numpy as np
 
 from metacap_sim import dynamics as dyn
-from metacap_sim._jax import jax_module, jax_numpy
 
 RESULTS = Path(__file__).parent / "results"
 TOLERANCES = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10]
@@ -59,76 +58,27 @@ def repeats_for(seconds):
 
 
 # ============================================================================ our solvers
-_TOL_CACHE: dict = {}
-
-
-class _TolBound:
-    """Stands in for ``jax.jit(run)`` inside ``simulate``/``sweep``: ``lower(*a).compile()``
-    returns a callable that passes this run's tolerances as traced arguments to a jit shared
-    by every tolerance (the compilation then happens at the first call)."""
-
-    def __init__(self, jitted, rtol, atol):
-        self.jitted, self.rtol, self.atol = jitted, rtol, atol
-
-    def lower(self, *args):
-        return self
-
-    def compile(self):
-        return lambda *args: self.jitted(self.rtol, self.atol, *args)
-
-
-def install_traced_tolerances():
-    """Route ``dynamics._compiled`` through a cache keyed without rtol/atol, so that a
-    tolerance sweep compiles each (scene structure, model, solver) once. Everything else
-    (the solve, the restarts, ``_finish``) is the library's own code, unchanged. Returns False
-    (and leaves the library alone) if the hook is not there."""
-    if not all(hasattr(dyn, n) for n in ("_compiled", "_segments_fn", "RunConfig")):
-        return False
-    if getattr(dyn, "_bench_traced", False):
-        return True
-    jax = jax_module()
-
-    def compiled(model, cfg, batched):
-        base = dataclasses.replace(cfg, rtol=0.0, atol=0.0)
-        key = (model.scene.structure_key(), base, batched)
-        if key not in _TOL_CACHE:
-            def run(rtol, atol, *args):
-                return dyn._segments_fn(model, dataclasses.replace(cfg, rtol=rtol, atol=atol))(
-                    *args)
-
-            if batched is None:
-                _TOL_CACHE[key] = jax.jit(run)
-            else:
-                def vrun(rtol, atol, values, prm, *rest):
-                    def one(v):
-                        return dyn._segments_fn(model, dataclasses.replace(
-                            cfg, rtol=rtol, atol=atol))({**prm, **dict(zip(batched, v))}, *rest)
-                    return jax.vmap(one)(values)
-
-                _TOL_CACHE[key] = jax.jit(vrun)
-        return _TolBound(_TOL_CACHE[key], cfg.rtol, cfg.atol)
-
-    dyn._compiled = compiled
-    dyn._bench_traced = True
-    return True
-
-
 class OurRunner:
-    """One (scene, model, solver) of the library through the public ``simulate``."""
+    """One (scene, model, solver) of the library through its public hook
+    ``dynamics.make_run``: compiled once (tolerances are traced arguments), then each
+    ``run(rtol)`` is one jitted solve plus the library's own finishing (observables, events,
+    checks, ``SolverError``), exactly what ``simulate`` does."""
 
     def __init__(self, scene, model, solver, t1, prm_overrides=None, max_steps=None):
-        self.traced = install_traced_tolerances()
         self.model, self.solver, self.t1 = model, solver, float(t1)
         self.max_steps = max_steps
         self.scene = scene if not prm_overrides else with_parameters(scene, prm_overrides)
+        self.fn = dyn.make_run(self.scene, self.t1, model=model, solver=solver,
+                               max_steps=max_steps)
 
     def run(self, rtol):
-        """(SimulationResult, solve seconds, wall seconds of the whole simulate() call)."""
+        """(SimulationResult, solve seconds, wall seconds of the whole call: solve +
+        observables + events, as ``simulate``)."""
         start = time.perf_counter()
-        res = dyn.simulate(self.scene, self.t1, model=self.model, solver=self.solver,
-                           rtol=rtol, atol=ATOL_RATIO * rtol, max_steps=self.max_steps)
+        raw = self.fn(rtol=rtol, atol=ATOL_RATIO * rtol)
+        res = self.fn.result(raw)
         wall = time.perf_counter() - start
-        return res, res.stats["run_s"], wall
+        return res, raw.run_s, wall
 
 
 def with_parameters(scene, overrides):
@@ -143,73 +93,33 @@ def with_parameters(scene, overrides):
 
 
 def check_against_simulate(scene, model, solver, t1, rtol):
-    """Snap times with traced tolerances vs the library's own jit, at one tolerance."""
-    ours = OurRunner(scene, model, solver, t1).run(rtol)[0]
-    saved = dyn._compiled
-    dyn._compiled = _ORIGINAL_COMPILED
-    try:
-        pub = dyn.simulate(scene, t1, model=model, solver=solver, rtol=rtol,
-                           atol=ATOL_RATIO * rtol)
-    finally:
-        dyn._compiled = saved
+    """Snap times of the benchmark's runner (``make_run``, compiled at another tolerance
+    first) against a plain ``simulate`` call at the same tolerance: must be identical."""
+    runner = OurRunner(scene, model, solver, t1)
+    runner.run(rtol * 10)  # compile at another tolerance, then reuse
+    ours = runner.run(rtol)[0]
+    pub = dyn.simulate(scene, t1, model=model, solver=solver, rtol=rtol,
+                       atol=ATOL_RATIO * rtol)
     a, b = ours.snap_times, pub.snap_times
-    return {"traced_tolerance_snaps_s": a, "library_jit_snaps_s": b,
+    return {"make_run_snaps_s": a, "simulate_snaps_s": b,
+            "recompiled_for_second_tolerance": ours.stats["compile_s"] > 0,
             "max_abs_diff_s": max((abs(x - y) for x, y in zip(a, b)), default=0.0)
             if len(a) == len(b) else None}
 
 
-_ORIGINAL_COMPILED = getattr(dyn, "_compiled", None)
-
-
 # ============================================================================ scipy peers
 class ScipyRunner:
-    """solve_ivp on the model's JAX vector field (jitted; Jacobian by jax.jacfwd)."""
+    """solve_ivp on the model's JAX vector field (``dynamics.flat_problem``: jitted, with the
+    Jacobian by jax.jacfwd)."""
 
     def __init__(self, scene, model, t1, prm_overrides=None):
-        jax, jnp = jax_module(), jax_numpy()
-        from jax.flatten_util import ravel_pytree
-
         self.model, self.t1 = model, float(t1)
         if prm_overrides:
             scene = with_parameters(scene, prm_overrides)
-        mdl = self.mdl = dyn.Model(scene, model)
-        prm = mdl.derived(scene.parameters())
-        folds = mdl.fold_state(prm)
-        self.folds = [float(f) for f in folds]
-        self.prm = {k: float(v) for k, v in prm.items()}
-        y0 = mdl.initial_state(prm)
-        flat0, unravel = ravel_pytree(y0)
-        self.y0 = np.asarray(flat0, dtype=float)
-        self.unravel = unravel
-        # index of x in the flat vector (inertial), for the snap event
-        probe = jax.tree_util.tree_map(jnp.zeros_like, y0)
-        if "x" in y0:
-            probe = {**probe, "x": jnp.ones_like(y0["x"])}
-            self.ix = int(np.argmax(np.asarray(ravel_pytree(probe)[0])))
-        pvec, unravel_p = ravel_pytree(prm)
-        fvec = jnp.stack([jnp.asarray(f, dtype=float) for f in folds])
-        args = (pvec, fvec)
-
-        gated = hasattr(mdl, "gates")  # newer API: args (prm, branch, folds, gate)
-        if gated and len(mdl.gates):
+        if scene.gates:
             raise NotImplementedError("scipy peer: gated vents (valve) not wired")
-        extra = (jnp.zeros(0),) if gated else ()
-
-        def field(t, y, branch, pv, fv):
-            out = mdl.vector_field(t, unravel(y), (unravel_p(pv), branch, tuple(fv[:4]))
-                                   + extra)
-            return ravel_pytree(out)[0]
-
-        def event(t, y, branch, pv, fv):
-            return mdl.event_value(t, unravel(y), (unravel_p(pv), branch, tuple(fv[:4]))
-                                   + extra)
-
-        def pressure(ys, branch, pv, fv):
-            return jax.vmap(lambda y: mdl.observe(unravel_p(pv), unravel(y), branch,
-                                                  tuple(fv[:4]), *extra)["p"])(ys)
-
-        f_j, jac_j = jax.jit(field), jax.jit(jax.jacfwd(field, argnums=1))
-        ev_j, p_j = jax.jit(event), jax.jit(pressure)
+        prob = self.problem = dyn.flat_problem(scene, model)
+        self.folds, self.prm, self.y0, self.ix = prob.folds, prob.prm, prob.y0, prob.x_index
         self.nfev, self.budget = 0, SCIPY_MAX_NFEV
 
         def f(t, y, branch):
@@ -217,20 +127,12 @@ class ScipyRunner:
             if self.nfev > self.budget:
                 raise BudgetExceeded(f"more than {self.budget} right-hand-side evaluations "
                                      "(the scipy analogue of max_steps)")
-            return np.asarray(f_j(t, y, branch, *args))
+            return prob.f(t, y, branch)
 
         self.f = f
-        self.jac = lambda t, y, branch: np.asarray(jac_j(t, y, branch, *args))
-        self.ev = lambda t, y, branch: float(ev_j(t, y, branch, *args))
-
-        def pressure_np(ys, branch):  # padded to a power of two: few shapes, few compiles
-            ys = np.atleast_2d(ys)
-            n = ys.shape[0]
-            size = 1 << max(4, (n - 1).bit_length())
-            pad = np.concatenate([ys, np.repeat(ys[-1:], size - n, axis=0)])
-            return np.asarray(p_j(pad, branch, *args))[:n]
-
-        self.pressure = pressure_np
+        self.jac = prob.jac
+        self.ev = prob.event
+        self.pressure = prob.pressure
         # warm the jits (their compile time is reported as the scipy "compile" time)
         start = time.perf_counter()
         for b in (0, 1):

@@ -3,7 +3,7 @@
 with the cache off; cold CLI start of the quasi-static valve (and whether it imports JAX).
 
 Run:  python benchmarks/fast_paths.py   (results/fast_paths.json)
-This process uses the library as shipped (no traced-tolerance hook).
+This process uses the library as shipped (public API only).
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """Regenerate every benchmark result and chart (about 10 minutes on 2 cores):
 
-    /work/venv/bin/python benchmarks/run_all.py
+    /work/venv/bin/python benchmarks/run_all.py            # everything
+    /work/venv/bin/python benchmarks/run_all.py --quick    # gripper cases + fast paths (~6 min)
 
 Runs, each in its own process so that one's JIT caches do not flatter another's timings:
 bench_quasistatic.py, work_precision.py (which also runs valve_period.py), stability_map.py,
@@ -21,12 +22,23 @@ RESULTS = HERE / "results"
 STEPS = ["bench_quasistatic.py", "work_precision.py", "stability_map.py", "fast_paths.py"]
 
 
-def main():
+QUICK_STEPS = [["work_precision.py", "--quick"], ["fast_paths.py"]]
+
+
+def main(argv=None):
+    import argparse
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true",
+                    help="only the gripper work-precision cases (4 tolerances) and the fast "
+                         "paths (~6 min); the other results are kept from the last full run")
+    args = ap.parse_args(argv)
     t0 = time.perf_counter()
     status = {}
-    for script in STEPS:
+    for step in (QUICK_STEPS if args.quick else [[s] for s in STEPS]):
+        script = " ".join(step)
         start = time.perf_counter()
-        proc = subprocess.run([sys.executable, str(HERE / script)])
+        proc = subprocess.run([sys.executable, str(HERE / step[0]), *step[1:]])
         status[script] = {"returncode": proc.returncode, "seconds": time.perf_counter() - start}
         print(f"== {script}: rc {proc.returncode} in {status[script]['seconds']:.0f} s",
               flush=True)
@@ -49,6 +61,7 @@ def summarize():
         out["work_precision"] = {}
         for case in wp["cases"]:
             out["work_precision"][case["case"]] = {
+                "quick": case.get("quick", False), "measured": case.get("measured"),
                 "targets": case.get("targets"), "compile_s": case.get("compile_s"),
                 "reference": case.get("reference"), "failure": case.get("failure"),
                 "failed_runs": [(r["method"], r["rtol"], r["failure"]) for r in case["runs"]
@@ -71,6 +84,8 @@ def markdown(s):
              "scipy fastest | ratio scipy/ours (solve) | ratio (end-to-end) |",
              "|---|---|---|---|---|---|---|---|"]
     for case, c in (s.get("work_precision") or {}).items():
+        when = c.get("measured") or "older full run"
+        label = f"{case} ({'quick run, ' if c.get('quick') else ''}{when})"
         for measure, per in (c.get("targets") or {}).items():
             for err, row in per.items():
                 o, w, p = row["ours_fastest"], row["ours_fastest_end_to_end"], row["scipy_fastest"]
@@ -82,7 +97,7 @@ def markdown(s):
                     return f"{x['method']} {_fmt_s(x['seconds'])}{tag}"
 
                 r1, r2 = row["ratio_scipy_over_ours_solve"], row["ratio_scipy_over_ours_end_to_end"]
-                lines.append(f"| {case} | {measure} | {err} | {cell(o)} | {cell(w)} | {cell(p)} | "
+                lines.append(f"| {label} | {measure} | {err} | {cell(o)} | {cell(w)} | {cell(p)} | "
                              f"{'-' if r1 is None else f'{r1:.2g}'} | "
                              f"{'-' if r2 is None else f'{r2:.2g}'} |")
     v = s.get("valve_period")

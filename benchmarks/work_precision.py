@@ -1,7 +1,7 @@
 """Work-precision: error against warm wall time for every diffrax solver metacap-sim offers and
 the scipy ``solve_ivp`` peers, on the same equations (see common.py), per scene and error measure.
 
-Run:  python benchmarks/work_precision.py [--quick]
+Run:  python benchmarks/work_precision.py [--quick] [--cases a,b]
 Writes results/work_precision.json, results/work_precision.csv, results/wp_<case>_<measure>.png.
 """
 
@@ -26,6 +26,7 @@ from metacap_sim.scene import load_scene  # noqa: E402
 MEASURES = {"snap_time_error": "snap-time error |t - t_ref| / t_ref",
             "pressure_error": "pressure error in the snap window, max |dp| / max |P|"}
 TARGETS = (1e-3, 1e-6)
+QUICK_TOLS = (1e-3, 1e-5, 1e-7, 1e-9)
 CASES = [
     # (case name, scene, model, t1 [s], solvers (None: all offered), tolerances (None: all))
     ("gripper_90mL_hybrid", "gripper_90mL", "hybrid", 5.0, None, None),
@@ -69,7 +70,7 @@ def run_case(name, scene_name, model, t1, solvers, tols, log):
         checks["diffrax Dopri8 rtol 1e-12"] = {"failure": failure_text(err)}
     case["reference"]["cross_checks"] = checks
     log(f"[{name}] reference snaps {ref.snaps} ({ref.seconds:.1f} s); checks {checks}")
-    case["traced_tolerance_check"] = check_against_simulate(scene, model, solvers[0], t1, 1e-6)
+    case["make_run_check"] = check_against_simulate(scene, model, solvers[0], t1, 1e-6)
 
     # ---------------------------------------------------------------- ours
     for solver in solvers:
@@ -221,7 +222,9 @@ def write_csv(cases):
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="gripper hybrid only (smoke test)")
+    ap.add_argument("--quick", action="store_true",
+                    help="the gripper cases only, at rtol " + ", ".join(f"{t:g}" for t in QUICK_TOLS)
+                    + " (a few minutes); other cases of the previous JSON are kept")
     ap.add_argument("--cases", default=None, help="comma-separated case names")
     args = ap.parse_args(argv)
     RESULTS.mkdir(exist_ok=True)
@@ -230,12 +233,15 @@ def main(argv=None):
     def log(msg):
         print(f"{time.perf_counter() - t0:7.1f}s {msg}", flush=True)
 
-    chosen = CASES[:1] if args.quick else CASES
+    chosen = CASES
+    if args.quick:
+        chosen = [(c[0], c[1], c[2], c[3], c[4], QUICK_TOLS) for c in CASES
+                  if c[0].startswith("gripper")]
     if args.cases:
-        chosen = [c for c in CASES if c[0] in args.cases.split(",")]
+        chosen = [c for c in chosen if c[0] in args.cases.split(",")]
     cases = []
     previous = RESULTS / "work_precision.json"
-    if args.cases and previous.exists():  # re-run some cases, keep the others
+    if (args.cases or args.quick) and previous.exists():  # re-run some cases, keep the others
         import json
 
         keep = {c[0] for c in chosen}
@@ -243,6 +249,8 @@ def main(argv=None):
     for spec in chosen:
         try:
             case = run_case(*spec, log)
+            case["quick"] = bool(args.quick)
+            case["measured"] = time.strftime("%Y-%m-%d %H:%M")
         except Exception as err:  # noqa: BLE001
             case = {"case": spec[0], "failure": failure_text(err), "runs": []}
             log(f"[{spec[0]}] CASE FAILED: {case['failure']}")

@@ -58,6 +58,7 @@ def solve_increasing(f, lo, hi, iterations=50):
     x0 = jax.lax.stop_gradient(0.5 * (a + b))
     value, slope = jax.jvp(f, (x0,), (jnp.ones_like(x0),))
     step = jnp.where(jnp.abs(slope) > 0, value / jnp.where(slope == 0, 1.0, slope), 0.0)
+    step = jnp.where(jnp.isfinite(step), step, 0.0)  # a slope that underflows: no step
     return x0 - (step - jax.lax.stop_gradient(step))
 
 
@@ -175,9 +176,20 @@ class ChamberPhysics:
         return lo, hi
 
     def cap_volume(self, prm, m, branch, folds):
-        """x = F^-1(m) on the stable branch [m^3] (beyond the table by linear extension)."""
+        """x = F^-1(m) on the stable branch [m^3] (beyond the table by linear extension).
+
+        Past the branch's fold (m > F(x_a) on branch 0, m < F(x_b) on branch 1, as a step
+        or an event iteration probes just beyond it) the root is not bracketed: x is held
+        at the fold, with zero derivative, rather than taking the Newton step of
+        :func:`solve_increasing` with F' ~ 0 there (whose derivative, or value if F'
+        underflows, is meaningless). ``folds`` = (x_a, x_b, F(x_a), F(x_b), ...)."""
+        jnp = jax_numpy()
         lo, hi = self.branch_bounds(prm, branch, folds)
-        return solve_increasing(lambda x: self.content(prm, x) - m, lo, hi)
+        x = solve_increasing(lambda x: self.content(prm, x) - m, lo, hi)
+        past_top = (branch == 0) & (m >= folds[2])  # F(x_a) = +huge without a fold
+        past_bottom = (branch != 0) & (m <= folds[3])  # F(x_b) = -huge without one
+        return jnp.where(past_top, folds[0] + 0.0 * x,
+                         jnp.where(past_bottom, folds[1] + 0.0 * x, x))
 
     # ---------------------------------------------------------------- linearisation
     def start_stiffness(self, prm):

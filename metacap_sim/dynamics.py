@@ -25,6 +25,13 @@ segment ends without an event the remaining ones are empty solves (t0 = t1). Thi
 ``jax.vmap`` (see :func:`sweep`). A single run that used every segment continues from its last
 state in a Python loop, so it has no limit on the number of snaps.
 
+Cost: the jitted run returns the raw saved states only; the observables (pressure, cap volume,
+flows, ...) are computed afterwards on the finite saved points, in one jitted, vmapped pass
+(:func:`_observe_points`). Tolerances and parameters are traced arguments, and the compiled
+executables are cached per scene structure, model, solver and budgets (:func:`make_run`), so a
+repeat call neither traces nor compiles. The inertial snap times are roots of the quintic
+Hermite dense output of the step (x, v and the acceleration at both ends).
+
 Every state is scaled by a reference value (m by the initial mass, x by the table length, ...),
 so the tolerances are relative to the physics' natural sizes.
 """
@@ -32,8 +39,10 @@ so the tolerances are relative to the physics' natural sizes.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import time
 from dataclasses import dataclass, field
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -122,6 +131,16 @@ class Model:
                 y["u"] = y["m"]  # U0 = m0 c_v T0
         return y
 
+    def zero_state(self):
+        """A (scaled) state of zeros with the structure of :meth:`initial_state` (NumPy): the
+        placeholder ``y0`` of a fresh run, whose initial state is computed inside the jit."""
+        y = {"m": np.zeros(()), "q": np.zeros(len(self.devices))}
+        if self.model == "inertial":
+            y.update(x=np.zeros(()), v=np.zeros(()), w=np.zeros(2))
+            if self.phys.gas == "energy":
+                y["u"] = np.zeros(())
+        return y
+
     def u_ref(self, prm):
         """Initial internal energy m0 c_v T0 [J] (scale of U)."""
         return prm["m_ref"] * prm["r"] / (prm["gamma"] - 1.0) * prm["t0"]
@@ -160,8 +179,9 @@ class Model:
         return jnp.where(q > 0, jnp.stack(temps) + 0.0 * q, temperature)
 
     def observe(self, prm, y, branch, folds, gate=None):
-        """Physical quantities of a (scaled) state: dict of scalars (SI). ``gate``: states of
-        the gated vents (default: from the cap volume)."""
+        """Physical quantities of a (scaled) state: dict of scalars (SI); ``a`` is the cap's
+        acceleration d^2x/dt^2 [m^3/s^2] (inertial; 0 for the hybrid model). ``gate``: states
+        of the gated vents (default: from the cap volume)."""
         phys = self.phys
         m = y["m"] * prm["m_ref"]
         if self.model == "hybrid":
@@ -170,6 +190,7 @@ class Model:
             act = phys.actuator_volume(p_gauge)
             p = prm["p0"] + p_gauge
             v = 0.0 * x
+            a = 0.0 * x
             u = None
         else:
             x = y["x"] * prm["x_ref"]
@@ -177,13 +198,14 @@ class Model:
             u = y["u"] * self.u_ref(prm) if phys.gas == "energy" else None
             act = phys.actuator_volume_at_mass(prm, m, x, u)
             p = phys.pressure(prm, m, prm["v0"] + x + act, u)
+            a = (p - prm["p0"] - phys.cap.pressure(x) - prm["c"] * v) / prm["inertance"]
         volume = prm["v0"] + x + act
         temperature = phys.temperature(prm, m, volume, p)
         delivered = y["q"] * prm["m_ref"]
         if gate is None:
             gate = self.gate_at(prm, x)
         q = self.flows(prm, p, temperature, delivered, gate)
-        return {"m": m, "x": x, "v": v, "y": act, "p": p, "volume": volume, "u": u,
+        return {"m": m, "x": x, "v": v, "a": a, "y": act, "p": p, "volume": volume, "u": u,
                 "temperature": temperature, "q": q, "delivered": delivered}
 
     def vector_field(self, t, y, args):
@@ -198,7 +220,7 @@ class Model:
         phys = self.phys
         x, v, p = ob["x"], ob["v"], ob["p"]
         p_gas = p - prm["p0"]
-        dv = (p_gas - phys.cap.pressure(x) - prm["c"] * v) / prm["inertance"]
+        dv = ob["a"]  # (P_gas - P_c(x) - c v) / M
         out.update(x=v / prm["x_ref"], v=dv / (prm["x_ref"] * prm["omega"]),
                    w=jnp.stack([p_gas * v, prm["c"] * v * v]) / prm["w_ref"])
         if phys.gas == "energy":
@@ -274,6 +296,9 @@ class Model:
 # ============================================================================ running
 @dataclass(frozen=True)
 class RunConfig:
+    """Options of one solve. Only :meth:`static` (model, solver, step and segment budgets)
+    shapes the compiled code; the tolerances are traced arguments of it."""
+
     model: str
     solver: str
     rtol: float
@@ -281,16 +306,20 @@ class RunConfig:
     max_steps: int
     max_segments: int
 
+    def static(self):
+        return (self.model, self.solver, self.max_steps, self.max_segments)
+
 
 def _segments_fn(model: Model, cfg: RunConfig):
-    """The pure function (prm, t_start, t1, y0, branch0) -> per-segment outputs."""
+    """The pure function (prm, rtol, atol, t_start, t1, y0, branch0, gate0, fresh) -> raw
+    per-segment outputs (no observables: those are computed afterwards on the saved points
+    only, see :func:`_observe_points`). ``fresh``: start from the initial state computed
+    from ``prm`` inside the jit (``y0`` is then only a placeholder of the right shape)."""
     import diffrax as dfx
     import optimistix as optx
 
     jax, jnp = jax_module(), jax_numpy()
-    solver = make_solver(cfg.solver, cfg.rtol, cfg.atol)
     term = dfx.ODETerm(model.vector_field)
-    controller = dfx.PIDController(rtol=cfg.rtol, atol=cfg.atol)
     hybrid = cfg.model == "hybrid"
     # diffrax reports the first listed condition that changed sign within a step, not the
     # earliest: the gates come first, since inside a branch a gate always switches before the
@@ -301,11 +330,13 @@ def _segments_fn(model: Model, cfg: RunConfig):
     directions = (False,) * n_gates + ((None,) if hybrid else ())
     # Newton must bring |event value| below atol: a gate's value moves at ~30/s through an
     # inertial snap, so 1e-14 would ask for an event time below float resolution
-    atol = 1e-12 if model.gates else 1e-14
-    event = (dfx.Event(conds, root_finder=optx.Newton(rtol=1e-12, atol=atol),
+    atol_ev = 1e-12 if model.gates else 1e-14
+    event = (dfx.Event(conds, root_finder=optx.Newton(rtol=1e-12, atol=atol_ev),
                        direction=directions) if conds else None)
 
-    def run(prm, t_start, t1, y0, branch0, gate0, fresh):
+    def run(prm, rtol, atol, t_start, t1, y0, branch0, gate0, fresh):
+        solver = make_solver(cfg.solver, rtol, atol)
+        controller = dfx.PIDController(rtol=rtol, atol=atol)
         prm = model.derived(prm)
         folds = model.fold_state(prm)
         y_start = model.initial_state(prm)
@@ -345,31 +376,113 @@ def _segments_fn(model: Model, cfg: RunConfig):
 
         carry = (t_start + 0.0 * prm["v0"], y0, branch0, gate0, jnp.zeros((), bool))
         carry, outs = jax.lax.scan(segment, carry, None, length=cfg.max_segments)
-        obs = jax.vmap(jax.vmap(lambda y, b, g: model.observe(prm, y, b, folds, g),
-                                in_axes=(0, None, None)))(outs["ys"], outs["branch"],
-                                                          outs["gate"])
-        return outs, obs, carry, folds, prm
+        return {"outs": outs, "carry": carry, "folds": folds, "prm": prm}
 
     return run
 
 
-_COMPILED: dict = {}
-
-
-def _compiled(model: Model, cfg: RunConfig, batched: tuple | None):
-    """A jitted (optionally vmapped over the named parameters) run, cached per structure."""
+def _as_arrays(tree):
+    """Arguments as NumPy arrays of fixed dtype (float64, int64, bool), so that the cached
+    executable of :class:`_Runner` sees the same signature on every call."""
     jax = jax_module()
-    key = (model.scene.structure_key(), cfg, batched)
-    if key not in _COMPILED:
+
+    def conv(a):
+        if isinstance(a, (bool, np.bool_)):
+            return np.asarray(a, bool)
+        if isinstance(a, (int, np.integer)):
+            return np.asarray(a, np.int64)
+        a = np.asarray(a)
+        if a.dtype.kind == "f":
+            return a.astype(np.float64, copy=False)
+        if a.dtype.kind in "iu":
+            return a.astype(np.int64, copy=False)
+        return a
+
+    return jax.tree_util.tree_map(conv, tree)
+
+
+def _signature(tree):
+    jax = jax_module()
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    return treedef, tuple((np.shape(a), np.asarray(a).dtype.str) for a in leaves)
+
+
+class _Runner:
+    """One jitted solve (optionally vmapped over named parameters) with its compiled
+    executables per argument signature: a repeat call neither traces, lowers nor compiles."""
+
+    def __init__(self, model: Model, cfg: RunConfig, batched: tuple | None):
+        jax = jax_module()
+        self.model, self.cfg, self.batched = model, cfg, batched
         run = _segments_fn(model, cfg)
-        if batched is not None:
-            def vrun(values, prm, t_start, t1, y0, branch0, gate0, fresh):
-                return jax.vmap(lambda v: run({**prm, **dict(zip(batched, v))}, t_start, t1,
-                                              y0, branch0, gate0, fresh))(values)
-            _COMPILED[key] = jax.jit(vrun)
+        if batched is None:
+            self.jitted = jax.jit(run)
         else:
-            _COMPILED[key] = jax.jit(run)
-    return _COMPILED[key]
+            def vrun(values, prm, *rest):
+                return jax.vmap(lambda v: run({**prm, **dict(zip(batched, v))}, *rest))(values)
+            self.jitted = jax.jit(vrun)
+        self.executables = {}
+
+    def __call__(self, *args):
+        """(raw outputs, compile seconds (0 if cached), run seconds)."""
+        args = _as_arrays(args)
+        sig = _signature(args)
+        exe = self.executables.get(sig)
+        compile_s = 0.0
+        if exe is None:
+            start = time.perf_counter()
+            exe = self.executables[sig] = self.jitted.lower(*args).compile()
+            compile_s = time.perf_counter() - start
+        start = time.perf_counter()
+        out = exe(*args)
+        out["outs"]["ts"].block_until_ready()
+        return out, compile_s, time.perf_counter() - start
+
+
+_RUNNERS: dict = {}
+
+
+def _runner(model: Model, cfg: RunConfig, batched: tuple | None) -> _Runner:
+    """The cached :class:`_Runner` of a scene structure, model, solver and budgets."""
+    key = (model.scene.structure_key(), cfg.static(), batched)
+    if key not in _RUNNERS:
+        _RUNNERS[key] = _Runner(model, cfg, batched)
+    return _RUNNERS[key]
+
+
+_OBSERVERS: dict = {}
+
+
+def _observe_points(model: Model, prm, folds, ys, branch, gate, per_point):
+    """Observables of the saved points only, in one jitted, vmapped pass (NumPy in and out).
+
+    ``ys`` (leaves with a leading point axis), ``branch`` and ``gate`` per point; ``prm`` and
+    ``folds`` shared by every point, or (``per_point``) with the same leading axis. The points
+    are padded to a power of four (>= 64), so that few shapes are ever compiled."""
+    jax = jax_module()
+    key = (model.scene.structure_key(), model.model, per_point)
+    if key not in _OBSERVERS:
+        axis = 0 if per_point else None
+
+        def obs(prm_, folds_, ys_, branch_, gate_):
+            return jax.vmap(lambda p, f, y, b, g: model.observe(p, y, b, f, g),
+                            in_axes=(axis, axis, 0, 0, 0))(prm_, folds_, ys_, branch_, gate_)
+
+        _OBSERVERS[key] = jax.jit(obs)
+    n = branch.shape[0]
+    size = 1 << max(6, 2 * (((n - 1).bit_length() + 1) // 2))  # 64, 256, 1024, ...
+
+    def pad(a):
+        a = np.asarray(a)
+        return np.concatenate([a, np.repeat(a[-1:], size - n, axis=0)]) if size > n else a
+
+    args = (prm, folds, ys, branch, gate)
+    if per_point:
+        args = jax.tree_util.tree_map(pad, args)
+    else:
+        args = (prm, folds) + jax.tree_util.tree_map(pad, (ys, branch, gate))
+    out = _OBSERVERS[key](*_as_arrays(args))
+    return {k: np.asarray(v)[:n] for k, v in out.items() if v is not None}
 
 
 def default_max_steps(model, t1):
@@ -436,48 +549,88 @@ class SimulationResult:
         return [e["t_s"] for e in self.events]
 
 
-def _assemble(model, outs, obs, folds, prm):
-    """Concatenate the segments of one run into series and events (NumPy)."""
-    o = {k: np.asarray(v) for k, v in outs.items() if k != "ys"}
-    ob = {k: np.asarray(v) for k, v in obs.items() if v is not None}
-    pieces, events, offset = [], [], 0
-    for s in range(o["ts"].shape[0]):
-        if not o["active"][s]:
-            continue
-        keep = np.isfinite(o["ts"][s])
-        pieces.append((s, keep))
-        offset += int(keep.sum())
-        if o["fold"][s]:
-            events.append(offset - 1)  # index of the state at the event; the next is the landing
-    t = np.concatenate([o["ts"][s][k] for s, k in pieces])
+class RawRun:
+    """Raw outputs of the jitted solve(s) of one run (see :func:`make_run`): ``parts``, one
+    dict of NumPy arrays per jitted call (``outs``: per-segment times ``ts``, scaled states
+    ``ys`` (unused slots are inf), branch, gate, event flags, diffrax result codes and step
+    counts; ``carry``: the state at the end; ``folds``; ``prm`` with the derived values),
+    ``compile_s`` (0 when the executable was cached), ``run_s`` (the jitted calls), and the
+    tolerances used."""
 
-    def cat(key):
-        return np.concatenate([ob[key][s][k] for s, k in pieces])
-
-    series = {"t": t, "p_gauge": cat("p") - float(prm["p0"]), "cap_dv": cat("x"),
-              "cap_rate": cat("v"), "actuator_dv": cat("y"), "gas_mass": cat("m"),
-              "temperature": cat("temperature"), "flows": cat("q"),
-              "delivered": cat("delivered"), "volume": cat("volume")}
-    if model.gates:
-        series["gates"] = np.concatenate([np.broadcast_to(o["gate"][s], (int(k.sum()),
-                                                                         len(model.gates)))
-                                          for s, k in pieces])
-    if "u" in ob:
-        series["internal_energy"] = cat("u")
-    if model.model == "inertial":
-        w = np.concatenate([np.asarray(outs["ys"]["w"])[s][k] for s, k in pieces])
-        series["work_gas"] = w[:, 0] * float(prm["w_ref"])
-        series["work_dissipated"] = w[:, 1] * float(prm["w_ref"])
-    names = ("x_a_m3", "x_b_m3", "m_top_kg", "m_bottom_kg", "landing_up_m3", "landing_down_m3")
-    fold = {k: float(v) for k, v in zip(names, folds)}
-    return series, events, fold
+    def __init__(self, parts, compile_s, run_s, rtol, atol):
+        self.parts, self.compile_s, self.run_s = parts, compile_s, run_s
+        self.rtol, self.atol = rtol, atol
 
 
-class _Partial:
-    """Outputs of one jitted call, kept for the Python continuation."""
+def _to_numpy(tree):
+    return jax_module().tree_util.tree_map(np.asarray, tree)
 
-    def __init__(self, outs, obs, carry, folds, prm):
-        self.outs, self.obs, self.carry, self.folds, self.prm = outs, obs, carry, folds, prm
+
+class Run:
+    """A scene's solve, compiled once per (scene structure, model, solver, budgets) and reused
+    for every parameter set and tolerance: ``run(params=None, rtol=None, atol=None)`` returns
+    a :class:`RawRun` (the jitted solve, restarted in Python if it used every segment);
+    ``run.result(raw)`` turns it into a :class:`SimulationResult`; ``run.simulate(...)`` does
+    both. ``params``: overrides by name (``"chamber.volume"``, ``"pump.free_flow"``, or a key
+    of :meth:`Scene.parameters`). Made by :func:`make_run`."""
+
+    def __init__(self, scene, t1=None, *, model=None, solver=None, max_steps=None,
+                 max_segments=4):
+        self.cfg, self.mdl, self.t1 = _config(scene, t1, model, solver, None, None, max_steps,
+                                              max_segments)
+        self.scene = scene
+        self._base = scene.parameters()
+        self._runner = _runner(self.mdl, self.cfg, None)
+
+    @property
+    def model(self):
+        return self.cfg.model
+
+    @property
+    def solver(self):
+        return self.cfg.solver
+
+    def parameters(self, params=None):
+        prm = dict(self._base)
+        for name, value in (params or {}).items():
+            prm[self.scene.parameter_key(name)] = value
+        return prm
+
+    def __call__(self, params=None, rtol=None, atol=None) -> RawRun:
+        rtol, atol = _tolerances(self.cfg.model, rtol, atol)
+        prm = self.parameters(params)
+        mdl = self.mdl
+        y0, branch, gate0 = mdl.zero_state(), 0, np.zeros(len(mdl.gates))
+        parts, t_start, compile_s, run_s = [], 0.0, 0.0, 0.0
+        while True:
+            out, c, r = self._runner(prm, rtol, atol, t_start, self.t1, y0, branch, gate0,
+                                     not parts)
+            out = _to_numpy(out)
+            compile_s, run_s = compile_s + c, run_s + r
+            parts.append(out)
+            if not out["outs"]["hit"].all():
+                break
+            carry = out["carry"]
+            t_start, y0, branch, gate0 = float(carry[0]), carry[1], int(carry[2]), carry[3]
+        return RawRun(parts, compile_s, run_s, rtol, atol)
+
+    def result(self, raw: RawRun) -> SimulationResult:
+        cfg = dataclasses.replace(self.cfg, rtol=raw.rtol, atol=raw.atol)
+        return _finish(self.mdl, cfg, [[(p, None) for p in raw.parts]], self.scene.name,
+                       self.t1, raw.compile_s, raw.run_s)[0]
+
+    def simulate(self, params=None, rtol=None, atol=None) -> SimulationResult:
+        return self.result(self(params, rtol, atol))
+
+
+def make_run(scene, t1=None, *, model=None, solver=None, max_steps=None,
+             max_segments=4) -> Run:
+    """The compiled solve of ``scene`` as a reusable :class:`Run` (the public hook behind
+    :func:`simulate`, e.g. for benchmarks): ``run = make_run(scene, 5.0, solver="dopri5")``,
+    then ``raw = run(params, rtol, atol)`` (raw arrays, times in ``raw.run_s``) and
+    ``run.result(raw)``. Tolerances and parameters are traced: no call recompiles."""
+    return Run(scene, t1, model=model, solver=solver, max_steps=max_steps,
+               max_segments=max_segments)
 
 
 def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
@@ -488,31 +641,22 @@ def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
     ``solver``: a name of :data:`SOLVERS` (default per model: ``DEFAULT_SOLVER``);
     ``rtol``/``atol``: step-size control on the scaled states; ``max_steps`` per segment
     (default :func:`default_max_steps`); ``max_segments`` per jitted call.
+    The compiled solve is cached per scene structure, model, solver and budgets (not per
+    tolerance or parameter value), so a repeat call neither traces nor compiles.
     Raises :class:`SolverError` if the solve fails or leaves the cap's table.
     """
-    jnp = jax_numpy()
-    cfg, mdl, t1 = _config(scene, t1, model, solver, rtol, atol, max_steps, max_segments)
-    prm = scene.parameters()
-    fn = _compiled(mdl, cfg, None)
-    y0 = mdl.initial_state(mdl.derived(prm))
-    gate0 = jnp.zeros(len(mdl.gates))
-    args = (prm, 0.0, t1, y0, jnp.zeros((), int), gate0, True)
-    start = time.perf_counter()
-    compiled = fn.lower(*args).compile()
-    compile_time = time.perf_counter() - start
-    parts, t_start, branch = [], 0.0, 0
-    start = time.perf_counter()
-    while True:
-        res = compiled(prm, t_start, t1, y0, jnp.asarray(branch), gate0, not parts)
-        outs, obs, carry, folds, prm_d = res
-        outs["ts"].block_until_ready()
-        parts.append(_Partial(*res))
-        hits = np.asarray(outs["hit"])
-        if not hits.all():
-            break
-        t_start, y0, branch, gate0 = float(carry[0]), carry[1], int(carry[2]), carry[3]
-    run_time = time.perf_counter() - start
-    return _finish(mdl, cfg, parts, scene.name, t1, compile_time, run_time)
+    run = make_run(scene, t1, model=model, solver=solver, max_steps=max_steps,
+                   max_segments=max_segments)
+    return run.simulate(rtol=rtol, atol=atol)
+
+
+def _tolerances(model, rtol, atol):
+    r_def, a_def = DEFAULT_TOL[model]
+    rtol = float(r_def if rtol is None else rtol)
+    atol = float(a_def if atol is None else atol)
+    if not (0 < rtol < 1 and 0 < atol):
+        raise SceneError(f"tolerances rtol = {rtol}, atol = {atol}: need 0 < rtol < 1, atol > 0")
+    return rtol, atol
 
 
 def _config(scene, t1, model, solver, rtol, atol, max_steps, max_segments):
@@ -524,64 +668,124 @@ def _config(scene, t1, model, solver, rtol, atol, max_steps, max_segments):
         raise SceneError(f"t1 = {t1} s: must be > 0")
     solver = solver or DEFAULT_SOLVER[model]
     make_solver(solver, 1e-6, 1e-9)  # validates the name
-    r_def, a_def = DEFAULT_TOL[model]
-    rtol = float(r_def if rtol is None else rtol)
-    atol = float(a_def if atol is None else atol)
-    if not (0 < rtol < 1 and 0 < atol):
-        raise SceneError(f"tolerances rtol = {rtol}, atol = {atol}: need 0 < rtol < 1, atol > 0")
+    rtol, atol = _tolerances(model, rtol, atol)
     max_steps = int(max_steps or default_max_steps(model, t1))
     segments = max_segments if model == "hybrid" or scene.gates else 1
     cfg = RunConfig(model, solver, rtol, atol, max_steps, segments)
     return cfg, Model(scene, model), t1
 
 
-def _finish(mdl, cfg, parts, name, t1, compile_time, run_time, lane=None):
-    """Check the segments, join them, and build the result."""
+def _check_part(cfg, name, t1, outs):
     import diffrax as dfx
 
-    def pick(tree):
-        return {k: (None if v is None else np.asarray(v) if lane is None else np.asarray(v)[lane])
-                for k, v in tree.items()}
+    bad = np.flatnonzero(outs["active"] & ~outs["ok"])
+    if bad.size:
+        s = bad[0]
+        code = int(outs["result"][s])
+        message = dfx.RESULTS._index_to_message[code].split("\n")[0] or f"code {code}"
+        raise SolverError(_failure_message(cfg, name, float(outs["t_end"][s]), t1, code,
+                                           message))
 
-    all_series, events, steps, rejected, offset = [], [], 0, 0, 0
-    for part in parts:
-        outs = pick({k: v for k, v in part.outs.items() if k != "ys"})
-        outs["ys"] = {k: (np.asarray(v) if lane is None else np.asarray(v)[lane])
-                      for k, v in part.outs["ys"].items()}
-        obs = pick(part.obs)
-        folds = [np.asarray(f) if lane is None else np.asarray(f)[lane] for f in part.folds]
-        prm = {k: np.asarray(v) if lane is None else np.asarray(v)[lane]
-               for k, v in part.prm.items()}
-        steps += int(outs["steps"].sum())
-        rejected += int(outs["rejected"].sum())
-        bad = np.flatnonzero(outs["active"] & ~outs["ok"])
-        if bad.size:
-            s = bad[0]
-            code = int(outs["result"][s])
-            message = dfx.RESULTS._index_to_message[code].split("\n")[0] or f"code {code}"
-            raise SolverError(_failure_message(cfg, name, float(outs["t_end"][s]), t1,
-                                               code, message))
-        series, evs, fold = _assemble(mdl, outs, obs, folds, prm)
-        events += [offset + i for i in evs]
-        offset += series["t"].size
-        all_series.append(series)
-    series = {k: np.concatenate([s[k] for s in all_series]) for k in all_series[0]}
-    events = [_hybrid_event(series, i) for i in events]
-    if series["t"][-1] < t1 * (1 - 1e-12):
-        raise SolverError(_failure_message(cfg, name, float(series["t"][-1]), t1, None,
-                                           "stopped early"))
-    _check_table(mdl, series, name)
-    if cfg.model == "inertial":
-        events = _inertial_events(series, fold, mdl.scene.cap.law.dv_max)
-    if mdl.gates:
-        events = sorted(events + _gate_events(series, tuple(mdl.scene.gates)),
-                        key=lambda e: e["t_s"])
-    stats = {"steps": steps, "rejected_steps": rejected, "compile_s": compile_time,
-             "run_s": run_time, "rtol": cfg.rtol, "atol": cfg.atol,
-             "max_steps": cfg.max_steps, "points": int(series["t"].size)}
-    return SimulationResult(scene=name, model=cfg.model, solver=cfg.solver, t1=t1,
-                            series=series, events=events, stats=stats, folds=fold,
-                            device_names=tuple(n for n, _, _ in mdl.devices))
+
+def _points(mdl, parts):
+    """The saved (finite) points of one run's parts, joined: (t, ys, branch, gate, indices of
+    the hybrid events, steps, rejected). ``parts``: [(raw part, lane or None)]."""
+    ts, ys, branches, gates, events = [], [], [], [], []
+    steps = rejected = offset = 0
+    ng = len(mdl.gates)
+    for part, lane in parts:
+        o = part["outs"]
+
+        def pick(a):
+            return a if lane is None else a[lane]
+
+        p_ts, p_active, p_fold = pick(o["ts"]), pick(o["active"]), pick(o["fold"])
+        p_branch, p_gate = pick(o["branch"]), pick(o["gate"])
+        p_ys = {k: pick(v) for k, v in o["ys"].items()}
+        steps += int(pick(o["steps"]).sum())
+        rejected += int(pick(o["rejected"]).sum())
+        for s in range(p_ts.shape[0]):
+            if not p_active[s]:
+                continue
+            keep = np.isfinite(p_ts[s])
+            n = int(keep.sum())
+            ts.append(p_ts[s][keep])
+            ys.append({k: v[s][keep] for k, v in p_ys.items()})
+            branches.append(np.full(n, p_branch[s], np.int64))
+            gates.append(np.broadcast_to(p_gate[s], (n, ng)))
+            offset += n
+            if p_fold[s]:
+                events.append(offset - 1)  # the state at the event; the next is the landing
+    y = {k: np.concatenate([d[k] for d in ys]) for k in ys[0]}
+    return (np.concatenate(ts), y, np.concatenate(branches), np.concatenate(gates), events,
+            steps, rejected)
+
+
+def _finish(mdl, cfg, runs, name, t1, compile_time, run_time):
+    """Results of one or more runs (a sweep's lanes): ``runs`` = [[(raw part, lane), ...]].
+    Checks the solves, computes the observables of every saved point in one pass, joins the
+    segments, finds the events."""
+    for parts in runs:
+        for part, lane in parts:
+            o = part["outs"]
+            _check_part(cfg, name, t1, {k: o[k] if lane is None else o[k][lane]
+                                        for k in ("active", "ok", "result", "t_end")})
+    pts = [_points(mdl, parts) for parts in runs]
+    counts = np.array([p[0].size for p in pts])
+    ys = {k: np.concatenate([p[1][k] for p in pts]) for k in pts[0][1]}
+    branch = np.concatenate([p[2] for p in pts])
+    gate = np.concatenate([p[3] for p in pts])
+    first, lane0 = runs[0][0]
+    start = time.perf_counter()
+    if lane0 is None:  # one run (all its parts share prm and folds)
+        prm_all, folds_all = first["prm"], tuple(first["folds"])
+        obs = _observe_points(mdl, prm_all, folds_all, ys, branch, gate, per_point=False)
+    else:  # lanes of one sweep call: parameters per point
+        idx = np.repeat([parts[0][1] for parts in runs], counts)
+        prm_all = {k: np.asarray(v)[idx] for k, v in first["prm"].items()}
+        folds_all = tuple(np.asarray(f)[idx] for f in first["folds"])
+        obs = _observe_points(mdl, prm_all, folds_all, ys, branch, gate, per_point=True)
+    observe_time = time.perf_counter() - start
+    results, begin = [], 0
+    for parts, (t, y, br, gt, evs, steps, rejected), n in zip(runs, pts, counts):
+        part, lane = parts[0]
+        prm = {k: float(np.asarray(v) if lane is None else np.asarray(v)[lane])
+               for k, v in part["prm"].items()}
+        folds = [float(np.asarray(f) if lane is None else np.asarray(f)[lane])
+                 for f in part["folds"]]
+        ob = {k: v[begin:begin + n] for k, v in obs.items()}
+        begin += n
+        series = {"t": t, "p_gauge": ob["p"] - prm["p0"], "cap_dv": ob["x"],
+                  "cap_rate": ob["v"], "cap_accel": ob["a"], "actuator_dv": ob["y"],
+                  "gas_mass": ob["m"], "temperature": ob["temperature"], "flows": ob["q"],
+                  "delivered": ob["delivered"], "volume": ob["volume"]}
+        if mdl.gates:
+            series["gates"] = np.ascontiguousarray(gt)
+        if "u" in ob:
+            series["internal_energy"] = ob["u"]
+        if mdl.model == "inertial":
+            series["work_gas"] = y["w"][:, 0] * prm["w_ref"]
+            series["work_dissipated"] = y["w"][:, 1] * prm["w_ref"]
+        names = ("x_a_m3", "x_b_m3", "m_top_kg", "m_bottom_kg", "landing_up_m3",
+                 "landing_down_m3")
+        fold = dict(zip(names, folds))
+        events = [_hybrid_event(series, i) for i in evs]
+        if series["t"][-1] < t1 * (1 - 1e-12):
+            raise SolverError(_failure_message(cfg, name, float(series["t"][-1]), t1, None,
+                                               "stopped early"))
+        _check_table(mdl, series, name)
+        if cfg.model == "inertial":
+            events = _inertial_events(series, fold, mdl.scene.cap.law.dv_max)
+        if mdl.gates:
+            events = sorted(events + _gate_events(series, tuple(mdl.scene.gates)),
+                            key=lambda e: e["t_s"])
+        stats = {"steps": steps, "rejected_steps": rejected, "compile_s": compile_time,
+                 "run_s": run_time, "observe_s": observe_time, "rtol": cfg.rtol,
+                 "atol": cfg.atol, "max_steps": cfg.max_steps, "points": int(t.size)}
+        results.append(SimulationResult(scene=name, model=cfg.model, solver=cfg.solver, t1=t1,
+                                        series=series, events=events, stats=stats, folds=fold,
+                                        device_names=tuple(n for n, _, _ in mdl.devices)))
+    return results
 
 
 def _failure_message(cfg, name, t_reached, t1, code, message):
@@ -635,12 +839,41 @@ def _gate_events(series, names):
     return events
 
 
+def _hermite_crossings(t, x, v, a, k, level):
+    """Times where x(t) crosses ``level`` inside the steps [t[k-1], t[k]] (k an index array,
+    with the level bracketed by x[k-1], x[k]): roots of the quintic Hermite interpolant of
+    (x, dx/dt, d^2x/dt^2) at the two ends. This is the solution's own dense output (x' = v
+    and v' = a are the vector field at the saved states), accurate to O(h^6) against the
+    O(h^2) of a linear interpolation; bisection in the step's local time, 60 halvings."""
+    k = np.asarray(k, int)
+    t0, t1 = t[k - 1], t[k]
+    h = t1 - t0
+    d = x[k] - x[k - 1]
+    d0, d1 = v[k - 1] * h, v[k] * h
+    e0, e1 = a[k - 1] * h * h, a[k] * h * h
+    c = (x[k - 1] - level, d0, 0.5 * e0, 10 * d - 6 * d0 - 4 * d1 - 1.5 * e0 + 0.5 * e1,
+         -15 * d + 8 * d0 + 7 * d1 + 1.5 * e0 - e1, 6 * d - 3 * d0 - 3 * d1 - 0.5 * e0 + 0.5 * e1)
+
+    def poly(s):
+        return c[0] + s * (c[1] + s * (c[2] + s * (c[3] + s * (c[4] + s * c[5]))))
+
+    lo, hi = np.zeros(k.size), np.ones(k.size)
+    sign = np.where(x[k] >= x[k - 1], 1.0, -1.0)  # orientation of the bracket
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        above = sign * poly(mid) > 0
+        lo, hi = np.where(above, lo, mid), np.where(above, mid, hi)
+    return np.where(h > 0, t0 + 0.5 * (lo + hi) * h, t1)
+
+
 def _inertial_events(series, fold, dv_max):
     """Snaps of the inertial cap: crossings of the stability limits (x_a upward, x_b
-    downward). ``dv_after`` is the quasi-static landing x_t from that limit (at the same gas
-    mass); ``duration_s`` the 10-90 % rise time of x between x_a and x_t; ``overshoot_m3`` the
-    largest excursion beyond x_t within ten rise times."""
+    downward), located on the quintic Hermite dense output of each step
+    (:func:`_hermite_crossings`). ``dv_after`` is the quasi-static landing x_t from that limit
+    (at the same gas mass); ``duration_s`` the 10-90 % rise time of x between x_a and x_t;
+    ``overshoot_m3`` the largest excursion beyond x_t within ten rise times."""
     t, x = series["t"], series["cap_dv"]
+    v, a = series["cap_rate"], series["cap_accel"]
     events = []
     for level, target, sign, kind in (
             (fold["x_a_m3"], fold["landing_up_m3"], 1, "snap"),
@@ -654,7 +887,9 @@ def _inertial_events(series, fold, dv_max):
                 if not later.size:
                     return float("nan")
                 j = start + later[0]
-                return float(np.interp(sign * value, s[j - 1:j + 1], t[j - 1:j + 1]))
+                if j == 0:
+                    return float(t[0])
+                return float(_hermite_crossings(t, x, v, a, [j], value)[0])
 
             t_on = crossing(level, k - 1)
             t10 = crossing(level + 0.1 * (target - level), k - 1)
@@ -675,31 +910,114 @@ def sweep(scene, t1, parameter, values, **options) -> list[SimulationResult]:
     :meth:`Scene.parameters`, e.g. ``"chamber.volume"`` or ``"v0"``), vmapped in one call.
 
     Each lane must finish within ``max_segments`` snaps (default 4), else SolverError.
+    The vmapped solve is compiled once per scene structure, model, solver, budgets and
+    number of values (tolerances and values are traced).
     """
-    jnp = jax_numpy()
     opts = {"model": None, "solver": None, "rtol": None, "atol": None, "max_steps": None,
             "max_segments": 4, **options}
+    unknown = set(opts) - {"model", "solver", "rtol", "atol", "max_steps", "max_segments"}
+    if unknown:
+        raise TypeError(f"sweep() got unexpected keyword arguments: {', '.join(sorted(unknown))}")
     cfg, mdl, t1 = _config(scene, t1, opts["model"], opts["solver"], opts["rtol"],
                            opts["atol"], opts["max_steps"], opts["max_segments"])
     prm = scene.parameters()
     key = scene.parameter_key(parameter)
-    values = jnp.asarray(np.asarray(values, dtype=float))[:, None]
-    fn = _compiled(mdl, cfg, (key,))
-    y0 = mdl.initial_state(mdl.derived(prm))
-    args = (values, prm, 0.0, t1, y0, jnp.zeros((), int), jnp.zeros(len(mdl.gates)), True)
-    start = time.perf_counter()
-    compiled = fn.lower(*args).compile()
-    compile_time = time.perf_counter() - start
-    start = time.perf_counter()
-    outs, obs, carry, folds, prm_d = compiled(*args)
-    outs["ts"].block_until_ready()
-    run_time = time.perf_counter() - start
-    results = []
+    values = np.asarray(values, dtype=float)[:, None]
+    run = _runner(mdl, cfg, (key,))
+    out, compile_time, run_time = run(values, prm, cfg.rtol, cfg.atol, 0.0, t1,
+                                      mdl.zero_state(), 0, np.zeros(len(mdl.gates)), True)
+    out = _to_numpy(out)
+    hits = out["outs"]["hit"]
     for lane in range(values.shape[0]):
-        if bool(np.asarray(outs["hit"])[lane].all()):
+        if bool(hits[lane].all()):
             raise SolverError(f"sweep lane {lane}: more than {cfg.max_segments} snaps; "
                               "raise max_segments")
-        part = _Partial(outs, obs, None, folds, prm_d)
-        results.append(_finish(mdl, cfg, [part], scene.name, t1, compile_time, run_time,
-                               lane=lane))
-    return results
+    return _finish(mdl, cfg, [[(out, lane)] for lane in range(values.shape[0])], scene.name,
+                   t1, compile_time, run_time)
+
+
+# ============================================================================ scipy peers
+class FlatField(NamedTuple):
+    """A scene's scaled vector field on flat NumPy vectors, for ``scipy.integrate.solve_ivp``
+    and other peers (see :func:`vector_field`)."""
+
+    f: Callable   # f(t, y, branch=0) -> dy/dt
+    y0: np.ndarray
+    jac: Callable  # jac(t, y, branch=0) -> d(dy/dt)/dy (forward-mode AD)
+
+
+class FlatProblem:
+    """Everything a peer integrator needs about a scene (:func:`flat_problem`): the flat
+    field and Jacobian (jitted), ``y0``, the hybrid branch-event function
+    ``event(t, y, branch)`` (> 0 inside the branch), ``pressure(ys, branch)`` (absolute
+    pressure [Pa] of flat states, rows), ``x_index`` (the inertial cap volume's index, its
+    scale ``prm["x_ref"]``), ``folds`` [SI], ``prm`` (with derived values) and ``model``."""
+
+    def __init__(self, scene, model=None, params=None):
+        jax, jnp = jax_module(), jax_numpy()
+        from jax.flatten_util import ravel_pytree
+
+        model = model or scene.model
+        mdl = self.mdl = Model(scene, model)
+        self.model = model
+        prm = dict(scene.parameters())
+        for name, value in (params or {}).items():
+            prm[scene.parameter_key(name)] = value
+        prm = mdl.derived(prm)
+        folds = mdl.fold_state(prm)
+        self.folds = [float(f) for f in folds]
+        self.prm = {k: float(v) for k, v in prm.items()}
+        y0 = mdl.initial_state(prm)
+        flat0, unravel = ravel_pytree(y0)
+        self.y0 = np.asarray(flat0, dtype=float)
+        self.unravel = unravel
+        self.x_index = None
+        if "x" in y0:
+            probe = {**jax.tree_util.tree_map(jnp.zeros_like, y0), "x": jnp.ones_like(y0["x"])}
+            self.x_index = int(np.argmax(np.asarray(ravel_pytree(probe)[0])))
+        pvec, unravel_p = ravel_pytree(prm)
+        fvec = jnp.stack([jnp.asarray(f, dtype=float) for f in folds])
+        gate = jnp.asarray(mdl.gate_at(prm, mdl.phys.start_volumes(prm)[0]))
+        args = (pvec, fvec, gate)
+
+        def args_of(branch, pv, fv, g):
+            return (unravel_p(pv), branch, tuple(fv[:4]), g)
+
+        def field(t, y, branch, pv, fv, g):
+            return ravel_pytree(mdl.vector_field(t, unravel(y), args_of(branch, pv, fv, g)))[0]
+
+        def event(t, y, branch, pv, fv, g):
+            return mdl.event_value(t, unravel(y), args_of(branch, pv, fv, g))
+
+        def pressure(ys, branch, pv, fv, g):
+            return jax.vmap(lambda y: mdl.observe(unravel_p(pv), unravel(y), branch,
+                                                  tuple(fv[:4]), g)["p"])(ys)
+
+        f_j, jac_j = jax.jit(field), jax.jit(jax.jacfwd(field, argnums=1))
+        ev_j, p_j = jax.jit(event), jax.jit(pressure)
+        self.f = lambda t, y, branch=0: np.asarray(f_j(t, y, branch, *args))
+        self.jac = lambda t, y, branch=0: np.asarray(jac_j(t, y, branch, *args))
+        self.event = lambda t, y, branch=0: float(ev_j(t, y, branch, *args))
+
+        def pressure_np(ys, branch=0):  # padded to a power of two: few shapes, few compiles
+            ys = np.atleast_2d(ys)
+            n = ys.shape[0]
+            size = 1 << max(4, (n - 1).bit_length())
+            pad = np.concatenate([ys, np.repeat(ys[-1:], size - n, axis=0)])
+            return np.asarray(p_j(pad, branch, *args))[:n]
+
+        self.pressure = pressure_np
+
+
+def flat_problem(scene, model=None, params=None) -> FlatProblem:
+    """The scene's equations for a peer integrator (see :class:`FlatProblem`). Gated vents
+    keep the gate state of the start (a peer must switch it itself)."""
+    return FlatProblem(scene, model, params)
+
+
+def vector_field(scene, model=None, params=None) -> FlatField:
+    """``(f, y0, jac)`` of the scene's scaled equations on flat NumPy vectors: ``f(t, y,
+    branch=0)``, the initial state, and the Jacobian ``jac(t, y, branch=0)`` (``branch``: the
+    hybrid cap's stable branch, 0 before a snap, 1 after). For scipy's ``solve_ivp``."""
+    p = flat_problem(scene, model, params)
+    return FlatField(p.f, p.y0, p.jac)
