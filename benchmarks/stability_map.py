@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 import numpy as np  # noqa: E402
 
 from common import (RESULTS, SCIPY_METHODS, OurRunner, ScipyRunner, dump,  # noqa: E402
-                    failure_text, median_time, our_series)
+                    failure_text, median_time)
 from metacap_sim import dynamics as dyn  # noqa: E402
 from metacap_sim.scene import load_scene  # noqa: E402
 
@@ -75,7 +75,6 @@ def main(log=print):
         over = {"cap.inertance": M}
         sp = ScipyRunner(scene, "inertial", T1, over)
         lam = np.linalg.eigvals(sp.jac(0.0, sp.y0, 0))
-        scale = sp.prm["omega"]  # the time derivative of scaled states carries 1/omega units
         stiffness[M] = float(np.max(np.abs(lam)) * T1)
         x_a, x_b = sp.folds[0], sp.folds[1]
         for method in ours + list(SCIPY_METHODS):

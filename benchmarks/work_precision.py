@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 
 from common import (RESULTS, SCIPY_METHODS, TOLERANCES, OurRunner, Reference,  # noqa: E402
                     ScipyRunner, check_against_simulate, dump, errors, failure_text,
-                    median_time, our_series, time_at_error)
+                    our_series, time_at_error)
 from metacap_sim import dynamics as dyn  # noqa: E402
 from metacap_sim.scene import load_scene  # noqa: E402
 

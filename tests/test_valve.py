@@ -11,7 +11,6 @@ from scipy.integrate import quad
 
 from metacap_sim.errors import SceneError
 from metacap_sim.flow import Orifice
-from metacap_sim.library import get_law
 from metacap_sim.units import R_AIR, R_CO2, RHO_ISO8778, T_REF
 from metacap_sim.valve import (NO_INFLOW, RELIEF, THROTTLES, MassInflow, SupplyInflow, Valve,
                                cycle_trace, inflow_for_frequency, orifice_for_frequency,
@@ -19,16 +18,6 @@ from metacap_sim.valve import (NO_INFLOW, RELIEF, THROTTLES, MassInflow, SupplyI
 
 KEYS = {"inflow_kg_s", "oscillates", "reason", "frequency_hz", "period_s", "t_charge_s",
         "t_discharge_s", "duty", "open_p_pa", "close_p_pa", "mass_per_cycle_kg", "endurance_s"}
-
-
-@pytest.fixture(scope="module")
-def law():
-    return get_law("valve_cap")
-
-
-@pytest.fixture(scope="module")
-def valve(law):
-    return Valve(law, 100e-6, Orifice(2e-9, b=0.3))
 
 
 def test_thresholds_follow_the_law(valve):

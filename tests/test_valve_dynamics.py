@@ -14,22 +14,11 @@ from scipy.integrate import quad
 
 from metacap_sim.dynamics import simulate, sweep
 from metacap_sim.flow import Orifice
-from metacap_sim.library import get_law
 from metacap_sim.scene import load_scene
 from metacap_sim.valve import (SupplyInflow, Valve, cycle_from_run, dynamic_cycle, dynamic_runs,
                                quasistatic_cycle, valve_scene)
 
 INFLOWS = np.array([5e-6, 1e-5, 2e-5])  # kg/s
-
-
-@pytest.fixture(scope="module")
-def law():
-    return get_law("valve_cap")
-
-
-@pytest.fixture(scope="module")
-def valve(law):
-    return Valve(law, 100e-6, Orifice(2e-9, b=0.3))
 
 
 @pytest.fixture(scope="module")
