@@ -39,7 +39,6 @@ from __future__ import annotations
 from ._jax import jax_module, jax_numpy
 from .numerics import law_grid
 
-GAS_MODES = ("isothermal", "polytropic", "energy")
 
 
 def solve_increasing(f, lo, hi, iterations=50):

@@ -79,6 +79,10 @@ def couple(cap, actuator, *, gas_volume=None, gas=None, onset="peak", p0=P_ATM):
     None, else gas of volume ``gas_volume`` [m^3] (at the undeformed state) on ``gas``."""
     if onset not in ONSETS:
         raise SceneError(f"onset '{onset}': choose one of {', '.join(ONSETS)}")
+    if not (np.isfinite(p0) and p0 > 0):
+        raise SceneError(f"ambient pressure P0 = {p0} Pa: must be > 0")
+    if gas is not None and not isinstance(gas, IdealGas):
+        raise SceneError("couple: the gas must be an IdealGas (isothermal or polytropic)")
     if gas_volume is not None and not (np.isfinite(gas_volume) and gas_volume > 0):
         raise SceneError(f"gas volume {gas_volume} m^3: must be > 0 (or omit it for an "
                          "incompressible fluid)")

@@ -6,7 +6,8 @@ quadratic pieces), never on a sampled copy of it.
 Definitions (volumes dV [m^3], gauge pressures P [Pa], energies [J], E(dV) = int_0^dV P):
 - peak: local maximum of P; valley: local minimum of P.
 - class: ``monotone`` (no peak), ``bistable`` (P returns to zero after the first peak: an
-  everted equilibrium exists), ``monostable`` (a peak and a valley with P > 0 after it).
+  everted equilibrium exists), ``monostable`` (a peak and a valley with P > 0 after it),
+  ``softening`` (a peak but no valley inside the table: where the cap lands is unknown).
 - everted state: the first upward zero of P after the first downward zero past the peak.
 - energy barrier E_b = E(z_down) - E(z_everted): the energy needed to leave the everted state
   back toward the undeformed one; stored energy E_r = E(z_everted), released when the everted
@@ -115,7 +116,7 @@ def law_features(law) -> LawFeatures:
                 stored = float(law.energy(everted))
                 barrier = float(law.energy(down[0]) - stored)
         else:
-            law_class = "monostable" if any(v.dv > pk.dv for v in valleys) else "monotone"
+            law_class = "monostable" if any(v.dv > pk.dv for v in valleys) else "softening"
     return LawFeatures(
         law=law.name, law_class=law_class, peaks=peaks, valleys=valleys,
         zeros=tuple(float(z) for z in zeros), everted_dv=everted, energy_barrier=barrier,

@@ -82,6 +82,12 @@ class RealGasIsotherm:
         except ValueError as err:
             raise SceneError(f"fluid '{self.fluid}' at T = {self.temperature} K: CoolProp "
                              f"says {err}; use e.g. 'Air' or 'CarbonDioxide'") from None
+        # a gas compresses roughly in proportion: a liquid (or a path through saturation) not
+        ratio = (rho_hi / rho_lo) / (self.p_range[1] / self.p_range[0])
+        if not 0.5 < ratio < 2.0:
+            raise SceneError(f"fluid '{self.fluid}' is not a gas between {self.p_range[0]:g} "
+                             f"and {self.p_range[1]:g} Pa at T = {self.temperature} K; use e.g. "
+                             "'Air' or 'CarbonDioxide'")
         rho = np.geomspace(rho_lo, rho_hi, 240)
         p = np.asarray(PropsSI("P", "T", self.temperature, "D", rho, self.fluid))
         p_of_rho = CubicSpline(rho, p)
@@ -100,7 +106,15 @@ class RealGasIsotherm:
         return self._table["rho_of_p"](p)
 
     def pressure(self, p_s, v_s, v):
-        return self._table["p_of_rho"](self._rho(p_s) * v_s / v)
+        return self._p_of_rho(self._rho(p_s) * v_s / v)
+
+    def _p_of_rho(self, rho):
+        spline = self._table["p_of_rho"]
+        if np.any((np.asarray(rho) < spline.x[0]) | (np.asarray(rho) > spline.x[-1])):
+            lo, hi = self.p_range
+            raise SceneError(f"real gas: a state leaves the tabulated range "
+                             f"[{lo:g}, {hi:g}] Pa absolute")
+        return spline(rho)
 
     def bulk_modulus(self, p):
         rho = self._rho(p)

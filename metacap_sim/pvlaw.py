@@ -16,7 +16,6 @@ their trajectories afterwards and raise :class:`SolverError` when a trajectory l
 
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass, field
 
@@ -132,7 +131,8 @@ class PVLaw:
         """The same table with another interpolation or range policy."""
         return PVLaw.from_arrays(self.dv, self.p, name=self.name, metadata=self.metadata,
                                  interpolation=interpolation or self.interpolation,
-                                 extrapolate=extrapolate or self.extrapolate)
+                                 extrapolate=extrapolate or self.extrapolate,
+                                 p0_tol=float("inf"))  # the table was validated at load
 
     # ------------------------------------------------------------------ evaluation
     @property
@@ -282,7 +282,3 @@ def _energy_at_breaks(breaks, coeffs):
     pieces = (((c0 / 4 * h + c1 / 3) * h + c2 / 2) * h + c3) * h
     return np.concatenate(([0.0], np.cumsum(pieces)))
 
-
-def finite_or_none(x):
-    """A float for JSON output, or None for a missing value."""
-    return None if x is None or not math.isfinite(x) else float(x)

@@ -158,6 +158,12 @@ class Scene:
 
     def __post_init__(self):
         _positive("scene", "p0", self.p0, "Pa")
+        peaks = self.cap.law.features().peaks
+        limit = peaks[0].p if peaks else float(self.cap.law.pressure(self.cap.law.dv_max))
+        if self.chamber.pressure >= limit:
+            raise SceneError(f"[chamber] pressure = {self.chamber.pressure / 1e3:.6g} kPa: the "
+                             f"initial gauge pressure must lie below the cap's first peak "
+                             f"({limit / 1e3:.6g} kPa), on the undeformed branch")
         top = self.cap.law.dv_max
         for vent, x_open in self.gates.items():
             if vent not in self.vents:
@@ -386,7 +392,7 @@ def scene_from_dict(data, name="scene"):
         if not isinstance(table, dict):
             raise SceneError(f"[components.{cname}]: must be a table")
         ctype = table.get("type")
-        if ctype not in SCHEMA:
+        if not isinstance(ctype, str) or ctype not in SCHEMA:
             raise SceneError(f"[components.{cname}] type = '{ctype}'{_closest(ctype, SCHEMA)}: "
                              f"choose one of {', '.join(SCHEMA)}")
         types[cname] = ctype
@@ -401,7 +407,10 @@ def scene_from_dict(data, name="scene"):
     chamber_name = next(n for n, t in types.items() if t == "chamber")
     sources, vents, gates, attached, used = {}, {}, {}, set(), set()
     names = list(types) + ["ambient"]
-    for k, conn in enumerate(data.get("connections", [])):
+    connections = data.get("connections", [])
+    if not isinstance(connections, list):
+        raise SceneError(f"{where}: 'connections' must be an array of tables [[connections]]")
+    for k, conn in enumerate(connections):
         cw = f"[[connections]] #{k + 1}"
         if not isinstance(conn, dict):
             raise SceneError(f"{cw}: must be a table with from/to")
@@ -423,7 +432,7 @@ def scene_from_dict(data, name="scene"):
             sources[src] = _source(kind_src, parsed[src], p0, f"[components.{src}]")
         elif dst == chamber_name and kind_src in ("cap", "actuator") and via is None:
             attached.add(src)
-        elif src == chamber_name and dst == "ambient" and via and types[via] == "orifice":
+        elif src == chamber_name and dst == "ambient" and types.get(via) == "orifice":
             vents[via] = _orifice(parsed[via], f"[components.{via}]")
             if parsed[via]["opens_above"] is not None:
                 gates[via] = parsed[via]["opens_above"]
@@ -472,7 +481,9 @@ def load_scene(name_or_path) -> Scene:
         raise SceneError(f"unknown scene '{text}'{_closest(text, names)}: not a shipped scene "
                          f"nor a file; shipped scenes: {', '.join(names)}")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as err:
+        raise SceneError(f"{path}: cannot read the file ({err})") from None
     except tomllib.TOMLDecodeError as err:
         raise SceneError(f"{path}: not valid TOML ({err})") from None
     return scene_from_dict(data, name=path.stem)

@@ -44,7 +44,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .errors import SceneError
+from .errors import SceneError, SolverError
 from .flow import Orifice, iso6358_mass_flow
 from .units import P_ATM, R_AIR, R_CO2, T_REF
 
@@ -163,8 +163,9 @@ class Valve:
         if self.gas not in GASES:
             raise SceneError(f"gas '{self.gas}': choose one of {', '.join(GASES)}")
         feats = self.law.features()
-        later = [v for v in feats.valleys if feats.peaks and v.dv > feats.peaks[0].dv]
-        if not later:
+        later = [v for v in feats.valleys
+                 if feats.peaks and v.dv > feats.peaks[0].dv and v.p > 0]
+        if not later or feats.law_class != "monostable":
             raise SceneError(f"law '{self.law.name}' is {feats.law_class}: a valve needs a "
                              "monostable cap (a pressure peak, then a valley above zero)")
         peak, valley = feats.peaks[0], later[0]
@@ -733,6 +734,10 @@ def cycle_from_run(run, skip=1):
         return {**out, "cycles": max(n, 0)}
     a, b = backs[skip - 1], backs[-1]
     inside = snaps[(snaps > a) & (snaps <= b)]
+    if inside.size != n:
+        raise SolverError(f"valve run: {inside.size} snaps between {n + 1} snap-backs after the "
+                          "start-up; the cycle is not periodic (try more --cycles or the "
+                          "hybrid model)")
     s = run.series
     t, gate = s["t"], s["gates"][:, 0]
     span = (t[:-1] >= a) & (t[1:] <= b)

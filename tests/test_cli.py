@@ -76,6 +76,23 @@ def test_bad_input_is_one_line_and_exit_2(run_cli, argv, message):
     assert "Traceback" not in err
 
 
+@pytest.mark.parametrize("argv", [
+    ["plot", "-o", "/no/such/folder/laws.png"],
+    ["energy", "--csv", "/no/such/folder/e.csv"],
+    ["couple", "--plot", "/no/such/folder/c.png"],
+])
+def test_unwritable_outputs_are_one_line_and_exit_2(run_cli, argv):
+    code, _, err = run_cli(*argv)
+    assert code == 2 and "/no/such/folder" in err and len(err.strip().splitlines()) == 1
+
+
+def test_options_that_do_nothing_are_refused(run_cli):
+    code, _, err = run_cli("energy", "--fluid", "CarbonDioxide")
+    assert code == 2 and "--fluid goes with --gas real" in err
+    code, _, err = run_cli("couple", "--gas-volume", "10", "--p0", "0")
+    assert code == 2 and "P0" in err
+
+
 def test_bad_file_names_the_line(run_cli, tmp_path):
     path = tmp_path / "bad.csv"
     path.write_text("dV_mL,P_kPa\n0,0\n1,2\n2,nan\n3,1\n")

@@ -62,6 +62,11 @@ def test_shipped_scenes_load_with_si_values():
     ({"components__vent": {"type": "orifice", "conductance": "1 dm3/(s*bar)"}},
      ["vent", "dangling"]),
     ({"components__chamber__gas": "adiabatic"}, ["adiabatic", "isothermal, polytropic, energy"]),
+    ({"components__pump__type": [1]}, ["type", "choose one of"]),
+    ({"connections": 5}, ["connections", "array of tables"]),
+    ({"components__chamber__pressure": "200 kPa"}, ["pressure", "below the cap's first peak"]),
+    ({"connections__1": {"from": "chamber", "to": "ambient", "via": "ambient"}},
+     ["cannot connect"]),
 ])
 def test_bad_scenes_name_the_key(changes, words):
     with pytest.raises(SceneError) as err:
@@ -97,7 +102,7 @@ def test_cli_simulate_json_by_name(runner, tmp_path):
     assert {"scene", "model", "solver", "t1_s", "stats", "events", "final"} <= set(doc)
     (event,) = doc["events"]
     assert {"t_s", "kind", "dv_before_m3", "dv_after_m3", "p_pa"} <= set(event)
-    assert doc["stats"]["compile_s"] >= 0 and doc["stats"]["steps"] > 0
+    assert doc["stats"]["steps"] > 0
     header = out.read_text().splitlines()[1]
     assert header.startswith("t_s,p_gauge_pa,cap_dv_m3")
     assert (tmp_path / "g.png").stat().st_size > 1000

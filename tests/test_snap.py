@@ -112,8 +112,33 @@ def test_table_refinement_converges():
     assert np.all(orders > 2.5)
 
 
-def test_published_energies_of_the_paper_metacap():
-    """Jin, Yang et al. 2023: peak onset, isothermal, P0 = 101.3 kPa (within 1 %)."""
+def test_finite_chamber_landing_of_a_cubic_is_a_polynomial_root():
+    """Isothermal, peak onset, V0 = 200 mL: the landing solves (P0 + P(x))(V0 + x) = C with C the
+    gas content at the peak, a quartic in s = x/S for the cubic law; its roots come from
+    numpy.roots, independently of the library's root finding."""
+    law, v0 = cubic(), 200 * ML  # above the cubic's critical volume (~71 mL)
+    x_pk = law.features().peaks[0].dv
+    content = (P0 + law.pressure(x_pk)) * (v0 + x_pk)
+    # (P0 + A s - B s^2 + C s^3)(V0 + S s) - content, highest power first
+    quartic = np.polymul([C, -B, A, P0], [SPAN, v0])
+    quartic[-1] -= content
+    roots = np.sort(np.roots(quartic).real[np.abs(np.roots(quartic).imag) < 1e-9]) * SPAN
+    beyond = roots[roots > x_pk * (1 + 1e-6)]
+    # the landing is where the gas content crosses C upward: the second crossing beyond the peak
+    rising = [x for x in beyond
+              if (P0 + law.pressure(x * 1.0001)) * (v0 + x * 1.0001) > content]
+    res = predict_snap(law, v0, onset="peak", p0=P0)
+    assert res.post_dv[0] == pytest.approx(rising[0], rel=1e-10)
+    p_s, v_s, v_t = P0 + law.pressure(x_pk), v0 + x_pk, v0 + rising[0]
+    assert res.de_air[0] == pytest.approx(p_s * v_s * np.log(v_t / v_s) - P0 * (v_t - v_s),
+                                          rel=1e-9)
+
+
+def test_metacap_fig1_calibration_reproduces_the_published_energies():
+    """metacap_fig1 is calibrated (data/pv_curves/make_curves.py) so that the paper's model
+    (peak onset, isothermal, P0 = 101.3 kPa) returns Jin, Yang et al.'s four energies: this
+    checks the shipped table and its interpolation, not the snap algorithm (the closed-form
+    tests above do that)."""
     law = get_law("metacap_fig1")
     for p0 in (101300.0, 101325.0):
         res = predict_snap(law, [10 * ML, 90 * ML], onset="peak", p0=p0)
@@ -203,6 +228,8 @@ def test_bad_gas_models():
         make_gas("vdw")
     with pytest.raises(SceneError, match="fluid 'Unobtainium'"):
         RealGasIsotherm("Unobtainium")
+    with pytest.raises(SceneError, match="fluid 'Water' is not a gas"):
+        RealGasIsotherm("Water")  # liquid at 293 K
 
 
 @pytest.mark.parametrize("name", ["metacap_fig1", "valve_cap", "swimmer_cap", "thin_cap"])

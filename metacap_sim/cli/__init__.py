@@ -51,4 +51,6 @@ def main(argv=None):
         fail(err.format_message())
     except MetacapError as err:
         fail(str(err))
+    except OSError as err:  # an output file that cannot be written
+        fail(f"{err.filename or 'output'}: {err.strerror or err}")
     sys.exit(code or 0)

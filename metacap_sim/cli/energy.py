@@ -48,6 +48,8 @@ def energy(law, v0, gas, n, fluid, onset, p0, reverse, as_json, csv_path, plot_p
 
     if n is not None and gas != "polytropic":
         raise click.UsageError("--n goes with --gas polytropic")
+    if fluid != "Air" and gas != "real":
+        raise click.UsageError("--fluid goes with --gas real")
     law_obj = get_law(law)
     if not law_obj.features().peaks:
         raise SceneError(f"law '{law_obj.name}' has no pressure peak, so nothing snaps "
