@@ -96,7 +96,7 @@ def main():
         out["runs"].append({"method": "scipy quad", "family": "scipy", "epsrel": eps,
                             "seconds": sec, "period_s": per,
                             "period_error": abs(per - t_ref) / t_ref})
-    out["dynamic_level"] = dynamic_valve(t_ref)
+    out["dynamic_level"] = dynamic_valve()
     for target in (1e-3, 1e-6):
         best = {}
         for fam in ("ours", "scipy"):
@@ -115,8 +115,22 @@ def main():
     return out
 
 
-def dynamic_valve(t_ref):
-    """Hybrid time-domain valve over 10 s, if a valve scene is shipped."""
+def scene_quasistatic_period(scene):
+    """Quasi-static period [s] of the valve a scene describes (its own supply, inlet, aperture
+    and membrane threshold), the reference of its hybrid run."""
+    from metacap_sim.valve import SupplyInflow, Valve, quasistatic_cycle
+
+    vent, x_open = next(iter(scene.gates.items()))
+    supply = next(iter(scene.sources.values()))
+    valve = Valve(scene.cap.law, scene.chamber.volume, scene.vents[vent], open_dv=x_open,
+                  p0=scene.p0)
+    return float(quasistatic_cycle(valve, SupplyInflow(supply.pressure, supply.orifice))
+                 .period[0])
+
+
+def dynamic_valve():
+    """Hybrid time-domain valve over 10 s, if a valve scene is shipped, against the
+    quasi-static period of the same design."""
     from metacap_sim import dynamics as dyn
     from metacap_sim.scene import load_scene, shipped_scene_names
 
@@ -127,6 +141,7 @@ def dynamic_valve(t_ref):
     rows = []
     for name in names:
         scene = load_scene(name)
+        t_ref = scene_quasistatic_period(scene)
         for solver in ("tsit5", "kvaerno5"):
             for tol in (1e-4, 1e-6, 1e-8):
                 row = {"scene": name, "solver": solver, "rtol": tol}
@@ -144,7 +159,7 @@ def dynamic_valve(t_ref):
                     row["failure"] = failure_text(err)
                 rows.append(row)
     return {"status": "ran", "runs": rows,
-            "note": "the scene's design may differ from the quasi-static one here"}
+            "note": "vs_quasistatic: relative to the quasi-static period of the scene's design"}
 
 
 def plot(out):
