@@ -37,28 +37,8 @@ vmapped; root finding is bisection followed by one Newton step through which der
 from __future__ import annotations
 
 from ._jax import jax_module, jax_numpy
-from .numerics import law_grid
+from .numerics import jax_root, law_grid
 
-
-
-def solve_increasing(f, lo, hi, iterations=50):
-    """Root of an increasing scalar function f on [lo, hi] (clamped to the ends) [same units
-    as lo]: bisection, then one Newton step x - f(x)/f'(x) with the bisection result held
-    constant, so that the derivative of the root with respect to parameters of f is exact."""
-    jax, jnp = jax_module(), jax_numpy()
-
-    def body(_, bounds):
-        a, b = bounds
-        mid = 0.5 * (a + b)
-        up = f(mid) > 0
-        return jnp.where(up, a, mid), jnp.where(up, mid, b)
-
-    a, b = jax.lax.fori_loop(0, iterations, body, (lo + 0.0 * hi, hi + 0.0 * lo))
-    x0 = jax.lax.stop_gradient(0.5 * (a + b))
-    value, slope = jax.jvp(f, (x0,), (jnp.ones_like(x0),))
-    step = jnp.where(jnp.abs(slope) > 0, value / jnp.where(slope == 0, 1.0, slope), 0.0)
-    step = jnp.where(jnp.isfinite(step), step, 0.0)  # a slope that underflows: no step
-    return x0 - (step - jax.lax.stop_gradient(step))
 
 
 class ChamberPhysics:
@@ -93,7 +73,7 @@ class ChamberPhysics:
         P_init (on the cap's rising branch below its first peak)."""
         peaks = self.cap.features().peaks
         top = peaks[0].dv if peaks else self.cap.dv_max
-        x0 = solve_increasing(lambda x: self.cap.pressure(x) - prm["p_init"], 0.0 * prm["v0"],
+        x0 = jax_root(lambda x: self.cap.pressure(x) - prm["p_init"], 0.0 * prm["v0"],
                               top + 0.0 * prm["v0"])
         return x0, self.actuator_volume(prm["p_init"] + 0.0 * x0)
 
@@ -115,7 +95,7 @@ class ChamberPhysics:
         jnp = jax_numpy()
         if self.act is None:
             return 0.0 * p_gauge
-        y = solve_increasing(lambda v: self.act.pressure(v) - p_gauge, 0.0,
+        y = jax_root(lambda v: self.act.pressure(v) - p_gauge, 0.0,
                              1.5 * self.act.dv_max)
         return jnp.where(p_gauge > 0, y, 0.0)
 
@@ -129,7 +109,7 @@ class ChamberPhysics:
             return self.act.pressure(y) - (self.pressure(prm, m, prm["v0"] + x + y, u)
                                            - prm["p0"])
 
-        y = solve_increasing(excess, 0.0, 1.5 * self.act.dv_max)
+        y = jax_root(excess, 0.0, 1.5 * self.act.dv_max)
         return jnp.where(excess(0.0 * x) < 0, y, 0.0)
 
     # ---------------------------------------------------------------- quasi-static cap
@@ -157,8 +137,8 @@ class ChamberPhysics:
         has_fold = jnp.any(falling)
         has_end = jnp.any(rising_after)
         dfdx = jax.grad(lambda x: self.content(prm, x))
-        top = solve_increasing(lambda x: -dfdx(x), grid[jnp.maximum(ia - 1, 0)], grid[ia])
-        bottom = solve_increasing(dfdx, grid[jnp.maximum(ib - 1, 0)], grid[ib])
+        top = jax_root(lambda x: -dfdx(x), grid[jnp.maximum(ia - 1, 0)], grid[ia])
+        bottom = jax_root(dfdx, grid[jnp.maximum(ib - 1, 0)], grid[ib])
         end = self.cap.dv_max
         x_a = jnp.where(has_fold, top, end)
         x_b = jnp.where(has_fold & has_end, bottom, end)
@@ -180,11 +160,11 @@ class ChamberPhysics:
         Past the branch's fold (m > F(x_a) on branch 0, m < F(x_b) on branch 1, as a step
         or an event iteration probes just beyond it) the root is not bracketed: x is held
         at the fold, with zero derivative, rather than taking the Newton step of
-        :func:`solve_increasing` with F' ~ 0 there (whose derivative, or value if F'
-        underflows, is meaningless). ``folds`` = (x_a, x_b, F(x_a), F(x_b), ...)."""
+        :func:`~metacap_sim.numerics.jax_root` with F' ~ 0 there (whose derivative, or value
+        if F' underflows, is meaningless). ``folds`` = (x_a, x_b, F(x_a), F(x_b), ...)."""
         jnp = jax_numpy()
         lo, hi = self.branch_bounds(prm, branch, folds)
-        x = solve_increasing(lambda x: self.content(prm, x) - m, lo, hi)
+        x = jax_root(lambda x: self.content(prm, x) - m, lo, hi)
         past_top = (branch == 0) & (m >= folds[2])  # F(x_a) = +huge without a fold
         past_bottom = (branch != 0) & (m <= folds[3])  # F(x_b) = -huge without one
         return jnp.where(past_top, folds[0] + 0.0 * x,

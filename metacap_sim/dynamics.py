@@ -224,6 +224,9 @@ class Model:
         out.update(x=v / prm["x_ref"], v=dv / (prm["x_ref"] * prm["omega"]),
                    w=jnp.stack([p_gas * v, prm["c"] * v * v]) / prm["w_ref"])
         if phys.gas == "energy":
+            # enthalpy inflow h = cp T q with the chamber gas's cp = R gamma/(gamma - 1): a
+            # source of another gas (CO2) is counted in chamber-gas units (see `flows`), so its
+            # own cp is not used (an approximation of ~27 % on that term for CO2 into air)
             cp = prm["r"] * prm["gamma"] / (prm["gamma"] - 1.0)
             heat = prm["ha"] * (prm["t_wall"] - ob["temperature"])
             enthalpy = jnp.sum(cp * self.supply_temperatures(prm, ob["temperature"], q) * q)

@@ -1,4 +1,4 @@
-"""Small vectorised numerical helpers shared by the quasi-static models."""
+"""Small numerical helpers shared by the models: bracketed roots (NumPy and JAX), grids."""
 
 import numpy as np
 
@@ -55,3 +55,28 @@ def narrow_bracket(f_at, grid, left, right, f_left_sign):
     new_left = np.maximum(left, grid[np.clip(lo, 0, grid.size - 1)])
     new_right = np.minimum(right, grid[np.clip(hi, 0, grid.size - 1)])
     return new_left, new_right
+
+
+def jax_root(f, lo, hi, increasing=True, iterations=50):
+    """Root of a monotone scalar JAX function f on [lo, hi] (clamped to the ends), usable under
+    jit, vmap and grad: bisection with the gradient stopped, then one Newton step
+    x - f(x)/f'(x) whose value is held at the bisection result, so the derivative of the root
+    with respect to what f closes over is the implicit-function one, -f_theta / f_x."""
+    from ._jax import jax_module, jax_numpy
+
+    jax, jnp = jax_module(), jax_numpy()
+
+    def body(_, bounds):
+        a, b = bounds
+        mid = 0.5 * (a + b)
+        below = (f(mid) > 0) == increasing  # the root lies below mid
+        return jnp.where(below, a, mid), jnp.where(below, mid, b)
+
+    a, b = jax.lax.fori_loop(0, iterations, body,
+                             (jax.lax.stop_gradient(lo + 0.0 * hi),
+                              jax.lax.stop_gradient(hi + 0.0 * lo)))
+    x0 = jax.lax.stop_gradient(0.5 * (a + b))
+    value, slope = jax.jvp(f, (x0,), (jnp.ones_like(x0),))
+    step = jnp.where(jnp.abs(slope) > 0, value / jnp.where(slope == 0, 1.0, slope), 0.0)
+    step = jnp.where(jnp.isfinite(step), step, 0.0)  # a slope that underflows: no step
+    return x0 - (step - jax.lax.stop_gradient(step))

@@ -46,6 +46,7 @@ import numpy as np
 
 from .errors import SceneError, SolverError
 from .flow import Orifice, iso6358_mass_flow
+from .numerics import jax_root
 from .units import P_ATM, R_AIR, R_CO2, T_REF
 
 GASES = {"air": R_AIR, "co2": R_CO2}
@@ -534,24 +535,6 @@ def cycle_trace(valve: Valve, inflow, points=200):
 
 
 # ---------------------------------------------------------------------------- JAX version
-def _jax_root(jax, f, lo, hi, increasing, iterations=64):
-    """Root of f on [lo, hi] (one sign change, f increasing or not): bisection without
-    gradient, then one Newton step x - f(x)/f'(x), which carries the implicit-function
-    derivative dx/dtheta = -f_theta / f_x to the parameters f closes over."""
-    jnp, lax = jax.numpy, jax.lax
-
-    def body(_, bracket):
-        a, b = bracket
-        mid = 0.5 * (a + b)
-        below = (f(mid) > 0) == increasing  # the root lies below mid
-        return jnp.where(below, a, mid), jnp.where(below, mid, b)
-
-    a, b = lax.fori_loop(0, iterations, body,
-                         (lax.stop_gradient(lo), lax.stop_gradient(hi)))
-    x = lax.stop_gradient(0.5 * (a + b))
-    return x - f(x) / jax.grad(f)(x)
-
-
 def _fold_split(valve):
     """x_h = argmin of h(x) = -x - (P0 + P)/P' between peak and valley [m^3]: the volume that
     separates the forward and reverse stability limits for every V0 > V0* (it does not depend
@@ -602,11 +585,12 @@ def period_function(valve: Valve):
         def m(x):
             return valve.mass(x, chamber)
 
-        x_s = _jax_root(jax, g, jnp.asarray(x_pk), jnp.asarray(x_h), increasing=False)
-        x_r = _jax_root(jax, g, jnp.asarray(x_h), jnp.asarray(x_v), increasing=True)
+        x_s = jax_root(g, jnp.asarray(x_pk), jnp.asarray(x_h), increasing=False,
+                       iterations=64)
+        x_r = jax_root(g, jnp.asarray(x_h), jnp.asarray(x_v), iterations=64)
         m_s, m_r = m(x_s), m(x_r)
-        x_f = _jax_root(jax, lambda x: m(x) - m_s, x_r, jnp.asarray(x_max), increasing=True)
-        x_b = _jax_root(jax, lambda x: m(x) - m_r, jnp.asarray(0.0), x_s, increasing=True)
+        x_f = jax_root(lambda x: m(x) - m_s, x_r, jnp.asarray(x_max), iterations=64)
+        x_b = jax_root(lambda x: m(x) - m_r, jnp.asarray(0.0), x_s, iterations=64)
         t_charge = (m_s - m(x_b)) / inflow
         x, w = _nodes(jnp, x_r, x_f)
         q_out = valve.outflow(p0 + law.pressure(x), orifice_c)
