@@ -9,11 +9,12 @@ from ..errors import SceneError
 from ..library import DEFAULT_LAW, get_law
 from ..units import P_ATM
 from . import cli
-from .options import Quantity
+from .options import Quantity, fmt
 
 
-def _fmt(x, scale, digits=4):
-    return "-" if x is None else f"{x * scale:.{digits}f}"
+def fixed(x, scale, digits):
+    """A value in fixed-point notation for the tables, or "-"."""
+    return fmt(x, scale, digits, style="f")
 
 
 @cli.command()
@@ -81,10 +82,10 @@ def energy(law, v0, gas, n, fluid, onset, p0, reverse, as_json, csv_path, plot_p
     click.echo(f"{'V0 mL':>9} {'onset mL':>9} {'P_s kPa':>8} {'post mL':>9} {'P_t kPa':>8} "
                f"{'dE_air mJ':>10} {'dE_cap mJ':>10} {'dE mJ':>9}")
     for row in rows:
-        click.echo(f"{row['v0_m3'] * 1e6:9.3f} {_fmt(row['onset_dv_m3'], 1e6, 3):>9} "
-                   f"{_fmt(row['onset_p_pa'], 1e-3, 2):>8} {_fmt(row['post_dv_m3'], 1e6, 3):>9} "
-                   f"{_fmt(row['post_p_pa'], 1e-3, 2):>8} {_fmt(row['de_air_j'], 1e3, 2):>10} "
-                   f"{_fmt(row['de_cap_j'], 1e3, 2):>10} {_fmt(row['de_total_j'], 1e3, 2):>9}"
+        click.echo(f"{row['v0_m3'] * 1e6:9.3f} {fixed(row['onset_dv_m3'], 1e6, 3):>9} "
+                   f"{fixed(row['onset_p_pa'], 1e-3, 2):>8} {fixed(row['post_dv_m3'], 1e6, 3):>9} "
+                   f"{fixed(row['post_p_pa'], 1e-3, 2):>8} {fixed(row['de_air_j'], 1e3, 2):>10} "
+                   f"{fixed(row['de_cap_j'], 1e3, 2):>10} {fixed(row['de_total_j'], 1e3, 2):>9}"
                    + ("" if row["snaps"] else f"  no snap: {row['reason']}"))
 
 

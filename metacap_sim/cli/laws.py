@@ -6,10 +6,8 @@ import click
 
 from ..library import DEFAULT_LAW, get_law, shipped_law_names
 from . import cli
+from .options import fmt
 
-
-def _fmt(x, scale=1.0, digits=4):
-    return "-" if x is None else f"{x * scale:.{digits}g}"
 
 
 @cli.command()
@@ -20,8 +18,8 @@ def curves():
         law = get_law(name)
         feats = law.features()
         pk = feats.peaks[0] if feats.peaks else None
-        click.echo(f"{name:<18} {feats.law_class:<11} {_fmt(pk and pk.dv, 1e6):>12} "
-                   f"{_fmt(pk and pk.p, 1e-3):>12}  {law.dv.size}")
+        click.echo(f"{name:<18} {feats.law_class:<11} {fmt(pk and pk.dv, 1e6):>12} "
+                   f"{fmt(pk and pk.p, 1e-3):>12}  {law.dv.size}")
 
 
 @cli.command()
@@ -43,10 +41,10 @@ def characterize(law, as_json, interpolation):
             click.echo(f"  {label:<7} dV = {pt.dv * 1e6:8.4f} mL   P = {pt.p * 1e-3:9.4f} kPa")
     zeros = ", ".join(f"{z * 1e6:.4f}" for z in feats.zeros) or "-"
     click.echo(f"  zeros of P [mL]:          {zeros}")
-    click.echo(f"  everted state [mL]:       {_fmt(feats.everted_dv, 1e6, 6)}")
-    click.echo(f"  energy barrier E_b [mJ]:  {_fmt(feats.energy_barrier, 1e3)}")
-    click.echo(f"  stored energy E_r [mJ]:   {_fmt(feats.stored_energy, 1e3)}")
-    click.echo(f"  loop energy [mJ]:         {_fmt(feats.loop_energy, 1e3)}")
+    click.echo(f"  everted state [mL]:       {fmt(feats.everted_dv, 1e6, 6)}")
+    click.echo(f"  energy barrier E_b [mJ]:  {fmt(feats.energy_barrier, 1e3)}")
+    click.echo(f"  stored energy E_r [mJ]:   {fmt(feats.stored_energy, 1e3)}")
+    click.echo(f"  loop energy [mJ]:         {fmt(feats.loop_energy, 1e3)}")
 
 
 @cli.command()

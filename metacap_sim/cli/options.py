@@ -25,3 +25,8 @@ class Quantity(click.ParamType):
         except MetacapError as err:
             self.fail(str(err), param, ctx)
 
+
+
+def fmt(x, scale=1.0, digits=4, style="g"):
+    """A value scaled for display (``style`` "g" or "f"), or "-" for a missing one."""
+    return "-" if x is None else f"{x * scale:.{digits}{style}}"

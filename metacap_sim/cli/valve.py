@@ -12,11 +12,8 @@ import click
 
 from ..units import P_ATM
 from . import cli
-from .options import Quantity
+from .options import Quantity, fmt
 
-
-def _fmt(x, scale=1.0, digits=4):
-    return "-" if x is None else f"{x * scale:.{digits}g}"
 
 
 @cli.command()
@@ -131,15 +128,15 @@ def valve(law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, orifice_b, 
     click.echo(f"{'inflow kg/s' if supply is None else 'supply':>12} {'f Hz':>8} {'T s':>8} {'charge s':>9} {'disch s':>8} "
                f"{'duty':>6} {'gas/cyc mg':>10} {'endur. s':>9}")
     for row in result.rows():
-        head = (f"{_fmt(row['inflow_kg_s']):>12}" if supply is None
+        head = (f"{fmt(row['inflow_kg_s']):>12}" if supply is None
                 else f"{row['supply_p_pa'] / 1e3:>8.4g} kPa")
         if not row["oscillates"]:
             click.echo(f"{head}  no oscillation: {row['reason']}")
             continue
-        click.echo(f"{head} {_fmt(row['frequency_hz']):>8} {_fmt(row['period_s']):>8} "
-                   f"{_fmt(row['t_charge_s']):>9} {_fmt(row['t_discharge_s']):>8} "
-                   f"{_fmt(row['duty'], 1, 3):>6} {_fmt(row['mass_per_cycle_kg'], 1e6):>10} "
-                   f"{_fmt(row['endurance_s']):>9}")
+        click.echo(f"{head} {fmt(row['frequency_hz']):>8} {fmt(row['period_s']):>8} "
+                   f"{fmt(row['t_charge_s']):>9} {fmt(row['t_discharge_s']):>8} "
+                   f"{fmt(row['duty'], 1, 3):>6} {fmt(row['mass_per_cycle_kg'], 1e6):>10} "
+                   f"{fmt(row['endurance_s']):>9}")
 
 
 def _plot(the_valve, source, result, limits, path):
