@@ -74,7 +74,7 @@ class ChamberPhysics:
         peaks = self.cap.features().peaks
         top = peaks[0].dv if peaks else self.cap.dv_max
         x0 = jax_root(lambda x: self.cap.pressure(x) - prm["p_init"], 0.0 * prm["v0"],
-                              top + 0.0 * prm["v0"])
+                      top + 0.0 * prm["v0"])
         return x0, self.actuator_volume(prm["p_init"] + 0.0 * x0)
 
     def pressure(self, prm, m, volume, u=None):
@@ -95,8 +95,7 @@ class ChamberPhysics:
         jnp = jax_numpy()
         if self.act is None:
             return 0.0 * p_gauge
-        y = jax_root(lambda v: self.act.pressure(v) - p_gauge, 0.0,
-                             1.5 * self.act.dv_max)
+        y = jax_root(lambda v: self.act.pressure(v) - p_gauge, 0.0, 1.5 * self.act.dv_max)
         return jnp.where(p_gauge > 0, y, 0.0)
 
     def actuator_volume_at_mass(self, prm, m, x, u=None):
@@ -172,9 +171,17 @@ class ChamberPhysics:
 
     # ---------------------------------------------------------------- linearisation
     def start_stiffness(self, prm):
-        """Stiffness of cap + trapped gas at the start, k = P_c'(0) + K0/V0 [Pa/m^3], with the
-        gas bulk modulus K0 = n_eff P0 (n_eff = 1, n or gamma)."""
-        return self.cap.stiffness(0.0 * prm["v0"]) + self.index(prm) * prm["p0"] / prm["v0"]
+        """Stiffness of the cap against the trapped gas at the start state [Pa/m^3]:
+
+            k = P_c'(x0) + 1 / (V/K0 + 1/P_a'(y0)),   V = V0 + x0 + y0,  K0 = n_eff p_ref,
+
+        the gas (bulk modulus K0, n_eff = 1, n or gamma) and the actuator (if any) being
+        compliances in parallel behind the cap."""
+        x0, y0 = self.start_volumes(prm)
+        compliance = (prm["v0"] + x0 + y0) / (self.index(prm) * self.p_ref(prm))
+        if self.act is not None:
+            compliance = compliance + 1.0 / self.act.stiffness(y0)
+        return self.cap.stiffness(x0) + 1.0 / compliance
 
 
 def check_law_for_hybrid(law):
