@@ -7,8 +7,7 @@ from .coupling import CouplingResult, couple, couple_sweep
 from .dynamics import SimulationResult, simulate, sweep
 from .errors import MetacapError, PVLawError, SceneError, SolverError
 from .features import LawFeatures, law_features
-from .flow import (CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply, StandardFlow,
-                   iso6358_mass_flow)
+from .flow import CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply, iso6358_mass_flow
 from .gas import IdealGas, RealGasIsotherm, make_gas
 from .library import DEFAULT_LAW, get_law, shipped_law_names
 from .loaders import load_law
@@ -21,7 +20,7 @@ __all__ = [
     "Actuator", "CO2Canister", "Cap", "Chamber", "ConstantMassFlow", "CouplingResult",
     "DEFAULT_LAW", "IdealGas", "LawFeatures", "MassInflow", "MetacapError", "Orifice", "PVLaw",
     "PVLawError", "Pump", "RealGasIsotherm", "RegulatedSupply", "Scene", "SceneError",
-    "SimulationResult", "SnapResult", "SolverError", "StandardFlow", "SupplyInflow", "Valve",
+    "SimulationResult", "SnapResult", "SolverError", "SupplyInflow", "Valve",
     "ValveResult", "couple", "couple_sweep", "critical_volume", "get_law", "iso6358_mass_flow",
     "law_features", "load_law", "load_scene", "make_gas", "predict_snap", "quasistatic_cycle",
     "scene_from_dict", "shipped_law_names", "shipped_scene_names", "simulate", "sweep",

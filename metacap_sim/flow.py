@@ -130,24 +130,16 @@ class ConstantMassFlow:
     def __post_init__(self):
         _check("mass flow", self.q, lambda v: True, "must be a finite number in kg/s")
 
+    @classmethod
+    def from_standard_flow(cls, q_standard, **kw):
+        """A constant standard volumetric flow Q_n [m^3/s] at the ISO 8778 reference:
+        q = rho0 Q_n [kg/s], rho0 = 1.185 kg/m^3 (1 L/min = 1.975e-5 kg/s)."""
+        _check("standard flow", q_standard, lambda v: True, "must be finite, in m^3/s")
+        return cls(RHO_ISO8778 * q_standard, **kw)
+
     def mass_flow(self, p, temperature, delivered):
+        """q_m [kg/s], whatever the pressures."""
         return self.q + 0.0 * p
-
-
-@dataclass(frozen=True)
-class StandardFlow:
-    """Constant standard volumetric flow Q_n [m^3/s] at the ISO 8778 reference:
-    q = rho0 Q_n  [kg/s],  rho0 = 1.185 kg/m^3 (1 L/min = 1.975e-5 kg/s)."""
-
-    q_standard: float
-    temperature: float = T_REF
-    gas_constant: float = R_AIR
-
-    def __post_init__(self):
-        _check("standard flow", self.q_standard, lambda v: True, "must be finite, in m^3/s")
-
-    def mass_flow(self, p, temperature, delivered):
-        return RHO_ISO8778 * self.q_standard + 0.0 * p
 
 
 @dataclass(frozen=True)

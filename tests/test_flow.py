@@ -7,7 +7,7 @@ import pytest
 
 from metacap_sim.errors import SceneError
 from metacap_sim.flow import (CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply,
-                              StandardFlow, co2_saturation_pressure, iso6358_mass_flow)
+                              co2_saturation_pressure, iso6358_mass_flow)
 
 RHO0, T0 = 1.185, 293.15
 C = 1e-8  # 1 dm^3/(s bar)
@@ -58,7 +58,8 @@ def test_flow_reverses_with_the_pressure_difference():
 
 
 def test_standard_flow_and_constant_mass_flow():
-    assert StandardFlow(1e-3 / 60).mass_flow(2e5, T0, 0.0) == pytest.approx(1.975e-5, rel=1e-12)
+    standard = ConstantMassFlow.from_standard_flow(1e-3 / 60)  # 1 L/min
+    assert standard.mass_flow(2e5, T0, 0.0) == pytest.approx(1.975e-5, rel=1e-12)
     assert ConstantMassFlow(2e-6).mass_flow(5e5, T0, 1.0) == 2e-6
 
 
