@@ -119,6 +119,7 @@ class _Branch:
     pk: float
     end: float
     v0_star: float
+    x_star: float  # where h reaches V0*
     pieces: tuple  # ((x ascending, h monotone), ...)
     simple: bool
 
@@ -136,7 +137,7 @@ def _branch_of(law, gas, p0, features):
     h = _h(law, gas, p0, x)
     x, h = x[np.isfinite(h)], h[np.isfinite(h)]
     if x.size < 3:
-        return _Branch(pk, end, np.inf, (), False)
+        return _Branch(pk, end, np.inf, np.nan, (), False)
     # split h at its extrema, each refined by a bounded scalar search
     turns = np.flatnonzero(np.diff(np.sign(np.diff(h))) != 0) + 1
     cuts = []
@@ -152,10 +153,10 @@ def _branch_of(law, gas, p0, features):
         pieces.append((np.concatenate(([start[0]], x[inside], [cut[0]])),
                        np.concatenate(([start[1]], h[inside], [cut[1]]))))
         start = cut
-    v0_star = float(min(np.min(h), *(c[1] for c in cuts))) if cuts else float(np.min(h))
+    x_star, v0_star = min(cuts + [(x[np.argmin(h)], np.min(h))], key=lambda c: c[1])
     simple = (len(features.peaks) == 1 and len(features.valleys) <= 1
               and all(v.dv > pk for v in features.valleys))
-    return _Branch(pk, end, v0_star, tuple(pieces), simple)
+    return _Branch(pk, end, float(v0_star), float(x_star), tuple(pieces), simple)
 
 
 def critical_volume(law, gas=None, p0=P_ATM, features=None):

@@ -538,17 +538,11 @@ def cycle_trace(valve: Valve, inflow, points=200):
 def _fold_split(valve):
     """x_h = argmin of h(x) = -x - (P0 + P)/P' between peak and valley [m^3]: the volume that
     separates the forward and reverse stability limits for every V0 > V0* (it does not depend
-    on V0)."""
-    from scipy.optimize import minimize_scalar
+    on V0); the isothermal branch analysis of :mod:`metacap_sim.snap` provides it."""
+    from .gas import IdealGas
+    from .snap import _branch_of
 
-    law, lo, hi = valve.law, valve.peak.dv, valve.valley.dv
-    grid = np.linspace(lo, hi, 2001)[1:-1]
-    h = -grid - (valve.p0 + law.pressure(grid)) / law.stiffness(grid)
-    k = int(np.argmin(h))
-    res = minimize_scalar(lambda x: float(-x - (valve.p0 + law.pressure(x)) / law.stiffness(x)),
-                          bounds=(grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]),
-                          method="bounded", options={"xatol": 1e-14})
-    return float(res.x)
+    return _branch_of(valve.law, IdealGas(), valve.p0, valve.law.features()).x_star
 
 
 def period_function(valve: Valve):
