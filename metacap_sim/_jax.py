@@ -44,3 +44,11 @@ def jax_numpy():
 def is_jax_array(x) -> bool:
     """True for JAX arrays and tracers, without importing JAX when it is not loaded."""
     return type(x).__module__.startswith("jax")
+
+
+def is_tracer(x) -> bool:
+    """True for a traced JAX value (inside ``jit``, ``vmap``, ``grad``), whose numbers are not
+    known yet; False for concrete arrays, which can be checked like NumPy ones."""
+    import jax
+
+    return isinstance(x, jax.core.Tracer)

@@ -5,7 +5,9 @@ quadratic pieces), never on a sampled copy of it.
 
 Definitions (volumes dV [m^3], gauge pressures P [Pa], energies [J], E(dV) = int_0^dV P):
 - peak: local maximum of P; valley: local minimum of P.
-- class: ``monotone`` (no peak), ``bistable`` (P returns to zero after the first peak: an
+- class: ``monotone`` (no peak nor valley), ``irregular`` (valleys but no peak: the pressure
+  falls from the undeformed state, which no cap law does; check the table's first rows),
+  ``bistable`` (P returns to zero after the first peak: an
   everted equilibrium exists), ``monostable`` (a peak and a valley with P > 0 after it),
   ``softening`` (a peak but no valley inside the table: where the cap lands is unknown).
 - everted state: the first upward zero of P after the first downward zero past the peak.
@@ -25,6 +27,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from . import ppoly
 
 
 @dataclass(frozen=True)
@@ -52,6 +56,8 @@ class LawFeatures:
     stored_energy: float | None
     loop_energy: float | None
     range: tuple
+    interpolation: str = "cubic"
+    noise: float = 0.0
 
     def to_dict(self):
         """The JSON contract of ``metacap-sim characterize --json`` (SI units)."""
@@ -66,6 +72,8 @@ class LawFeatures:
             "stored_energy_j": self.stored_energy,
             "loop_energy_j": self.loop_energy,
             "range_m3": list(self.range),
+            "interpolation": self.interpolation,
+            "noise_pa": self.noise,
         }
 
 
@@ -74,26 +82,8 @@ def level_crossings(law, level=0.0, derivative=False):
 
     Returns (volumes [m^3], directions +1 upward / -1 downward), sorted, interior points only.
     """
-    from scipy.interpolate import PPoly
-
-    poly = PPoly(law.coeffs, law.breaks)
-    if derivative:
-        poly = poly.derivative()
-    coeffs = poly.c.copy()
-    coeffs[-1] -= level
-    roots = PPoly(coeffs, poly.x).roots(extrapolate=False)
-    roots = np.unique(roots[np.isfinite(roots)])
-    lo, hi = law.breaks[0], law.breaks[-1]
-    eps = 1e-9 * (hi - lo)
-    roots = roots[(roots > lo + eps) & (roots < hi - eps)]
-    if roots.size > 1:  # a root on a break point can be reported by both pieces
-        roots = roots[np.concatenate(([True], np.diff(roots) > eps))]
-    probe = 1e-7 * (hi - lo)
-    f = poly if derivative else law.pressure
-    before = np.asarray(f(np.maximum(roots - probe, lo))) - level
-    after = np.asarray(f(np.minimum(roots + probe, hi))) - level
-    crossing = np.sign(before) != np.sign(after)
-    return roots[crossing], np.sign(after[crossing]).astype(int)
+    coeffs = ppoly.derivative(law.coeffs) if derivative else law.coeffs
+    return ppoly.crossings(law.breaks, coeffs, level)
 
 
 def law_features(law) -> LawFeatures:
@@ -104,7 +94,7 @@ def law_features(law) -> LawFeatures:
     zeros, zdir = level_crossings(law, 0.0)
     everted = barrier = stored = None
     if not peaks:
-        law_class = "monotone"
+        law_class = "irregular" if valleys else "monotone"
     else:
         pk = peaks[0]
         down = zeros[(zeros > pk.dv) & (zdir < 0)]
@@ -121,7 +111,8 @@ def law_features(law) -> LawFeatures:
         law=law.name, law_class=law_class, peaks=peaks, valleys=valleys,
         zeros=tuple(float(z) for z in zeros), everted_dv=everted, energy_barrier=barrier,
         stored_energy=stored, loop_energy=_loop_energy(law, peaks, valleys),
-        range=(float(law.breaks[0]), float(law.breaks[-1])))
+        range=(float(law.breaks[0]), float(law.breaks[-1])),
+        interpolation=law.interpolation, noise=law.noise)
 
 
 def _loop_energy(law, peaks, valleys):

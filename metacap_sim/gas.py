@@ -5,7 +5,9 @@ fixed gas mass that starts at the state (p_s, V_s):
 
 - ``pressure(p_s, V_s, V)``: the absolute pressure at volume V;
 - ``bulk_modulus(p)``: K = -V (dp/dV) at fixed mass [Pa] (the gas stiffness);
-- ``work(p_s, V_s, V_t)``: the expansion work  W = integral_{V_s}^{V_t} p dV  [J].
+- ``expansion_work(p_s, V_s, dV)``: the work W = integral_{V_s}^{V_s + dV} p dV  [J], taken
+  from the volume change dV itself so that it keeps its precision however large V_s is
+  (W = p_s dV + p_s V_s psi(dV/V_s), psi = O(x^2) evaluated by its series for small x).
 
 CoolProp is imported only when a real-gas model is built (its import alone takes seconds).
 """
@@ -26,9 +28,11 @@ GAS_KINDS = ("isothermal", "polytropic", "real")
 class IdealGas:
     """Ideal gas on the polytropic path p V^n = const (n = 1: Boyle, n = gamma: adiabatic).
 
-    p = p_s (V_s/V)^n ;  K = n p ;
-    W = p_s V_s ln(V_t/V_s)                         for n = 1,
-    W = p_s V_s (1 - (V_s/V_t)^(n-1)) / (n - 1)     for n > 1.
+    p = p_s (V_s/V)^n ;  K = n p ;  with x = dV/V_s:
+    W = p_s V_s ln(1 + x)                           for n = 1,
+    W = p_s V_s (1 - (1 + x)^(1-n)) / (n - 1)       for n > 1,
+    both written W = p_s dV + p_s V_s psi(x), psi(x) = sum_{j>=2} a_j x^j with
+    a_j = (-1)^(j+1) prod_{i=1}^{j-1} (n - 1 + i) / j!  (the series for |x| < 1e-2).
     """
 
     n: float = 1.0
@@ -48,10 +52,24 @@ class IdealGas:
     def bulk_modulus(self, p):
         return self.n * p
 
-    def work(self, p_s, v_s, v_t):
-        if self.n == 1.0:
-            return p_s * v_s * np.log(v_t / v_s)
-        return p_s * v_s * (1.0 - (v_s / v_t) ** (self.n - 1.0)) / (self.n - 1.0)
+    def expansion_work(self, p_s, v_s, dv):
+        x = np.asarray(dv / v_s, dtype=float)
+        return p_s * dv + p_s * v_s * _psi(x, self.n)
+
+
+def _psi(x, n):
+    """psi(x) = W/(p_s V_s) - x of the polytropic path (see :class:`IdealGas`), O(x^2)."""
+    small = np.abs(x) < 1e-2
+    term = -n * x**2 / 2  # a_2 x^2; then a_(j+1) = -a_j (n - 1 + j) / (j + 1)
+    series = term
+    for j in range(2, 9):
+        term = -term * x * (n - 1 + j) / (j + 1)
+        series = series + term
+    safe = np.where(small, 0.0, x)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        closed = (np.log1p(safe) if n == 1.0
+                  else -np.expm1((1.0 - n) * np.log1p(safe)) / (n - 1.0)) - safe
+    return np.where(small, series, closed)
 
 
 @dataclass(frozen=True)
@@ -120,11 +138,15 @@ class RealGasIsotherm:
         rho = self._rho(p)
         return rho * self._table["dp_drho"](rho)
 
-    def work(self, p_s, v_s, v_t):
+    def expansion_work(self, p_s, v_s, dv):
+        """W = m (f(rho_s) - f(rho_t)), f the antiderivative of p/rho^2; for |dV/V_s| < 1e-4
+        the second-order form p_s dV - K dV^2 / (2 V_s), free of the cancellation."""
+        x = np.asarray(dv / v_s, dtype=float)
         rho_s = self._rho(p_s)
-        rho_t = rho_s * v_s / v_t
         f = self._table["f"]
-        return rho_s * v_s * (f(rho_s) - f(rho_t))
+        exact = rho_s * v_s * (f(rho_s) - f(rho_s / (1.0 + np.where(np.abs(x) < 1e-4, 0.0, x))))
+        second_order = p_s * dv - self.bulk_modulus(p_s) * dv * x / 2
+        return np.where(np.abs(x) < 1e-4, second_order, exact)
 
 
 def make_gas(kind="isothermal", n=None, fluid="Air", temperature=T_REF):

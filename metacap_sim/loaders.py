@@ -18,6 +18,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import numpy as np
+
 from .errors import PVLawError, SceneError
 from .pvlaw import PVLaw
 from .units import parse_quantity, unit_factor
@@ -44,8 +46,9 @@ def load_law(path, *, name=None, volume_unit=None, pressure_unit=None, shear_mod
         raise PVLawError(f"{path}: cannot read the file ({err})") from None
     if path.suffix.lower() == ".rpt":
         if not (volume_unit and pressure_unit):
-            raise PVLawError(f"{path}: an .rpt report has no units; pass volume_unit and "
-                             "pressure_unit (e.g. 'mL' and 'kPa')")
+            raise PVLawError(f"{path}: an .rpt report has no units; give them with "
+                             "--volume-unit and --pressure-unit (command line) or volume_unit= "
+                             "and pressure_unit= (Python), e.g. mL and kPa")
         dv, p, lines = _read_rpt(path, text)
         metadata, scale_v, scale_p = {}, _factor(path, volume_unit, "volume"), \
             _factor(path, pressure_unit, "pressure")
@@ -54,7 +57,7 @@ def load_law(path, *, name=None, volume_unit=None, pressure_unit=None, shear_mod
         scale_v, scale_p = _column_scales(path, header_line, header, metadata, shear_modulus,
                                           radius)
     law_name = name or metadata.get("name") or path.stem
-    return PVLaw.from_arrays([v * scale_v for v in dv], [q * scale_p for q in p],
+    return PVLaw.from_arrays(np.asarray(dv, float) * scale_v, np.asarray(p, float) * scale_p,
                              name=law_name, metadata=metadata, source=str(path), lines=lines,
                              **options)
 
@@ -81,7 +84,8 @@ def _read_csv(path, text):
     metadata, header, header_line = {}, None, 0
     dv, p, lines = [], [], []
     columns = None
-    for lineno, raw in enumerate(text.splitlines(), start=1):
+    rows = text.splitlines()
+    for lineno, raw in enumerate(rows, start=1):
         line = raw.strip()
         if not line:
             continue
@@ -94,6 +98,11 @@ def _read_csv(path, text):
         if header is None:
             header, header_line = fields, lineno
             columns = _pick_columns(path, lineno, header)
+            table = _fast_rows(rows[lineno:], len(header), lineno + 1)
+            if table is not None:
+                values, lines = table
+                dv, p = values[:, columns[0]], values[:, columns[1]]
+                break
             continue
         if len(fields) != len(header):
             raise PVLawError(f"{path} line {lineno}: {len(fields)} fields, the header has "
@@ -107,20 +116,35 @@ def _read_csv(path, text):
     return metadata, header_line, [header[columns[0]], header[columns[1]]], dv, p, lines
 
 
+def _fast_rows(rows, width, first_line):
+    """(values, line numbers) of plain data rows, read by NumPy's C parser; None when a row is
+    blank, a comment or malformed, so that the line-by-line reader names the line."""
+    if not rows or any(not row.strip() or "#" in row for row in (rows[0], rows[-1])):
+        return None
+    try:
+        values = np.loadtxt(rows, delimiter=",", ndmin=2, comments=None)
+    except ValueError:
+        return None
+    if values.shape != (len(rows), width):
+        return None
+    return values, np.arange(first_line, first_line + len(rows))
+
+
 def _classify(column):
-    """(kind, unit) of a column name: kind 'volume' or 'pressure', unit or 'normalised'."""
-    low = column.strip().lower()
+    """(kind, unit) of a column name: kind 'volume' or 'pressure', unit (as written: its case
+    is its meaning, mL against ML) or 'normalised'."""
+    column = column.strip()
     for kind, names in _NORMALISED.items():
-        if low.replace(" ", "") in names:
+        if column.lower().replace(" ", "") in names:
             return kind, "normalised"
-    match = _BRACKETED.match(low)
+    match = _BRACKETED.match(column)
     if match:
         stem, unit = match.group(1), match.group(2)
-    elif "_" in low:
-        stem, unit = low.rsplit("_", 1)
+    elif "_" in column:
+        stem, unit = column.rsplit("_", 1)
     else:
         return None, None
-    stem = stem.strip(" _")
+    stem = stem.strip(" _").lower()
     if stem in ("dv", "v", "volume", "volume_change", "dvolume", "delta_v", "cavity_volume"):
         return "volume", unit
     if stem in ("p", "pressure", "gauge_pressure", "cavity_pressure"):

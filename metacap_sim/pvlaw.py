@@ -3,15 +3,18 @@
 A law gives the gauge pressure P [Pa] inside a cap or actuator as a function of its volume
 change dV [m^3] from the undeformed state (dV >= 0), as a volume-controlled FE run or a bench
 test reports it. The table is validated at load time and interpolated by a piecewise cubic
-(C2 spline by default, PCHIP or a smoothing spline on request), which also gives
+(see :mod:`metacap_sim.interpolation`: by default the C2 spline where the table is clean and a
+smoothing spline where its noise would invent extrema; PCHIP, C2 or smoothing on request), which
+also gives
 
     dP/d(dV)  [Pa/m^3]   and   E(dV) = integral_0^dV P(v) dv  [J]   (exact antiderivative).
 
 Evaluation works on floats and NumPy arrays, and on JAX arrays inside ``jax.jit``.
 Outside the table the law raises by default; ``extrapolate="linear"`` continues with the end
-slope and ``"clip"`` holds the end pressure. JAX code cannot raise on traced values, so there
-the "error" policy falls back to linear continuation; the dynamic solvers check the range of
-their trajectories afterwards and raise :class:`SolverError` when a trajectory left the table.
+slope and ``"clip"`` holds the end pressure. Concrete JAX arrays are checked like NumPy
+ones; only traced values (inside ``jax.jit``, where nothing can raise) fall back to the linear
+continuation under the "error" policy, and the dynamic solvers check the range of their
+trajectories afterwards and raise :class:`SolverError` when a trajectory left the table.
 """
 
 from __future__ import annotations
@@ -21,10 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._jax import is_jax_array
-from .errors import PVLawError
+from ._jax import is_jax_array, is_tracer
+from .errors import MetacapWarning, PVLawError
+from .interpolation import INTERPOLATIONS, NOISE_FACTOR, interpolate
 
-INTERPOLATIONS = ("cubic", "pchip", "smoothing")
 EXTRAPOLATIONS = ("error", "linear", "clip")
 
 
@@ -34,7 +37,9 @@ class PVLaw:
 
     Attributes: ``name``; ``dv`` and ``p``, the table [m^3], [Pa]; ``breaks`` and ``coeffs``,
     the piecewise cubic P = sum_k c[k] (dV - b_i)^(3-k) on [b_i, b_i+1]; ``energy_at_breaks``
-    [J]; ``interpolation``; ``extrapolate``; ``metadata`` (the file's ``# key: value`` lines).
+    [J]; ``interpolation``, the interpolant used (``cubic``, ``pchip`` or ``smoothing``), and
+    ``requested_interpolation`` (the same, or ``auto``); ``noise``, the table's estimated noise
+    level [Pa]; ``extrapolate``; ``metadata`` (the file's ``# key: value`` lines).
     """
 
     name: str
@@ -44,12 +49,14 @@ class PVLaw:
     coeffs: np.ndarray
     energy_at_breaks: np.ndarray
     interpolation: str = "cubic"
+    requested_interpolation: str = "auto"
+    noise: float = 0.0
     extrapolate: str = "error"
     metadata: dict = field(default_factory=dict)
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_arrays(cls, dv, p, *, name="law", interpolation="cubic", extrapolate="error",
+    def from_arrays(cls, dv, p, *, name="law", interpolation="auto", extrapolate="error",
                     metadata=None, source=None, lines=None, p0_tol=None, shift_pressure=False,
                     dv_offset=None, smoothing=None) -> PVLaw:
         """Validate a table (dV [m^3], P [Pa]) and build its interpolant.
@@ -57,9 +64,13 @@ class PVLaw:
         Checks: at least 4 points, all finite, dV strictly increasing (exact duplicate rows are
         dropped with a warning), dV[0] = 0 (``dv_offset`` = a number or ``"first"`` shifts it),
         |P(0)| <= ``p0_tol`` (default 1e-4 max|P|; ``shift_pressure=True`` subtracts P(0)).
+        Volumes must span 1e-15 to 1e3 m^3 and pressures reach 1e-6 to 1e12 Pa (anything else is
+        a unit mistake, and would overflow the interpolant's coefficients).
         ``source`` and ``lines`` (file name and 1-based line of each row) go into messages.
-        ``smoothing`` is the smoothing-spline penalty; None chooses it by generalised
-        cross-validation (see :func:`_smoothing_ppoly`).
+        ``interpolation``: ``auto``, ``cubic``, ``pchip`` or ``smoothing`` (see
+        :mod:`metacap_sim.interpolation`); ``smoothing`` is the smoothing-spline penalty lam
+        (None: the smallest that leaves no extremum smaller than the noise). An explicit
+        interpolation that keeps extrema smaller than the noise gives a :class:`MetacapWarning`.
         """
         where = source or name
         if interpolation not in INTERPOLATIONS:
@@ -90,7 +101,7 @@ class PVLaw:
             dup = np.flatnonzero((np.diff(dv) == 0) & (np.diff(p) == 0)) + 1
             if dup.size:
                 warnings.warn(f"{at(dup[0])}: {dup.size} exact duplicate row(s) removed",
-                              stacklevel=2)
+                              MetacapWarning, stacklevel=2)
                 keep = np.ones(dv.size, bool)
                 keep[dup] = False
                 dv, p, lines = dv[keep], p[keep], lines[keep]
@@ -117,20 +128,23 @@ class PVLaw:
                              f"pressure (|P(0)| <= {tol:.3g} Pa), or pass shift_pressure=True")
         if not np.any(p != 0):
             raise PVLawError(f"{where}: every pressure is zero")
+        _check_magnitudes(where, dv, p)
 
-        breaks, coeffs = _build_ppoly(dv, p, interpolation, smoothing)
-        energy = _energy_at_breaks(breaks, coeffs)
+        fit = interpolate(dv, p, interpolation, smoothing)
+        if interpolation != "auto":
+            _warn_spurious(where, fit)
         meta = dict(metadata or {})
         if source:
             meta.setdefault("file", str(source))
-        return cls(name=name, dv=dv, p=p, breaks=breaks, coeffs=coeffs,
-                   energy_at_breaks=energy, interpolation=interpolation,
-                   extrapolate=extrapolate, metadata=meta)
+        return cls(name=name, dv=dv, p=p, breaks=fit.breaks, coeffs=fit.coeffs,
+                   energy_at_breaks=_energy_at_breaks(fit.breaks, fit.coeffs),
+                   interpolation=fit.method, requested_interpolation=interpolation,
+                   noise=fit.noise, extrapolate=extrapolate, metadata=meta)
 
     def with_options(self, *, interpolation=None, extrapolate=None) -> PVLaw:
         """The same table with another interpolation or range policy."""
         return PVLaw.from_arrays(self.dv, self.p, name=self.name, metadata=self.metadata,
-                                 interpolation=interpolation or self.interpolation,
+                                 interpolation=interpolation or self.requested_interpolation,
                                  extrapolate=extrapolate or self.extrapolate,
                                  p0_tol=float("inf"))  # the table was validated at load
 
@@ -162,6 +176,8 @@ class PVLaw:
             from ._jax import jax_numpy
 
             xp = jax_numpy()
+            if self.extrapolate == "error" and not is_tracer(dv):
+                self._check_range(np.asarray(dv))
         else:
             xp = np
             dv = np.asarray(dv, dtype=float)
@@ -208,71 +224,32 @@ class PVLaw:
         return law_features(self)
 
     def __repr__(self):
+        chosen = " (auto)" if self.requested_interpolation == "auto" else ""
         return (f"PVLaw('{self.name}', {self.dv.size} points, dV in [0, "
-                f"{self.dv_max * 1e6:.4g}] mL, {self.interpolation})")
+                f"{self.dv_max * 1e6:.4g}] mL, {self.interpolation}{chosen}, "
+                f"noise {self.noise:.3g} Pa)")
 
 
-def _build_ppoly(dv, p, interpolation, smoothing):
-    """Piecewise-cubic coefficients (shape (4, n)) for the chosen interpolation."""
-    from scipy.interpolate import CubicSpline, PchipInterpolator, PPoly
-
-    if interpolation == "cubic":
-        poly = CubicSpline(dv, p)
-    elif interpolation == "pchip":
-        poly = PchipInterpolator(dv, p)
-    else:
-        poly = PPoly.from_spline(_smoothing_ppoly(dv, p, smoothing))
-        # a B-spline's PPoly repeats boundary knots; keep the pieces inside the table
-        keep = np.flatnonzero(np.diff(poly.x) > 0)
-        poly = PPoly(poly.c[:, keep], np.append(poly.x[keep], poly.x[keep[-1] + 1]))
-        # the law passes through zero at the origin by construction
-        poly.c[-1] -= poly(0.0)
-    return np.ascontiguousarray(poly.x, dtype=float), np.ascontiguousarray(poly.c, dtype=float)
+def _check_magnitudes(where, dv, p):
+    """Refuse tables whose numbers no unit can make a P-V law of (a unit mistake)."""
+    span, top = dv[-1], np.max(np.abs(p))
+    if not 1e-15 <= span <= 1e3:
+        raise PVLawError(f"{where}: the volumes span {span:.3g} m^3; a P-V law spans 1e-15 to "
+                         "1e3 m^3 (check the volume unit of the table)")
+    if not 1e-6 <= top <= 1e12:
+        raise PVLawError(f"{where}: the largest |P| is {top:.3g} Pa; a P-V law reaches 1e-6 to "
+                         "1e12 Pa (check the pressure unit of the table)")
 
 
-def _smoothing_ppoly(dv, p, lam):
-    """Cubic smoothing spline of noisy data.
-
-    Minimises sum (P_i - s(dV_i))^2 + lam * integral s''^2. With ``lam=None`` the penalty is
-    chosen by generalised cross-validation (scipy's ``make_smoothing_spline``); if that curve
-    still has spurious extrema, i.e. local extrema whose prominence is below four times the
-    residual noise, lam is raised by factors of 2 until no such extremum is left, so the
-    smoothed law keeps the extrema of the underlying curve and invents none.
-    """
-    from scipy.interpolate import make_smoothing_spline
-
-    scale = dv[-1]
-    x = dv / scale  # a well-scaled abscissa for the penalty
-    spline = make_smoothing_spline(x, p, lam=lam)
-    if lam is None:
-        threshold = 4 * np.std(p - spline(x))
-        if _has_spurious_extrema(spline, x, threshold):
-            lam_now = _gcv_lambda(spline, x, p)
-            while _has_spurious_extrema(spline, x, threshold) and lam_now < 1e6:
-                lam_now *= 2.0
-                spline = make_smoothing_spline(x, p, lam=lam_now)
-    # back to physical dV: s(dV) = spline(dV / scale)
-    spline.t = spline.t * scale
-    return spline
-
-
-def _gcv_lambda(spline, x, p):
-    """Recover a penalty of the order chosen by GCV, as a starting point for the search."""
-    from scipy.interpolate import make_smoothing_spline
-
-    target = np.sum((p - spline(x)) ** 2)
-    for lam in 10.0 ** np.arange(-12, 4, 0.25):
-        if np.sum((p - make_smoothing_spline(x, p, lam=lam)(x)) ** 2) >= target:
-            return lam
-    return 1e4
-
-
-def _has_spurious_extrema(spline, x, threshold):
-    fine = np.linspace(x[0], x[-1], 20 * x.size)
-    y = spline(fine)
-    turns = np.flatnonzero(np.diff(np.sign(np.diff(y))) != 0) + 1
-    values = np.concatenate(([y[0]], y[turns], [y[-1]]))
-    return bool(np.any(np.abs(np.diff(values))[1:-1] < threshold)) if turns.size else False
+def _warn_spurious(where, fit):
+    """One warning line naming the extrema of an explicit interpolant smaller than the noise."""
+    bad = fit.spurious_extrema()
+    if bad.size:
+        shown = ", ".join(f"{v * 1e6:.6g}" for v in bad[:5]) + (", ..." if bad.size > 5 else "")
+        warnings.warn(f"{where}: the {fit.method} interpolant has {bad.size} extrema smaller "
+                      f"than the table's noise ({NOISE_FACTOR:g} x {fit.noise:.3g} Pa) at dV = "
+                      f"{shown} mL; they are likely artefacts: use --interpolation smoothing "
+                      "(or auto)", MetacapWarning, stacklevel=3)
 
 
 def _energy_at_breaks(breaks, coeffs):

@@ -5,7 +5,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
-from metacap_sim.errors import PVLawError
+from metacap_sim.errors import MetacapWarning, PVLawError
 from metacap_sim.pvlaw import PVLaw
 
 ML = 1e-6
@@ -108,8 +108,10 @@ def test_smoothing_spline_keeps_the_extrema_of_noisy_data():
     clean = cubic_law(n=200)
     noisy = clean.p + rng.normal(0.0, 150.0, clean.p.size)
     noisy[0] = 0.0
-    raw = PVLaw.from_arrays(clean.dv, noisy, p0_tol=1e3)
+    with pytest.warns(MetacapWarning, match="extrema smaller than the table's noise"):
+        raw = PVLaw.from_arrays(clean.dv, noisy, p0_tol=1e3, interpolation="cubic")
     assert len(raw.features().peaks) > 1  # the plain spline follows the noise
+    assert raw.noise == pytest.approx(150.0, rel=0.3)  # estimated from the table alone
     smooth = PVLaw.from_arrays(clean.dv, noisy, interpolation="smoothing", p0_tol=1e3)
     feats, truth = smooth.features(), clean.features()
     assert len(feats.peaks) == 1 and len(feats.valleys) == 1

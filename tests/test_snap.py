@@ -196,7 +196,7 @@ def test_real_air_is_close_to_ideal_and_co2_less_so():
 def test_gas_work_closed_forms():
     for n in (1.0, 1.3, 1.4):
         gas = IdealGas(n)
-        w = gas.work(2e5, 1e-4, 1.5e-4)
+        w = gas.expansion_work(2e5, 1e-4, 0.5e-4)
         ref = quad(lambda v: gas.pressure(2e5, 1e-4, v), 1e-4, 1.5e-4)[0]
         assert w == pytest.approx(ref, rel=1e-12)
 
