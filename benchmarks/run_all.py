@@ -1,7 +1,7 @@
 """Regenerate every benchmark result and chart (about 10 minutes on 2 cores):
 
-    /work/venv/bin/python benchmarks/run_all.py            # everything
-    /work/venv/bin/python benchmarks/run_all.py --quick    # gripper cases + fast paths (~6 min)
+    python benchmarks/run_all.py            # everything
+    python benchmarks/run_all.py --quick    # gripper cases + fast paths (~6 min)
 
 Runs, each in its own process so that one's JIT caches do not flatter another's timings:
 bench_quasistatic.py, work_precision.py (which also runs valve_period.py), stability_map.py,

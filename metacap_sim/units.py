@@ -17,24 +17,28 @@ R_CO2 = 188.92  # specific gas constant of CO2 [J/(kg K)]
 GAMMA_AIR = 1.4  # heat capacity ratio of air [-]
 RHO_ISO8778 = 1.185  # ISO 8778 standard reference density of air [kg/m^3]
 
+# Accepted spellings of each kind, with their factor to SI. Lookup ignores spaces, "^" and "**",
+# reads "µ" as "u" and "·" as "*", and ignores letter case except for m and M, whose case is
+# the meaning (milli or metre against mega): "kpa", "KPA" and "PA" are read, "mpa", "ML" and
+# "MM" are refused.
 _UNITS = {
-    "volume": {"m3": 1.0, "dm3": 1e-3, "l": 1e-3, "cm3": 1e-6, "cc": 1e-6, "ml": 1e-6,
-               "mm3": 1e-9, "ul": 1e-9},
-    "pressure": {"pa": 1.0, "hpa": 1e2, "kpa": 1e3, "mpa": 1e6, "bar": 1e5, "mbar": 1e2,
+    "volume": {"m3": 1.0, "dm3": 1e-3, "L": 1e-3, "cm3": 1e-6, "cc": 1e-6, "mL": 1e-6,
+               "mm3": 1e-9, "uL": 1e-9},
+    "pressure": {"Pa": 1.0, "hPa": 1e2, "kPa": 1e3, "MPa": 1e6, "bar": 1e5, "mbar": 1e2,
                  "psi": 6894.757293168},
     "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "min": 60.0, "h": 3600.0},
     "mass": {"kg": 1.0, "g": 1e-3, "mg": 1e-6},
     "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6},
-    "mass_flow": {"kg/s": 1.0, "g/s": 1e-3, "mg/s": 1e-6, "g/min": 1e-3 / 60, "kg/min": 1.0 / 60},
-    # standard volumetric flow at the ISO 8778 reference density, converted to kg/s
-    "standard_flow": {"m3/s": RHO_ISO8778, "l/s": 1e-3 * RHO_ISO8778,
-                      "l/min": 1e-3 / 60 * RHO_ISO8778, "ml/min": 1e-6 / 60 * RHO_ISO8778,
-                      "slpm": 1e-3 / 60 * RHO_ISO8778, "sccm": 1e-6 / 60 * RHO_ISO8778},
-    "conductance": {"m3/(s*pa)": 1.0, "dm3/(s*bar)": 1e-8, "l/(s*bar)": 1e-8},
-    "temperature": {"k": 1.0},
-    "inertance": {"pa*s2/m3": 1.0, "kg/m4": 1.0},
-    "damping": {"pa*s/m3": 1.0, "kg/(m4*s)": 1.0},
-    "heat_transfer": {"w/k": 1.0, "mw/k": 1e-3},
+    # mass flows, and standard volumetric flows at the ISO 8778 reference density
+    "mass_flow": {"kg/s": 1.0, "g/s": 1e-3, "mg/s": 1e-6, "g/min": 1e-3 / 60,
+                  "kg/min": 1.0 / 60, "m3/s": RHO_ISO8778, "L/s": 1e-3 * RHO_ISO8778,
+                  "L/min": 1e-3 / 60 * RHO_ISO8778, "mL/min": 1e-6 / 60 * RHO_ISO8778,
+                  "slpm": 1e-3 / 60 * RHO_ISO8778, "sccm": 1e-6 / 60 * RHO_ISO8778},
+    "conductance": {"m3/(s*Pa)": 1.0, "dm3/(s*bar)": 1e-8, "L/(s*bar)": 1e-8},
+    "temperature": {"K": 1.0},
+    "inertance": {"Pa*s2/m3": 1.0, "kg/m4": 1.0},
+    "damping": {"Pa*s/m3": 1.0, "kg/(m4*s)": 1.0},
+    "heat_transfer": {"W/K": 1.0, "mW/K": 1e-3},
     "density": {"kg/m3": 1.0, "g/cm3": 1e3},
     "dimensionless": {"": 1.0},
 }
@@ -42,20 +46,28 @@ _UNITS = {
 _NUMBER = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
 
 
-def _normalise_unit(unit: str) -> str:
-    unit = unit.strip().lower().replace(" ", "").replace("^", "").replace("**", "")
-    unit = unit.replace("µ", "u").replace("·", "*")
-    return unit
+def _key(unit: str) -> str:
+    """The lookup form of a unit spelling (see ``_UNITS``)."""
+    unit = unit.strip().replace(" ", "").replace("^", "").replace("**", "")
+    unit = unit.replace("µ", "u").replace("μ", "u").replace("·", "*")
+    return "".join(c if c in "mM" else c.lower() for c in unit)
+
+
+_LOOKUP = {kind: {_key(u): f for u, f in table.items()} for kind, table in _UNITS.items()}
 
 
 def unit_factor(unit: str, kind: str) -> float:
-    """Factor that converts a value in ``unit`` to SI for a quantity of ``kind``."""
-    table = _UNITS[kind]
-    key = _normalise_unit(unit)
-    if key not in table:
-        valid = ", ".join(u for u in table if u) or "(none)"
-        raise SceneError(f"unknown {kind} unit '{unit}'; valid units: {valid}")
-    return table[key]
+    """Factor that converts a value in ``unit`` to SI for a quantity of ``kind``.
+
+    Letter case matters only for m and M (``mL`` or ``ml``, never ``ML``; ``MPa``, never
+    ``mpa``); an unknown or wrong-case spelling raises SceneError listing the accepted ones.
+    """
+    factor = _LOOKUP[kind].get(_key(unit))
+    if factor is None:
+        valid = ", ".join(u for u in _UNITS[kind] if u) or "(none)"
+        raise SceneError(f"unknown {kind} unit '{unit}'; accepted: {valid} (letter case "
+                         "matters only for m and M)")
+    return factor
 
 
 def parse_quantity(text, kind: str, default_unit: str, name: str = "value") -> float:
@@ -72,15 +84,10 @@ def parse_quantity(text, kind: str, default_unit: str, name: str = "value") -> f
         if match is None:
             raise SceneError(f"{name}: cannot read '{text}' as a number with an optional unit")
         value, unit = float(match.group(1)), match.group(2)
-    if not unit:
-        unit = default_unit
-    if kind == "mass_flow" and _normalise_unit(unit) in _UNITS["standard_flow"]:
-        factor = _UNITS["standard_flow"][_normalise_unit(unit)]
-    else:
-        try:
-            factor = unit_factor(unit, kind)
-        except SceneError as err:
-            raise SceneError(f"{name}: {err}") from None
+    try:
+        factor = unit_factor(unit or default_unit, kind)
+    except SceneError as err:
+        raise SceneError(f"{name}: {err}") from None
     result = value * factor
     if not math.isfinite(result):
         raise SceneError(f"{name}: '{text}' is not a finite number")

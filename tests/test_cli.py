@@ -25,7 +25,9 @@ def test_characterize_json_contract(run_cli):
     data = json.loads(out)
     assert code == 0
     assert set(data) == {"law", "class", "peaks", "valleys", "zeros_m3", "everted_dv_m3",
-                         "energy_barrier_j", "stored_energy_j", "loop_energy_j", "range_m3"}
+                         "energy_barrier_j", "stored_energy_j", "loop_energy_j", "range_m3",
+                         "interpolation", "noise_pa"}
+    assert data["interpolation"] == "cubic"  # the shipped law is clean: auto keeps the spline
     assert data["law"] == "metacap_fig1" and data["class"] == "bistable"
     assert set(data["peaks"][0]) == {"dv_m3", "p_pa"}
     assert data["peaks"][0]["p_pa"] == pytest.approx(40e3, rel=1e-3)

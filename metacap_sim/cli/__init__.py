@@ -1,10 +1,13 @@
 """The ``metacap-sim`` command. Each sub-command lives in a module of this package.
 
 Every error the user can cause (bad file, bad value, unknown name) ends as one line on stderr
-and exit status 2; nothing the user wrote is overwritten unless they name it as an output.
+and exit status 2; every warning is one line on stderr too (stdout stays pure JSON with
+--json); nothing the user wrote is overwritten unless they name it as an output, and never an
+input.
 """
 
 import sys
+import warnings
 
 import click
 
@@ -38,19 +41,27 @@ def fail(message):
     sys.exit(2)
 
 
+def show_warning(message, category, filename, lineno, file=None, line=None):
+    """Print a warning as one line on stderr, without the file and line that raised it."""
+    text = " ".join(str(message).split())
+    click.echo(f"metacap-sim: warning: {text}", err=True)
+
+
 def main(argv=None):
     """Entry point of the console script."""
     _register()
-    try:
-        code = cli.main(args=argv, prog_name="metacap-sim", standalone_mode=False)
-    except click.exceptions.Exit as exit_:
-        code = exit_.exit_code
-    except click.Abort:
-        fail("aborted")
-    except click.ClickException as err:
-        fail(err.format_message())
-    except MetacapError as err:
-        fail(str(err))
-    except OSError as err:  # an output file that cannot be written
-        fail(f"{err.filename or 'output'}: {err.strerror or err}")
+    with warnings.catch_warnings():
+        warnings.showwarning = show_warning
+        try:
+            code = cli.main(args=argv, prog_name="metacap-sim", standalone_mode=False)
+        except click.exceptions.Exit as exit_:
+            code = exit_.exit_code
+        except click.Abort:
+            fail("aborted")
+        except click.ClickException as err:
+            fail(err.format_message())
+        except MetacapError as err:
+            fail(str(err))
+        except OSError as err:  # an output file that cannot be written
+            fail(f"{err.filename or 'output'}: {err.strerror or err}")
     sys.exit(code or 0)

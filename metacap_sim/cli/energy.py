@@ -6,10 +6,10 @@ import json
 import click
 
 from ..errors import SceneError
-from ..library import DEFAULT_LAW, get_law
+from ..library import DEFAULT_LAW
 from ..units import P_ATM
 from . import cli
-from .options import Quantity, fmt
+from .options import FIGURE, TABLE, Quantity, check_outputs, fmt, law_options
 
 
 def fixed(x, scale, digits):
@@ -19,6 +19,7 @@ def fixed(x, scale, digits):
 
 @cli.command()
 @click.argument("law", default=DEFAULT_LAW)
+@law_options
 @click.option("--v0", "v0", type=Quantity("volume", "mL", many=True), default="10,90",
               show_default=True, help="Chamber volumes: a comma list, bare numbers in mL "
               "(e.g. 10mL,0.09L).")
@@ -37,8 +38,10 @@ def fixed(x, scale, digits):
 @click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), help="Write a CSV table.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
-              help="Write a PNG: the law with gas curves and landings, and dE against V0.")
-def energy(law, v0, gas, n, fluid, onset, p0, reverse, as_json, csv_path, plot_path):
+              help="Write a figure (.png, .pdf, .svg, ...): the law with gas curves and "
+              "landings, and dE against V0.")
+def energy(law, read_law, v0, gas, n, fluid, onset, p0, reverse, as_json, csv_path,
+           plot_path):
     """Snap state and energy released by LAW on closed chambers of volume V0.
 
     Prints the onset, the landing, dE_air, dE_cap and dE for each V0, and the critical
@@ -51,7 +54,8 @@ def energy(law, v0, gas, n, fluid, onset, p0, reverse, as_json, csv_path, plot_p
         raise click.UsageError("--n goes with --gas polytropic")
     if fluid != "Air" and gas != "real":
         raise click.UsageError("--fluid goes with --gas real")
-    law_obj = get_law(law)
+    check_outputs({"--csv": (csv_path, TABLE), "--plot": (plot_path, FIGURE)}, [law])
+    law_obj = read_law(law)
     if not law_obj.features().peaks:
         raise SceneError(f"law '{law_obj.name}' has no pressure peak, so nothing snaps "
                          f"(class {law_obj.features().law_class}); choose a snapping law")
@@ -92,6 +96,7 @@ def energy(law, v0, gas, n, fluid, onset, p0, reverse, as_json, csv_path, plot_p
 @cli.command()
 @click.argument("cap", default="swimmer_cap")
 @click.argument("actuator", default="bending_actuator")
+@law_options
 @click.option("--fluid", type=click.Choice(["incompressible"]), default=None,
               help="Couple through an incompressible fluid (the default without --gas-volume).")
 @click.option("--gas-volume", type=Quantity("volume", "mL"), default=None,
@@ -102,15 +107,17 @@ def energy(law, v0, gas, n, fluid, onset, p0, reverse, as_json, csv_path, plot_p
               help="Ambient pressure (bare number in Pa).")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
-              help="Write a PNG of both laws with points I and II (the paper's Fig. 4c/d).")
-def couple(cap, actuator, fluid, gas_volume, onset, p0, as_json, plot_path):
+              help="Write a figure (.png, .pdf, .svg, ...) of both laws with points I and II "
+              "(the paper's Fig. 4c/d).")
+def couple(cap, actuator, read_law, fluid, gas_volume, onset, p0, as_json, plot_path):
     """Snap of CAP coupled to ACTUATOR (paper eq. 3): points I and II and the energy the
     actuator releases."""
     from ..coupling import couple as couple_laws
 
     if fluid and gas_volume is not None:
         raise click.UsageError("--fluid incompressible and --gas-volume exclude each other")
-    cap_law, act_law = get_law(cap), get_law(actuator)
+    check_outputs({"--plot": (plot_path, FIGURE)}, [cap, actuator])
+    cap_law, act_law = read_law(cap), read_law(actuator)
     result = couple_laws(cap_law, act_law, gas_volume=gas_volume, onset=onset, p0=p0)
     if plot_path:
         from ..plotting import plot_coupling

@@ -6,8 +6,7 @@ import click
 
 from ..library import DEFAULT_LAW, get_law, shipped_law_names
 from . import cli
-from .options import fmt
-
+from .options import FIGURE, check_outputs, fmt, law_options
 
 
 @cli.command()
@@ -24,13 +23,12 @@ def curves():
 
 @cli.command()
 @click.argument("law", default=DEFAULT_LAW)
+@law_options
 @click.option("--json", "as_json", is_flag=True, help="Print the features as JSON (SI units).")
-@click.option("--interpolation", type=click.Choice(["cubic", "pchip", "smoothing"]),
-              default="cubic", show_default=True, help="Interpolant of the table.")
-def characterize(law, as_json, interpolation):
+def characterize(law, read_law, as_json):
     """Print the features of LAW (a shipped name or a file): peaks, valleys, zeros, class,
     everted state, energy barrier, stored energy and hysteresis loop energy."""
-    feats = get_law(law, interpolation=interpolation).features()
+    feats = read_law(law).features()
     if as_json:
         click.echo(json.dumps(feats.to_dict(), indent=2))
         return
@@ -49,13 +47,16 @@ def characterize(law, as_json, interpolation):
 
 @cli.command()
 @click.argument("laws", nargs=-1)
+@law_options
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="PNG file to write.")
-def plot(laws, output):
+              help=f"Figure to write ({', '.join(FIGURE)}).")
+def plot(laws, read_law, output):
     """Draw LAWS (default: the metacap of Fig. 1d): P against dV with features marked, and
     the strain energy E(dV)."""
     from ..plotting import plot_laws
 
-    loaded = [get_law(name) for name in (laws or (DEFAULT_LAW,))]
+    laws = laws or (DEFAULT_LAW,)
+    check_outputs({"--output": (output, FIGURE)}, laws)
+    loaded = [read_law(name) for name in laws]
     plot_laws(loaded, output)
     click.echo(f"wrote {output}")

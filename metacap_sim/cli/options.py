@@ -1,9 +1,19 @@
-"""Option types shared by the sub-commands: quantities with units, parsed at the edge."""
+"""What the sub-commands share: quantities with units parsed at the edge, the options of a
+command that reads laws or runs a solver, and the checks of output files."""
+
+import functools
+import os
+from pathlib import Path
 
 import click
 
 from ..errors import MetacapError
+from ..pvlaw import INTERPOLATIONS
 from ..units import parse_list, parse_quantity
+from .progress import working
+
+FIGURE = (".png", ".pdf", ".svg", ".jpg", ".jpeg")  # formats of --plot (by matplotlib)
+TABLE = (".csv",)
 
 
 class Quantity(click.ParamType):
@@ -25,6 +35,86 @@ class Quantity(click.ParamType):
         except MetacapError as err:
             self.fail(str(err), param, ctx)
 
+
+BIG_TABLE_BYTES = 10_000_000  # about 2 s of reading, interpolating and features (~4e5 rows)
+
+
+def law_options(command):
+    """Give ``command`` the options of every command that reads laws (``--interpolation``,
+    ``--volume-unit``, ``--pressure-unit``) and pass it ``read_law(name_or_path) -> PVLaw``
+    in their place."""
+
+    @functools.wraps(command)
+    def wrapper(*args, interpolation, volume_unit, pressure_unit, **kwargs):
+        def read_law(name):
+            from ..library import get_law
+
+            units = {"volume_unit": volume_unit, "pressure_unit": pressure_unit}
+            if any(units.values()) and not str(name).lower().endswith(".rpt"):
+                raise click.UsageError(f"--volume-unit and --pressure-unit go with an .rpt "
+                                       f"report; law '{name}' names its units in its header")
+            path = Path(str(name))
+            size = path.stat().st_size if path.is_file() else 0
+            if size < BIG_TABLE_BYTES:
+                return get_law(name, interpolation=interpolation, **units)
+            with working(f"reading {path.name}", expected_s=size / BIG_TABLE_BYTES):
+                return get_law(name, interpolation=interpolation, **units)
+
+        return command(*args, read_law=read_law, **kwargs)
+
+    for option in reversed((
+            click.option("--interpolation", type=click.Choice(list(INTERPOLATIONS)),
+                         default="auto", show_default=True, help="Interpolant of the tables."),
+            click.option("--volume-unit", default=None,
+                         help="Volume unit of an .rpt report's first column (e.g. mL)."),
+            click.option("--pressure-unit", default=None,
+                         help="Pressure unit of an .rpt report's second column (e.g. kPa)."))):
+        wrapper = option(wrapper)
+    return wrapper
+
+
+def solver_options(command):
+    """Give ``command`` the options of the time integration: ``--solver``, ``--rtol``,
+    ``--atol`` and ``--max-steps`` (None: the model's default)."""
+    for option in reversed((
+            click.option("--solver", default=None,
+                         help="diffrax solver: tsit5, dopri5, dopri8, kvaerno5, kvaerno5-chord, "
+                              "kvaerno3 (default: tsit5 for hybrid, kvaerno5 for inertial)."),
+            click.option("--rtol", type=float, default=None, help="Relative tolerance."),
+            click.option("--atol", type=float, default=None,
+                         help="Absolute tolerance (scaled states)."),
+            click.option("--max-steps", type=click.IntRange(min=1), default=None,
+                         help="Step budget of each solve segment."))):
+        command = option(command)
+    return command
+
+
+def check_outputs(outputs, inputs=()):
+    """Refuse, before anything is computed, every output that would fail late or destroy an
+    input. ``outputs`` maps an option to (path or None, accepted extensions); ``inputs`` are
+    the files the command reads. Raises click.BadParameter naming the option when a path has
+    no accepted extension, its folder is missing or not writable, or it is one of the inputs
+    (also through a link)."""
+    for option, (path, formats) in outputs.items():
+        if path is None:
+            continue
+        target = Path(path)
+        ext = target.suffix.lower()
+        if ext not in formats:
+            what = f"unsupported format '{ext}'" if ext else "no file extension"
+            raise click.BadParameter(f"'{path}': {what}; supported: {', '.join(formats)}",
+                                     param_hint=f"'{option}'")
+        folder = target.parent
+        if not folder.is_dir():
+            raise click.BadParameter(f"'{path}': folder '{folder}' does not exist",
+                                     param_hint=f"'{option}'")
+        if not os.access(folder, os.W_OK) or (target.exists()
+                                              and not os.access(target, os.W_OK)):
+            raise click.BadParameter(f"'{path}': not writable", param_hint=f"'{option}'")
+        for source in inputs:
+            if target.exists() and Path(source).is_file() and os.path.samefile(target, source):
+                raise click.BadParameter(f"'{path}' is the input file '{source}'; writing it "
+                                         "would destroy it", param_hint=f"'{option}'")
 
 
 def fmt(x, scale=1.0, digits=4, style="g"):

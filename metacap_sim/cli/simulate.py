@@ -5,7 +5,7 @@ import json
 import click
 
 from . import cli
-from .options import Quantity
+from .options import FIGURE, TABLE, Quantity, check_outputs, solver_options
 
 
 @cli.command()
@@ -14,22 +14,23 @@ from .options import Quantity
               help="End time (bare number in s; default: the scene's t1).")
 @click.option("--model", type=click.Choice(["hybrid", "inertial"]), default=None,
               help="Cap model (default: the scene's).")
-@click.option("--solver", default=None,
-              help="diffrax solver: tsit5, dopri5, dopri8, kvaerno5, kvaerno5-chord, kvaerno3 "
-                   "(default: tsit5 for hybrid, kvaerno5 for inertial).")
-@click.option("--rtol", type=float, default=None, help="Relative tolerance.")
-@click.option("--atol", type=float, default=None, help="Absolute tolerance (scaled states).")
+@solver_options
 @click.option("-o", "--output", "csv_path", type=click.Path(dir_okay=False),
               help="Write the time series as CSV (SI units in the header).")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
-              help="Write a PNG of pressure and cap volume against time.")
+              help="Write a figure (.png, .pdf, .svg, ...) of pressure and cap volume against "
+              "time.")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
-def simulate(scene, t1, model, solver, rtol, atol, csv_path, plot_path, as_json):
+def simulate(scene, t1, model, solver, rtol, atol, max_steps, csv_path, plot_path, as_json):
     """Simulate SCENE (a shipped scene name such as gripper_90mL, or a TOML path)."""
-    from ..dynamics import simulate as run
-    from ..scene import load_scene
+    from ..scene import load_scene, scene_files
 
-    result = run(load_scene(scene), t1, model=model, solver=solver, rtol=rtol, atol=atol)
+    check_outputs({"--output": (csv_path, TABLE), "--plot": (plot_path, FIGURE)},
+                  scene_files(scene))
+    from ..dynamics import simulate as run
+
+    result = run(load_scene(scene), t1, model=model, solver=solver, rtol=rtol, atol=atol,
+                 max_steps=max_steps)
     if csv_path:
         result.to_csv(csv_path)
     if plot_path:

@@ -12,12 +12,12 @@ import click
 
 from ..units import P_ATM
 from . import cli
-from .options import Quantity, fmt
-
+from .options import FIGURE, Quantity, check_outputs, fmt, law_options, solver_options
 
 
 @cli.command()
 @click.argument("law", default="valve_cap")
+@law_options
 @click.option("--chamber", type=Quantity("volume", "mL"), default="100mL", show_default=True,
               help="Chamber gas volume V0 (bare number in mL).")
 @click.option("--inflow", type=Quantity("mass_flow", "kg/s", many=True), default=None,
@@ -51,6 +51,7 @@ from .options import Quantity, fmt
 @click.option("--inertance", type=Quantity("inertance", "Pa*s2/m3"), default=None,
               help="Inertial: cap inertance M (bare: Pa s^2/m^3) [default: from the cap's "
               "shell, 1.2e3]; damping at the critical ratio.")
+@solver_options
 @click.option("--gas", type=click.Choice(["air", "co2"]), default="air", show_default=True,
               help="Gas in the chamber (ideal, isothermal).")
 @click.option("--canister", type=Quantity("mass", "kg"), default="12g", show_default=True,
@@ -59,18 +60,24 @@ from .options import Quantity, fmt
               help="Ambient pressure (bare: Pa).")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
-              help="Write a PNG: frequency against inflow, and one cycle's pressure.")
-def valve(law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, orifice_b, aperture, cd,
-          open_dv, model, cycles, inertance, gas, canister, p0, as_json, plot_path):
+              help="Write a figure (.png, .pdf, .svg, ...): frequency against inflow, and one "
+              "cycle's pressure.")
+def valve(law, read_law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, orifice_b,
+          aperture, cd, open_dv, model, cycles, inertance, solver, rtol, atol, max_steps, gas,
+          canister, p0, as_json, plot_path):
     """Oscillating valve made of the monostable cap LAW on a chamber: frequency, duty cycle,
     opening and snap-back pressures, gas per cycle and canister endurance for each inflow,
     and the inflow range in which it oscillates."""
     from ..flow import Orifice
-    from ..library import get_law
     from ..valve import MassInflow, SupplyInflow, Valve, dynamic_cycle, quasistatic_cycle
 
     if inertance is not None and model != "inertial":
         raise click.UsageError("--inertance goes with --model inertial")
+    solve = {key: value for key, value in (("solver", solver), ("rtol", rtol), ("atol", atol),
+                                           ("max_steps", max_steps)) if value is not None}
+    if solve and model == "quasistatic":
+        raise click.UsageError("--solver, --rtol, --atol and --max-steps go with --model "
+                               "hybrid or inertial")
     if (inflow is None) == (supply is None):
         raise click.UsageError("give the inflow: --inflow Q or --supply P with --inlet-c C")
     if (supply is None) != (inlet_c is None):
@@ -79,19 +86,20 @@ def valve(law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, orifice_b, 
         raise click.UsageError("give the aperture: --orifice-c C or --aperture D")
     if cd is not None and aperture is None:
         raise click.UsageError("--cd goes with --aperture")
+    check_outputs({"--plot": (plot_path, FIGURE)}, [law])
     b = {} if orifice_b is None else {"b": orifice_b}
     if aperture is None:
         orifice = Orifice(orifice_c, **b)
     else:
         orifice = Orifice.from_aperture(aperture, 0.7 if cd is None else cd, **b)
-    the_valve = Valve(get_law(law), chamber, orifice, gas=gas, open_dv=open_dv, p0=p0)
+    the_valve = Valve(read_law(law), chamber, orifice, gas=gas, open_dv=open_dv, p0=p0)
     source = (MassInflow(inflow) if supply is None
               else SupplyInflow(supply, Orifice(inlet_c, b=inlet_b)))
     if model == "quasistatic":
         result = quasistatic_cycle(the_valve, source, canister=canister)
     else:
         result = dynamic_cycle(the_valve, source, model=model, cycles=cycles,
-                               canister=canister, inertance=inertance)
+                               canister=canister, inertance=inertance, **solve)
     th = the_valve.thresholds
     if supply is None:
         limits, quantity = the_valve.inflow_range(), "inflow_kg_s"
