@@ -26,6 +26,7 @@ import numpy as np
 
 from .errors import SceneError
 from .gas import IdealGas
+from .inputs import as_array, as_choice, as_gas, as_law, as_positive
 from .numerics import find_root, law_grid
 from .snap import NO_PEAK, ONSETS
 from .units import P_ATM
@@ -77,20 +78,18 @@ def actuator_volume(actuator, p):
 def couple(cap, actuator, *, gas_volume=None, gas=None, onset="peak", p0=P_ATM):
     """Snap of ``cap`` coupled to ``actuator``: incompressible fluid when ``gas_volume`` is
     None, else gas of volume ``gas_volume`` [m^3] (at the undeformed state) on ``gas``."""
-    if onset not in ONSETS:
-        raise SceneError(f"onset '{onset}': choose one of {', '.join(ONSETS)}")
-    if not (np.isfinite(p0) and p0 > 0):
-        raise SceneError(f"ambient pressure P0 = {p0} Pa: must be > 0")
-    if gas is not None and not isinstance(gas, IdealGas):
+    cap, actuator = as_law(cap, "couple cap"), as_law(actuator, "couple actuator")
+    as_choice(onset, ONSETS, "onset")
+    p0 = as_positive(p0, "ambient pressure P0", "Pa")
+    gas = IdealGas() if gas is None else as_gas(gas, "couple gas")
+    if not isinstance(gas, IdealGas):
         raise SceneError("couple: the gas must be an IdealGas (isothermal or polytropic)")
-    if gas_volume is not None and not (np.isfinite(gas_volume) and gas_volume > 0):
-        raise SceneError(f"gas volume {gas_volume} m^3: must be > 0 (or omit it for an "
-                         "incompressible fluid)")
+    if gas_volume is not None:
+        gas_volume = as_positive(gas_volume, "gas volume", "m^3")
     act_feats = actuator.features()
     if act_feats.law_class != "monotone" or np.any(actuator.stiffness(actuator.dv) <= 0):
         raise SceneError(f"actuator '{actuator.name}' must have a strictly increasing law "
                          f"(it is {act_feats.law_class})")
-    gas = gas or IdealGas()
     fluid = "incompressible" if gas_volume is None else "gas"
     empty = CouplingResult(False, None, fluid, gas_volume)
     feats = cap.features()
@@ -182,4 +181,6 @@ def _replace(result, reason):
 
 def couple_sweep(cap, actuator, gas_volumes, **options):
     """:func:`couple` for each gas volume [m^3] in ``gas_volumes``; a list of results."""
-    return [couple(cap, actuator, gas_volume=float(vg), **options) for vg in gas_volumes]
+    cap, actuator = as_law(cap, "couple cap"), as_law(actuator, "couple actuator")
+    volumes = np.atleast_1d(as_array(gas_volumes, "gas volumes", "m^3"))
+    return [couple(cap, actuator, gas_volume=vg, **options) for vg in volumes.ravel()]

@@ -48,9 +48,10 @@ import numpy as np
 
 from ._jax import jax_module, jax_numpy
 from .chamber import ChamberPhysics, check_law_for_hybrid
-from .errors import SceneError, SolverError
+from .errors import InputTypeError, MetacapError, SceneError, SolverError
+from .inputs import as_array, as_choice, as_count, as_number, as_positive, show
+from .scene import MODELS, Scene
 
-MODELS = ("hybrid", "inertial")
 SOLVERS = ("tsit5", "dopri5", "dopri8", "kvaerno5", "kvaerno5-chord", "kvaerno3")
 DEFAULT_SOLVER = {"hybrid": "tsit5", "inertial": "kvaerno5"}
 DEFAULT_TOL = {"hybrid": (1e-8, 1e-10), "inertial": (1e-7, 1e-9)}
@@ -62,12 +63,7 @@ def make_solver(name, rtol, atol):
     import diffrax as dfx
     import optimistix as optx
 
-    if name not in SOLVERS:
-        import difflib
-
-        close = difflib.get_close_matches(name, SOLVERS, n=1)
-        hint = f" (did you mean '{close[0]}'?)" if close else ""
-        raise SceneError(f"solver '{name}'{hint}: choose one of {', '.join(SOLVERS)}")
+    as_choice(name, SOLVERS, "solver")
     newton = optx.Newton(rtol=rtol, atol=atol)
     return {"tsit5": lambda: dfx.Tsit5(), "dopri5": lambda: dfx.Dopri5(),
             "dopri8": lambda: dfx.Dopri8(),
@@ -85,8 +81,7 @@ class Model:
     """
 
     def __init__(self, scene, model):
-        if model not in MODELS:
-            raise SceneError(f"model '{model}': choose one of {', '.join(MODELS)}")
+        as_choice(model, MODELS, "model")
         gas = scene.chamber.gas
         if model == "hybrid":
             if gas == "energy":
@@ -594,10 +589,8 @@ class Run:
         return self.cfg.solver
 
     def parameters(self, params=None):
-        prm = dict(self._base)
-        for name, value in (params or {}).items():
-            prm[self.scene.parameter_key(name)] = value
-        return prm
+        """The solver's ``prm`` with the overrides ``params``, validated as a scene's."""
+        return self.scene.with_parameters(params).parameters() if params else dict(self._base)
 
     def __call__(self, params=None, rtol=None, atol=None) -> RawRun:
         rtol, atol = _tolerances(self.cfg.model, rtol, atol)
@@ -654,25 +647,28 @@ def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
 
 
 def _tolerances(model, rtol, atol):
-    r_def, a_def = DEFAULT_TOL[model]
-    rtol = float(r_def if rtol is None else rtol)
-    atol = float(a_def if atol is None else atol)
-    if not (0 < rtol < 1 and 0 < atol):
-        raise SceneError(f"tolerances rtol = {rtol}, atol = {atol}: need 0 < rtol < 1, atol > 0")
-    return rtol, atol
+    """(rtol, atol), the model's defaults for None, each checked in (0, 1)."""
+    out = []
+    for name, value, default in zip(("rtol", "atol"), (rtol, atol), DEFAULT_TOL[model]):
+        x = as_number(default if value is None else value, name)
+        if not 0 < x < 1:
+            raise SceneError(f"{name} = {x:g}: must be in (0, 1)")
+        out.append(x)
+    return tuple(out)
 
 
 def _config(scene, t1, model, solver, rtol, atol, max_steps, max_segments):
-    model = model or scene.model
-    if model not in MODELS:
-        raise SceneError(f"model '{model}': choose one of {', '.join(MODELS)}")
-    t1 = float(scene.t1 if t1 is None else t1)
-    if not (np.isfinite(t1) and t1 > 0):
-        raise SceneError(f"t1 = {t1} s: must be > 0")
-    solver = solver or DEFAULT_SOLVER[model]
-    make_solver(solver, 1e-6, 1e-9)  # validates the name
+    """The validated options of a solve: (RunConfig, Model, t1)."""
+    if not isinstance(scene, Scene):
+        raise InputTypeError(f"scene = {show(scene)}: expected a Scene (load_scene(name) or "
+                             f"Scene(...)), got {type(scene).__name__}")
+    model = scene.model if model is None else as_choice(model, MODELS, "model")
+    t1 = scene.t1 if t1 is None else as_positive(t1, "t1", "s")
+    solver = DEFAULT_SOLVER[model] if solver is None else as_choice(solver, SOLVERS, "solver")
     rtol, atol = _tolerances(model, rtol, atol)
-    max_steps = int(max_steps or default_max_steps(model, t1))
+    max_steps = (default_max_steps(model, t1) if max_steps is None
+                 else as_count(max_steps, "max_steps"))
+    max_segments = as_count(max_segments, "max_segments")
     segments = max_segments if model == "hybrid" or scene.gates else 1
     cfg = RunConfig(model, solver, rtol, atol, max_steps, segments)
     return cfg, Model(scene, model), t1
@@ -711,7 +707,8 @@ def _points(mdl, parts):
             if not p_active[s]:
                 continue
             keep = np.isfinite(p_ts[s])
-            n = int(keep.sum())
+            keep[1:] &= p_ts[s][1:] != p_ts[s][:-1]  # diffrax saves t1 twice after an event-
+            n = int(keep.sum())                       # armed solve that ends without one
             ts.append(p_ts[s][keep])
             ys.append({k: v[s][keep] for k, v in p_ys.items()})
             branches.append(np.full(n, p_branch[s], np.int64))
@@ -917,15 +914,26 @@ def sweep(scene, t1, parameter, values, **options) -> list[SimulationResult]:
     number of values (tolerances and values are traced).
     """
     opts = {"model": None, "solver": None, "rtol": None, "atol": None, "max_steps": None,
-            "max_segments": 4, **options}
-    unknown = set(opts) - {"model", "solver", "rtol", "atol", "max_steps", "max_segments"}
+            "max_segments": 4}
+    unknown = sorted(set(options) - set(opts))
     if unknown:
-        raise TypeError(f"sweep() got unexpected keyword arguments: {', '.join(sorted(unknown))}")
+        raise InputTypeError(f"sweep: unknown option(s) {', '.join(unknown)}; valid options: "
+                             f"{', '.join(opts)}")
+    opts.update(options)
     cfg, mdl, t1 = _config(scene, t1, opts["model"], opts["solver"], opts["rtol"],
                            opts["atol"], opts["max_steps"], opts["max_segments"])
     prm = scene.parameters()
     key = scene.parameter_key(parameter)
-    values = np.asarray(values, dtype=float)[:, None]
+    values = as_array(values, f"sweep {parameter}", "SI units")
+    if values.ndim != 1 or not values.size:
+        raise SceneError(f"sweep {parameter}: got {values.size} value(s) of shape "
+                         f"{values.shape}; pass a 1-D sequence of at least one number")
+    for i, value in enumerate(values):
+        try:
+            scene.with_parameter(parameter, value)
+        except MetacapError as err:
+            raise SceneError(f"sweep {parameter}[{i}] = {value:g}: {err}") from None
+    values = values[:, None]
     run = _runner(mdl, cfg, (key,))
     out, compile_time, run_time = run(values, prm, cfg.rtol, cfg.atol, 0.0, t1,
                                       mdl.zero_state(), 0, np.zeros(len(mdl.gates)), True)
@@ -960,13 +968,10 @@ class FlatProblem:
         jax, jnp = jax_module(), jax_numpy()
         from jax.flatten_util import ravel_pytree
 
-        model = model or scene.model
+        model = scene.model if model is None else model
         mdl = self.mdl = Model(scene, model)
         self.model = model
-        prm = dict(scene.parameters())
-        for name, value in (params or {}).items():
-            prm[scene.parameter_key(name)] = value
-        prm = mdl.derived(prm)
+        prm = mdl.derived(scene.with_parameters(params).parameters())
         folds = mdl.fold_state(prm)
         self.folds = [float(f) for f in folds]
         self.prm = {k: float(v) for k, v in prm.items()}

@@ -7,7 +7,11 @@ into one line on stderr and exit status 2.
 
 
 class MetacapError(Exception):
-    """Base class of every error raised on purpose by metacap-sim."""
+    """Base class of every error raised on purpose by metacap-sim. Its message is one line:
+    line breaks inside it (from a user's value, say) are shown as ``\\n``."""
+
+    def __init__(self, message=""):
+        super().__init__(str(message).replace("\r", "\\r").replace("\n", "\\n"))
 
 
 class PVLawError(MetacapError, ValueError):
@@ -20,3 +24,13 @@ class SceneError(MetacapError, ValueError):
 
 class SolverError(MetacapError, RuntimeError):
     """A time integration failed; the message says where and what to try instead."""
+
+
+class MetacapWarning(UserWarning):
+    """Something the user should know about a result (a suspicious table, a dropped row); the
+    CLI prints each as one line on stderr."""
+
+
+class InputTypeError(MetacapError, TypeError):
+    """A Python argument has the wrong type (a string where a number in SI is expected, a list
+    where a law is expected, ...); the message says what to pass instead."""

@@ -26,7 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._jax import is_jax_array
-from .errors import SceneError
+from .errors import InputTypeError, SceneError
+from .inputs import as_number, show
 from .units import GAMMA_AIR, R_AIR, RHO_ISO8778, T_REF
 
 
@@ -49,15 +50,15 @@ class Orifice:
     laminar_ratio: float | None = 0.999
 
     def __post_init__(self):
-        if not (math.isfinite(self.c) and self.c > 0):
-            raise SceneError(f"orifice conductance C = {self.c}: must be > 0 m^3/(s Pa) "
-                             "(1 dm3/(s*bar) = 1e-8)")
-        if not (0.0 <= self.b < 1.0):
-            raise SceneError(f"orifice critical ratio b = {self.b}: must be in [0, 1)")
-        if not (0.0 < self.m <= 1.0):
-            raise SceneError(f"orifice subsonic index m = {self.m}: must be in (0, 1]")
-        if self.laminar_ratio is not None and not (self.b < self.laminar_ratio < 1.0):
-            raise SceneError(f"laminar_ratio = {self.laminar_ratio}: must be in (b, 1) or None")
+        _check(self, "c", "orifice conductance C", lambda v: v > 0,
+               "must be > 0 m^3/(s Pa) (1 dm3/(s*bar) = 1e-8)")
+        _check(self, "b", "orifice critical ratio b", lambda v: 0.0 <= v < 1.0,
+               "must be in [0, 1)")
+        _check(self, "m", "orifice subsonic index m", lambda v: 0.0 < v <= 1.0,
+               "must be in (0, 1]")
+        if self.laminar_ratio is not None:
+            _check(self, "laminar_ratio", "laminar_ratio", lambda v: self.b < v < 1.0,
+                   "must be in (b, 1) or None")
 
     @classmethod
     def from_aperture(cls, diameter, cd=0.7, gas_constant=R_AIR, gamma=GAMMA_AIR, **kw):
@@ -68,6 +69,8 @@ class Orifice:
         so C = A psi / (rho0 sqrt(R T0)), with b = (2/(gamma+1))^(gamma/(gamma-1)) (0.528 for
         air) unless given.
         """
+        diameter = as_number(diameter, "aperture diameter", "m")
+        cd = as_number(cd, "discharge coefficient cd")
         if not (math.isfinite(diameter) and diameter > 0):
             raise SceneError(f"aperture diameter {diameter} m: must be > 0")
         if not (0.0 < cd <= 1.0):
@@ -114,9 +117,23 @@ def iso6358_mass_flow(p_up, p_down, c, b=0.5, m=0.5, temperature=T_REF, laminar_
 # equation), ``gas_constant`` its R [J/(kg K)].
 
 
-def _check(name, value, ok, rule):
-    if not is_jax_array(value) and not (math.isfinite(value) and ok(value)):
+def _check(obj, key, name, ok, rule):
+    """Coerce the field ``key`` of the frozen device ``obj`` to a float and check it is
+    finite with ``ok(value)``, else SceneError ``name = value: rule`` (JAX values pass)."""
+    value = getattr(obj, key)
+    if is_jax_array(value):
+        return
+    value = as_number(value, name)
+    object.__setattr__(obj, key, value)
+    if not (math.isfinite(value) and ok(value)):
         raise SceneError(f"{name} = {value}: {rule}")
+
+
+def _check_gas(obj, kind):
+    """The checks every source shares: delivery temperature and gas constant > 0."""
+    _check(obj, "temperature", f"{kind} temperature", lambda v: v > 0, "must be > 0 K")
+    _check(obj, "gas_constant", f"{kind} gas_constant", lambda v: v > 0,
+           "must be > 0 J/(kg K)")
 
 
 @dataclass(frozen=True)
@@ -128,13 +145,14 @@ class ConstantMassFlow:
     gas_constant: float = R_AIR
 
     def __post_init__(self):
-        _check("mass flow", self.q, lambda v: True, "must be a finite number in kg/s")
+        _check(self, "q", "mass flow", lambda v: True, "must be a finite number in kg/s")
+        _check_gas(self, "mass flow")
 
     @classmethod
     def from_standard_flow(cls, q_standard, **kw):
         """A constant standard volumetric flow Q_n [m^3/s] at the ISO 8778 reference:
         q = rho0 Q_n [kg/s], rho0 = 1.185 kg/m^3 (1 L/min = 1.975e-5 kg/s)."""
-        _check("standard flow", q_standard, lambda v: True, "must be finite, in m^3/s")
+        q_standard = as_number(q_standard, "standard flow", "m^3/s")
         return cls(RHO_ISO8778 * q_standard, **kw)
 
     def mass_flow(self, p, temperature, delivered):
@@ -159,8 +177,10 @@ class Pump:
     gas_constant: float = R_AIR
 
     def __post_init__(self):
-        _check("pump free_flow", self.free_flow, lambda v: v > 0, "must be > 0 m^3/s")
-        _check("pump stall_pressure", self.stall_pressure, lambda v: v > 0, "must be > 0 Pa")
+        _check(self, "free_flow", "pump free_flow", lambda v: v > 0, "must be > 0 m^3/s")
+        _check(self, "stall_pressure", "pump stall_pressure", lambda v: v > 0, "must be > 0 Pa")
+        _check(self, "p0", "pump p0", lambda v: v > 0, "must be > 0 Pa (absolute ambient)")
+        _check_gas(self, "pump")
 
     def mass_flow(self, p, temperature, delivered):
         xp = _xp(p, self.free_flow, self.stall_pressure)
@@ -186,8 +206,13 @@ class RegulatedSupply:
     gas_constant: float = R_AIR
 
     def __post_init__(self):
-        _check("supply pressure", self.pressure, lambda v: v > -self.p0,
+        if not isinstance(self.orifice, Orifice):
+            raise InputTypeError(f"supply orifice = {show(self.orifice)}: expected an Orifice, "
+                                 f"got {type(self.orifice).__name__}")
+        _check(self, "p0", "supply p0", lambda v: v > 0, "must be > 0 Pa (absolute ambient)")
+        _check(self, "pressure", "supply pressure", lambda v: v > -self.p0,
                "must be above vacuum (gauge Pa)")
+        _check_gas(self, "supply")
 
     def supply_pressure(self, delivered):
         """Absolute pressure upstream of the orifice [Pa]."""
@@ -220,10 +245,12 @@ class CO2Canister(RegulatedSupply):
 
     def __post_init__(self):
         super().__post_init__()
-        _check("canister mass", self.mass, lambda v: v > 0, "must be > 0 kg")
+        _check(self, "mass", "canister mass", lambda v: v > 0, "must be > 0 kg")
         if self.saturation_pressure is None:
             object.__setattr__(self, "saturation_pressure",
                                co2_saturation_pressure(self.temperature))
+        _check(self, "saturation_pressure", "canister saturation_pressure", lambda v: v > 0,
+               "must be > 0 Pa")
 
     def supply_pressure(self, delivered):
         xp = _xp(delivered, self.pressure)

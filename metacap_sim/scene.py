@@ -45,11 +45,14 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import MetacapError, SceneError
+from .errors import InputTypeError, MetacapError, SceneError
 from .flow import CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply
+from .inputs import as_choice, as_law, as_number, as_positive, show
+from .library import data_dir, get_law, shipped_law_names
 from .units import GAMMA_AIR, P_ATM, R_AIR, RHO_ISO8778, T_REF, parse_quantity
 
 GASES = ("isothermal", "polytropic", "energy")
+MODELS = ("hybrid", "inertial")
 
 
 @dataclass(frozen=True)
@@ -69,17 +72,17 @@ class Chamber:
     pressure: float = 0.0
 
     def __post_init__(self):
-        _positive("chamber", "volume", self.volume, "m^3")
+        for key, unit in (("volume", "m^3"), ("temperature", "K"), ("wall_temperature", "K"),
+                          ("gas_constant", "J/(kg K)")):
+            _number(self, "chamber", key, unit, positive=True)
+        for key, unit in (("n", ""), ("heat_transfer", "W/K"), ("gamma", ""), ("pressure", "Pa")):
+            _number(self, "chamber", key, unit)
         if not (math.isfinite(self.pressure) and self.pressure >= 0):
             raise SceneError(f"[chamber] pressure = {self.pressure}: the initial gauge pressure "
                              "must be >= 0 Pa (below the cap's first peak)")
-        if self.gas not in GASES:
-            raise SceneError(f"[chamber] gas = '{self.gas}'{_closest(self.gas, GASES)}: "
-                             f"choose one of {', '.join(GASES)}")
+        as_choice(self.gas, GASES, "[chamber] gas")
         if not (math.isfinite(self.n) and self.n >= 1):
             raise SceneError(f"[chamber] n = {self.n}: the polytropic index must be >= 1")
-        for key in ("temperature", "wall_temperature", "gas_constant"):
-            _positive("chamber", key, getattr(self, key), "SI")
         if not (math.isfinite(self.heat_transfer) and self.heat_transfer >= 0):
             raise SceneError(f"[chamber] heat_transfer = {self.heat_transfer}: must be >= 0 W/K")
         if not (1 < self.gamma < 2):
@@ -110,10 +113,14 @@ class Cap:
     radius: float = 30e-3
 
     def __post_init__(self):
-        for key in ("density", "thickness", "radius"):
-            _positive("cap", key, getattr(self, key), "SI")
+        object.__setattr__(self, "law", as_law(self.law, "[cap] law"))
+        for key, unit in (("density", "kg/m^3"), ("thickness", "m"), ("radius", "m")):
+            _number(self, "cap", key, unit, positive=True)
         if self.inertance is not None:
-            _positive("cap", "inertance", self.inertance, "Pa s^2/m^3")
+            _number(self, "cap", "inertance", "Pa s^2/m^3", positive=True)
+        if self.damping is not None:
+            _number(self, "cap", "damping", "Pa s/m^3")
+        _number(self, "cap", "damping_ratio")
         if self.damping is not None and not (math.isfinite(self.damping) and self.damping >= 0):
             raise SceneError(f"[cap] damping = {self.damping}: must be >= 0 Pa s/m^3")
         if not (math.isfinite(self.damping_ratio) and self.damping_ratio >= 0):
@@ -131,6 +138,7 @@ class Actuator:
     law: object
 
     def __post_init__(self):
+        object.__setattr__(self, "law", as_law(self.law, "[actuator] law"))
         if self.law.features().peaks:
             raise SceneError(f"[actuator] law '{self.law.name}' has a pressure peak; an "
                              "actuator law must be monotone")
@@ -157,23 +165,41 @@ class Scene:
     gates: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
-        _positive("scene", "p0", self.p0, "Pa")
-        peaks = self.cap.law.features().peaks
-        limit = peaks[0].p if peaks else float(self.cap.law.pressure(self.cap.law.dv_max))
-        if self.chamber.pressure >= limit:
-            raise SceneError(f"[chamber] pressure = {self.chamber.pressure / 1e3:.6g} kPa: the "
-                             f"initial gauge pressure must lie below the cap's first peak "
-                             f"({limit / 1e3:.6g} kPa), on the undeformed branch")
+        _instance(self.chamber, (Chamber,), "[scene] chamber")
+        _instance(self.cap, (Cap,), "[scene] cap")
+        if self.actuator is not None:
+            _instance(self.actuator, (Actuator,), "[scene] actuator")
+        for key, kinds in (("sources", (Pump, ConstantMassFlow, RegulatedSupply)),
+                           ("vents", (Orifice,))):
+            _instance(getattr(self, key), (dict,), f"[scene] {key}")
+            for name, device in getattr(self, key).items():
+                _instance(name, (str,), f"[scene] {key} name")
+                _instance(device, kinds, f"[scene] {key}['{name}']")
+        _instance(self.gates, (dict,), "[scene] gates")
+        for key in ("name", "description"):
+            _instance(getattr(self, key), (str,), f"[scene] {key}")
+        as_choice(self.model, MODELS, "[scene] model")
+        _number(self, "scene", "p0", "Pa", positive=True)
+        _number(self, "scene", "t1", "s", positive=True)
+        if self.chamber.pressure > 0:  # the default start (x = 0 at P = 0) is always valid
+            peaks = self.cap.law.features().peaks
+            limit = peaks[0].p if peaks else float(self.cap.law.pressure(self.cap.law.dv_max))
+            if self.chamber.pressure >= limit:
+                raise SceneError(f"[chamber] pressure = {self.chamber.pressure / 1e3:.6g} kPa: "
+                                 f"the initial gauge pressure must lie below the cap's first "
+                                 f"peak ({limit / 1e3:.6g} kPa), on the undeformed branch")
         top = self.cap.law.dv_max
+        gates = {}
         for vent, x_open in self.gates.items():
             if vent not in self.vents:
                 raise SceneError(f"[scene] gate on '{vent}': no such vent"
                                  f"{_closest(vent, self.vents)}; vents: "
                                  f"{', '.join(self.vents) or 'none'}")
-            if not (isinstance(x_open, (int, float)) and 0 < x_open < top):
+            x_open = gates[vent] = as_number(x_open, f"[components.{vent}] opens_above", "m^3")
+            if not 0 < x_open < top:
                 raise SceneError(f"[components.{vent}] opens_above = {x_open} m^3: must lie "
                                  f"inside the cap's table, between 0 and {top * 1e6:.6g} mL")
-        _positive("scene", "t1", self.t1, "s")
+        object.__setattr__(self, "gates", gates)
         clash = set(self.sources) & set(self.vents)
         if clash:
             raise SceneError(f"[scene] component name '{sorted(clash)[0]}' is used twice")
@@ -208,6 +234,7 @@ class Scene:
 
     def parameter_key(self, name):
         """The ``prm`` key of a parameter named ``chamber.volume``, ``pump.free_flow``, ..."""
+        _instance(name, (str,), "parameter name")
         keys = self.parameters()
         if name in self._CHAMBER_KEYS:
             return self._CHAMBER_KEYS[name]
@@ -216,6 +243,37 @@ class Scene:
         valid = sorted(set(self._CHAMBER_KEYS) | {k for k in keys if "." in k})
         raise SceneError(f"parameter '{name}'{_closest(name, valid)}: valid names: "
                          f"{', '.join(valid)}")
+
+    def with_parameter(self, name, value):
+        """A copy of the scene with the parameter ``name`` (as for :meth:`parameter_key`) set
+        to ``value``, rebuilt through the components' constructors: validated like a new
+        scene, so a sweep's values pass the checks of a single scene."""
+        key = self.parameter_key(name)
+        public = next((k for k, v in self._CHAMBER_KEYS.items() if v == key), key)
+        if public == "p0":
+            return dataclasses.replace(self, p0=value)
+        if public in self._CHAMBER_KEYS:  # chamber.<field> or cap.<field>
+            part, _, path = public.partition(".")
+            return dataclasses.replace(self, **{part: _replaced(getattr(self, part), path,
+                                                                value)})
+        for vent in self.gates:
+            if public == f"{vent}.opens_above":
+                return dataclasses.replace(self, gates={**self.gates, vent: value})
+        for table in ("sources", "vents"):
+            devices = getattr(self, table)
+            for device_name, device in devices.items():
+                if public.startswith(device_name + "."):
+                    path = public[len(device_name) + 1:]
+                    return dataclasses.replace(self, **{table: {
+                        **devices, device_name: _replaced(device, path, value)}})
+        raise SceneError(f"parameter '{name}': not a parameter of a component")
+
+    def with_parameters(self, params):
+        """:meth:`with_parameter` for each ``name: value`` of the dict ``params`` (or None)."""
+        scene = self
+        for name, value in (params or {}).items():
+            scene = scene.with_parameter(name, value)
+        return scene
 
     def device_with(self, name, prm):
         """The device ``name`` with its numbers taken from ``prm`` (which may be traced)."""
@@ -256,13 +314,32 @@ def _with_numbers(obj, prefix, prm):
     return new
 
 
+def _replaced(obj, path, value):
+    """The dataclass ``obj`` with the field at the dotted ``path`` set to ``value``, through
+    the constructors (so validated)."""
+    head, _, rest = path.partition(".")
+    new = _replaced(getattr(obj, head), rest, value) if rest else value
+    return dataclasses.replace(obj, **{head: new})
+
+
 def _static(obj):
     return tuple((f.name, getattr(obj, f.name) is None) for f in dataclasses.fields(obj))
 
 
-def _positive(table, key, value, unit):
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise SceneError(f"[{table}] {key} = {value}: must be a finite number > 0 ({unit})")
+def _number(obj, table, key, unit="", positive=False):
+    """Coerce the field ``key`` of the frozen component ``obj`` to a float (checked finite
+    and > 0 if ``positive``), in place."""
+    name = f"[{table}] {key}"
+    value = getattr(obj, key)
+    value = as_positive(value, name, unit) if positive else as_number(value, name, unit)
+    object.__setattr__(obj, key, value)
+
+
+def _instance(value, kinds, name):
+    if not isinstance(value, kinds):
+        expected = " or ".join(k.__name__ for k in kinds)
+        raise InputTypeError(f"{name} = {show(value)}: expected {expected}, got "
+                             f"{type(value).__name__}")
 
 
 def _closest(word, choices):
@@ -273,7 +350,8 @@ def _closest(word, choices):
 # ============================================================================ TOML
 # Parameter schema of each component type: key -> (kind, default unit, default value); a
 # default of REQUIRED means the key must be given. Kinds are those of units.parse_quantity,
-# plus "text", "law" and "number" (a bare float).
+# plus "text", "law" and "number" (a bare float). A law is loaded with the table's
+# "interpolation" (None: the loader's default).
 REQUIRED = object()
 _ORIFICE = {"conductance": ("conductance", "dm3/(s*bar)", REQUIRED),
             "b": ("number", "", 0.5), "m": ("number", "", 0.5)}
@@ -282,11 +360,12 @@ SCHEMA = {
                 "n": ("number", "", GAMMA_AIR), "temperature": ("temperature", "K", T_REF),
                 "wall_temperature": ("temperature", "K", T_REF),
                 "heat_transfer": ("heat_transfer", "W/K", 0.0), "pressure": ("pressure", "kPa", 0.0)},
-    "cap": {"law": ("law", "", REQUIRED), "inertance": ("inertance", "Pa*s2/m3", None),
+    "cap": {"law": ("law", "", REQUIRED), "interpolation": ("text", "", None),
+            "inertance": ("inertance", "Pa*s2/m3", None),
             "damping": ("damping", "Pa*s/m3", None), "damping_ratio": ("number", "", 1.0),
             "density": ("density", "kg/m3", 1150.0), "thickness": ("length", "mm", 2.25e-3),
             "radius": ("length", "mm", 30e-3)},
-    "actuator": {"law": ("law", "", REQUIRED)},
+    "actuator": {"law": ("law", "", REQUIRED), "interpolation": ("text", "", None)},
     "pump": {"free_flow": ("mass_flow", "L/min", REQUIRED),
              "stall_pressure": ("pressure", "kPa", REQUIRED),
              "temperature": ("temperature", "K", T_REF)},
@@ -309,25 +388,41 @@ def _value(text, kind, unit, where):
         if not isinstance(text, str):
             raise SceneError(f"{where}: expected text, got {text!r}")
         return text
-    if kind == "law":
-        from .library import get_law
-
-        try:
-            return get_law(text)
-        except MetacapError as err:
-            raise SceneError(f"{where}: {err}") from None
     if kind == "number":
-        if isinstance(text, bool) or not isinstance(text, (int, float)):
-            try:
-                return float(text)
-            except (TypeError, ValueError):
-                raise SceneError(f"{where}: '{text}' is not a number") from None
-        return float(text)
+        try:
+            return float(text)
+        except (TypeError, ValueError, OverflowError):
+            raise SceneError(f"{where}: '{text}' is not a finite number") from None
     return parse_quantity(text, kind, unit, where)
 
 
-def _read_table(table, ctype, cname):
-    """Parse one component table against its schema: {key: SI value}."""
+def _law_location(text, folder):
+    """(what to load, paths tried) for a scene's law: a shipped law name as is; a path as is
+    when absolute, else against the scene's folder, then the current directory."""
+    if text in shipped_law_names():
+        return text, []
+    path = Path(text)
+    tried = list(dict.fromkeys([path] if path.is_absolute()
+                               else [Path(folder or Path.cwd()) / path, Path.cwd() / path]))
+    return str(next((p for p in tried if p.exists()), text)), tried
+
+
+def _law(text, interpolation, folder, where):
+    """The law named by a scene (see :func:`_law_location`); a missing file is reported with
+    the paths tried."""
+    location, tried = _law_location(str(text), folder)
+    options = {} if interpolation is None else {"interpolation": interpolation}
+    try:
+        return get_law(location, **options)
+    except MetacapError as err:
+        missing = tried and not any(p.exists() for p in tried)
+        hint = f"; tried {', '.join(map(str, tried))}" if missing else ""
+        raise SceneError(f"{where}: {err}{hint}") from None
+
+
+def _read_table(table, ctype, cname, folder):
+    """Parse one component table against its schema: {key: SI value}; a law is loaded
+    (relative paths against ``folder`` first)."""
     schema = SCHEMA[ctype]
     where = f"[components.{cname}]"
     for key in table:
@@ -337,12 +432,15 @@ def _read_table(table, ctype, cname):
     values = {}
     for key, (kind, unit, default) in schema.items():
         if key in table:
-            values[key] = _value(table[key], kind, unit, f"{where} {key}")
+            values[key] = (table[key] if kind == "law"
+                           else _value(table[key], kind, unit, f"{where} {key}"))
         elif default is REQUIRED:
             raise SceneError(f"{where}: missing parameter '{key}' (type '{ctype}' needs "
                              f"{', '.join(k for k, v in schema.items() if v[2] is REQUIRED)})")
         else:
             values[key] = default
+    if "law" in values:
+        values["law"] = _law(values["law"], values.pop("interpolation"), folder, f"{where} law")
     return values
 
 
@@ -370,8 +468,9 @@ def _source(ctype, v, p0, where):
         raise SceneError(f"{where}: {err}") from None
 
 
-def scene_from_dict(data, name="scene"):
-    """Build a :class:`Scene` from the parsed TOML document ``data``."""
+def scene_from_dict(data, name="scene", folder=None):
+    """Build a :class:`Scene` from the parsed TOML document ``data``; relative law paths are
+    looked for in ``folder`` (the scene file's), then in the current directory."""
     for key in data:
         if key not in TOP_KEYS:
             raise SceneError(f"scene '{name}': unknown top-level key '{key}'"
@@ -396,7 +495,7 @@ def scene_from_dict(data, name="scene"):
             raise SceneError(f"[components.{cname}] type = '{ctype}'{_closest(ctype, SCHEMA)}: "
                              f"choose one of {', '.join(SCHEMA)}")
         types[cname] = ctype
-        parsed[cname] = _read_table(table, ctype, cname)
+        parsed[cname] = _read_table(table, ctype, cname, folder)
     for kind in ("chamber", "cap"):
         count = sum(t == kind for t in types.values())
         if count != 1:
@@ -456,7 +555,7 @@ def scene_from_dict(data, name="scene"):
                       wall_temperature=c["wall_temperature"], heat_transfer=c["heat_transfer"],
                       pressure=c["pressure"])
     cp = parsed[cap_name]
-    cap = Cap(**{k: cp[k] for k in SCHEMA["cap"]})
+    cap = Cap(**cp)
     actuator = Actuator(parsed[act_name]["law"]) if act_name else None
     return Scene(chamber=chamber, cap=cap, sources=sources, vents=vents, actuator=actuator,
                  name=str(data.get("name", name)), model=model, t1=t1, p0=p0,
@@ -464,15 +563,10 @@ def scene_from_dict(data, name="scene"):
 
 
 def shipped_scene_names():
-    from .library import data_dir
-
     return sorted(p.stem for p in (data_dir() / "scenes").glob("*.toml"))
 
 
-def load_scene(name_or_path) -> Scene:
-    """A shipped scene by name (``gripper_90mL``) or a TOML file by path."""
-    from .library import data_dir
-
+def _scene_path(name_or_path) -> Path:
     text = str(name_or_path)
     shipped = data_dir() / "scenes" / f"{text}.toml"
     path = shipped if shipped.is_file() else Path(text)
@@ -480,10 +574,30 @@ def load_scene(name_or_path) -> Scene:
         names = shipped_scene_names()
         raise SceneError(f"unknown scene '{text}'{_closest(text, names)}: not a shipped scene "
                          f"nor a file; shipped scenes: {', '.join(names)}")
+    return path
+
+
+def _read_toml(path):
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as err:
         raise SceneError(f"{path}: cannot read the file ({err})") from None
     except tomllib.TOMLDecodeError as err:
         raise SceneError(f"{path}: not valid TOML ({err})") from None
-    return scene_from_dict(data, name=path.stem)
+
+
+def load_scene(name_or_path) -> Scene:
+    """A shipped scene by name (``gripper_90mL``) or a TOML file by path. A relative law path
+    in the file is looked for in the file's folder, then in the current directory."""
+    path = _scene_path(name_or_path)
+    return scene_from_dict(_read_toml(path), name=path.stem, folder=path.parent)
+
+
+def scene_files(name_or_path) -> list[Path]:
+    """The files :func:`load_scene` reads: the TOML file and the law files it names."""
+    path = _scene_path(name_or_path)
+    comps = _read_toml(path).get("components")
+    laws = [table["law"] for table in (comps.values() if isinstance(comps, dict) else ())
+            if isinstance(table, dict) and isinstance(table.get("law"), str)]
+    located = (Path(_law_location(law, path.parent)[0]) for law in laws)
+    return [path] + [p for p in located if p.is_file()]

@@ -32,6 +32,7 @@ import numpy as np
 
 from .errors import SceneError
 from .gas import IdealGas
+from .inputs import as_array, as_choice, as_gas, as_law, as_number
 from .numerics import find_root, law_grid, narrow_bracket
 from .units import P_ATM
 
@@ -81,16 +82,30 @@ class SnapResult:
 
 
 def _check_inputs(v0, onset, p0):
-    v0 = np.atleast_1d(np.asarray(v0, dtype=float))
-    if v0.ndim != 1 or not np.all(np.isfinite(v0)) or np.any(v0 <= 0):
+    """The checked V0 (a 1-D float array) and P0 (a float); the onset must be in ONSETS."""
+    v0 = np.atleast_1d(as_array(v0, "chamber volume V0", "m^3"))
+    if v0.ndim != 1:
+        raise SceneError(f"chamber volume V0: got shape {v0.shape}; pass one volume or a "
+                         "1-D array of volumes in m^3")
+    if not np.all(np.isfinite(v0)) or np.any(v0 <= 0):
         bad = v0[~(np.isfinite(v0) & (v0 > 0))]
-        raise SceneError(f"chamber volume V0 = {bad[0] if bad.size else v0}: must be a finite "
-                         "volume > 0 m^3")
-    if onset not in ONSETS:
-        raise SceneError(f"onset '{onset}': choose one of {', '.join(ONSETS)}")
+        raise SceneError(f"chamber volume V0 = {bad[0]}: must be a finite volume > 0 m^3")
+    as_choice(onset, ONSETS, "onset")
+    p0 = as_number(p0, "ambient pressure P0", "Pa")
     if not (np.isfinite(p0) and p0 > 0):
         raise SceneError(f"ambient pressure P0 = {p0} Pa: must be > 0")
-    return v0
+    return v0, p0
+
+
+def _check_vacuum(law, features, p0):
+    """Refuse a law that dips below vacuum at this P0 (P0 + P < 0): no gas holds the cap there,
+    and the gas stiffness K(P0 + P) that the stability limit weighs would be negative."""
+    lowest = min([law.pressure(law.dv_max)] + [v.p for v in features.valleys])
+    if p0 + lowest <= 0:
+        raise SceneError(f"law '{law.name}' reaches P = {lowest / 1e3:.4g} kPa, below vacuum at "
+                         f"P0 = {p0 / 1e3:.4g} kPa (absolute pressure {(p0 + lowest) / 1e3:.4g} "
+                         f"kPa): no gas can hold the cap there; P0 must exceed "
+                         f"{-lowest / 1e3:.4g} kPa (or check the law's pressure unit)")
 
 
 def _h(law, gas, p0, dv):
@@ -252,11 +267,12 @@ def predict_snap(law, v0, *, gas=None, onset="stability", p0=P_ATM, direction="f
     ``onset``: ``"stability"`` (default) or ``"peak"``; ``p0``: ambient pressure [Pa];
     ``direction``: ``"forward"`` (inflation, undeformed -> everted) or ``"reverse"``.
     """
-    gas = gas or IdealGas()
-    v0 = _check_inputs(v0, onset, p0)
-    if direction not in ("forward", "reverse"):
-        raise SceneError(f"direction '{direction}': choose 'forward' or 'reverse'")
+    law = as_law(law, "predict_snap law")
+    gas = IdealGas() if gas is None else as_gas(gas, "predict_snap gas")
+    v0, p0 = _check_inputs(v0, onset, p0)
+    as_choice(direction, ("forward", "reverse"), "direction")
     features = law.features()
+    _check_vacuum(law, features, p0)
     br = _branch_of(law, gas, p0, features)
     on = np.full(v0.size, np.nan)
     post = on.copy()
@@ -275,8 +291,8 @@ def predict_snap(law, v0, *, gas=None, onset="stability", p0=P_ATM, direction="f
     snaps = np.isfinite(post)
     safe_on, safe_post = np.where(snaps, on, 0.0), np.where(snaps, post, 0.0)
     p_on = law.pressure(safe_on)
-    v_s, v_t = v0 + safe_on, v0 + safe_post
-    de_air = gas.work(p0 + p_on, v_s, v_t) - p0 * (v_t - v_s)
+    dv_snap = safe_post - safe_on
+    de_air = gas.expansion_work(p0 + p_on, v0 + safe_on, dv_snap) - p0 * dv_snap
     de_cap = law.energy(safe_on) - law.energy(safe_post)
     mask = np.where(snaps, 1.0, np.nan)
     return SnapResult(

@@ -78,7 +78,11 @@ def parse_quantity(text, kind: str, default_unit: str, name: str = "value") -> f
     accepted and converted with the ISO 8778 density 1.185 kg/m^3).
     """
     if isinstance(text, (int, float)) and not isinstance(text, bool):
-        value, unit = float(text), ""
+        try:
+            value, unit = float(text), ""
+        except OverflowError:  # an int beyond the float range
+            raise SceneError(f"{name}: an integer of {text.bit_length()} bits is not a finite "
+                             "number") from None
     else:
         match = _NUMBER.match(str(text))
         if match is None:

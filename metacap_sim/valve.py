@@ -44,8 +44,9 @@ from functools import cached_property
 
 import numpy as np
 
-from .errors import SceneError, SolverError
+from .errors import InputTypeError, SceneError, SolverError
 from .flow import Orifice, iso6358_mass_flow
+from .inputs import as_array, as_choice, as_count, as_law, as_number, as_positive, show
 from .numerics import jax_root
 from .units import P_ATM, R_AIR, R_CO2, T_REF
 
@@ -64,6 +65,13 @@ THROTTLES = ("the membrane shuts at the opening threshold before the reverse sna
              "throttles at the threshold instead of oscillating")
 
 
+def _expect(obj, kind, name):
+    """InputTypeError unless ``obj`` is a ``kind``."""
+    if not isinstance(obj, kind):
+        raise InputTypeError(f"{name} = {show(obj)}: expected {kind.__name__}, got "
+                             f"{type(obj).__name__}")
+
+
 def _supply_reason(p_supply, p_peak):
     return (f"supply pressure {p_supply / 1e3:.3g} kPa does not exceed the opening (peak) "
             f"pressure {p_peak / 1e3:.3g} kPa: the cap never snaps open")
@@ -77,9 +85,9 @@ class MassInflow:
     rate: np.ndarray
 
     def __post_init__(self):
-        rate = np.atleast_1d(np.asarray(self.rate, dtype=float))
+        rate = np.atleast_1d(as_array(self.rate, "inflow", "kg/s"))
         if rate.ndim != 1 or not np.all(np.isfinite(rate)) or np.any(rate < 0):
-            raise SceneError(f"inflow {self.rate}: must be finite mass flows >= 0 kg/s")
+            raise SceneError(f"inflow {show(self.rate)}: must be finite mass flows >= 0 kg/s")
         object.__setattr__(self, "rate", rate)
 
     @property
@@ -105,9 +113,10 @@ class SupplyInflow:
     inlet: Orifice
 
     def __post_init__(self):
-        ps = np.atleast_1d(np.asarray(self.pressure, dtype=float))
+        ps = np.atleast_1d(as_array(self.pressure, "supply pressure", "Pa"))
         if ps.ndim != 1 or not np.all(np.isfinite(ps)):
-            raise SceneError(f"supply pressure {self.pressure}: must be finite gauge Pa")
+            raise SceneError(f"supply pressure {show(self.pressure)}: must be finite gauge Pa")
+        _expect(self.inlet, Orifice, "supply inlet")
         object.__setattr__(self, "pressure", ps)
 
     @property
@@ -159,10 +168,17 @@ class Valve:
     actuator: object = None
 
     def __post_init__(self):
-        if not (math.isfinite(self.chamber) and self.chamber > 0):
-            raise SceneError(f"chamber volume {self.chamber} m^3: must be > 0")
-        if self.gas not in GASES:
-            raise SceneError(f"gas '{self.gas}': choose one of {', '.join(GASES)}")
+        object.__setattr__(self, "law", as_law(self.law, "valve law"))
+        object.__setattr__(self, "chamber", as_positive(self.chamber, "valve chamber", "m^3"))
+        _expect(self.orifice, Orifice, "valve orifice")
+        as_choice(self.gas, tuple(GASES), "valve gas")
+        object.__setattr__(self, "p0", as_positive(self.p0, "valve p0", "Pa"))
+        object.__setattr__(self, "temperature",
+                           as_positive(self.temperature, "valve temperature", "K"))
+        if self.actuator is not None:
+            object.__setattr__(self, "actuator", as_law(self.actuator, "valve actuator"))
+        if self.open_dv is not None:
+            object.__setattr__(self, "open_dv", as_number(self.open_dv, "valve open_dv", "m^3"))
         feats = self.law.features()
         later = [v for v in feats.valleys
                  if feats.peaks and v.dv > feats.peaks[0].dv and v.p > 0]
@@ -449,10 +465,10 @@ def quasistatic_cycle(valve: Valve, inflow, canister=CANISTER_MASS) -> ValveResu
     t_charge = time from x_b to x_s, t_discharge = from x_f to x_r (module docstring), period
     T = t_charge + t_discharge, duty = t_open / T, gas per cycle = integral of q_in over T.
     """
+    _expect(valve, Valve, "valve")
     if not isinstance(inflow, (MassInflow, SupplyInflow)):
         inflow = MassInflow(inflow)
-    if not (math.isfinite(canister) and canister > 0):
-        raise SceneError(f"canister mass {canister} kg: must be > 0")
+    canister = as_positive(canister, "canister mass", "kg")
     n = inflow.size
     nan = np.full(n, np.nan)
     supply = inflow.pressure if isinstance(inflow, SupplyInflow) else None
@@ -675,6 +691,7 @@ def valve_scene(valve: Valve, inflow, *, inertance=None, damping_ratio=1.0, name
     from .flow import ConstantMassFlow, RegulatedSupply
     from .scene import Actuator, Cap, Chamber, Scene
 
+    _expect(valve, Valve, "valve")
     s, r = valve.flow_scale, valve.gas_constant
     if isinstance(inflow, SupplyInflow):
         feed = RegulatedSupply(pressure=float(inflow.pressure[0]), p0=valve.p0,
@@ -682,7 +699,8 @@ def valve_scene(valve: Valve, inflow, *, inertance=None, damping_ratio=1.0, name
                                temperature=valve.temperature, gas_constant=r)
     else:
         rate = inflow.rate[0] if isinstance(inflow, MassInflow) else inflow
-        feed = ConstantMassFlow(float(rate), temperature=valve.temperature, gas_constant=r)
+        feed = ConstantMassFlow(as_number(rate, "inflow", "kg/s"),
+                                temperature=valve.temperature, gas_constant=r)
     return Scene(chamber=Chamber(volume=valve.chamber, temperature=valve.temperature,
                                  wall_temperature=valve.temperature, gas_constant=r),
                  cap=Cap(valve.law, inertance=inertance, damping_ratio=damping_ratio),
@@ -703,12 +721,13 @@ def cycle_from_run(run, skip=1):
     all in s and kg; open/close pressures are the means at the gate's switches [Pa gauge].
     Returns a dict with those keys and ``cycles`` = n (0 and NaNs when n < 1).
     """
+    skip = as_count(skip, "skip")
     snaps = np.array([e["t_s"] for e in run.events if e["kind"] == "snap"])
     backs = np.array([e["t_s"] for e in run.events if e["kind"] == "snap_back"])
     n = backs.size - skip
     out = {key: math.nan for key in ("period", "t_discharge", "t_open", "open_p", "close_p",
                                      "mass")}
-    if n < 1 or skip < 1:
+    if n < 1:
         return {**out, "cycles": max(n, 0)}
     a, b = backs[skip - 1], backs[-1]
     inside = snaps[(snaps > a) & (snaps <= b)]
@@ -743,11 +762,9 @@ def dynamic_runs(valve: Valve, inflow, *, model="hybrid", cycles=4, skip=1,
     """
     from .dynamics import MODELS, sweep
 
-    if model not in MODELS:
-        raise SceneError(f"model '{model}': choose one of {', '.join(MODELS)} (or use "
-                         "quasistatic_cycle)")
-    if not (int(cycles) == cycles >= 1 and int(skip) == skip >= 1):
-        raise SceneError(f"cycles = {cycles}, skip = {skip}: need integers >= 1")
+    _expect(valve, Valve, "valve")
+    as_choice(model, MODELS, "model")
+    cycles, skip = as_count(cycles, "cycles"), as_count(skip, "skip")
     if not isinstance(inflow, (MassInflow, SupplyInflow)):
         inflow = MassInflow(inflow)
     qs = quasistatic_cycle(valve, inflow)
@@ -780,8 +797,8 @@ def dynamic_cycle(valve: Valve, inflow, *, model="hybrid", cycles=4, skip=1,
     """
     if not isinstance(inflow, (MassInflow, SupplyInflow)):
         inflow = MassInflow(inflow)
-    if not (math.isfinite(canister) and canister > 0):
-        raise SceneError(f"canister mass {canister} kg: must be > 0")
+    canister = as_positive(canister, "canister mass", "kg")
+    cycles = as_count(cycles, "cycles")
     qs, runs = dynamic_runs(valve, inflow, model=model, cycles=cycles, skip=skip, **options)
     n = inflow.size
     keys = ("period", "t_discharge", "t_open", "open_p", "close_p", "mass")

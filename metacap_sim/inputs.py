@@ -1,0 +1,102 @@
+"""Coercion of the values users pass from Python, shared by every public entry point.
+
+Numbers may be Python or NumPy numbers or 0-d arrays; arrays anything NumPy reads as numbers.
+Strings are refused where a number is expected (a bare "10" has no unit: pass SI numbers, or
+parse a quantity such as "10 mL" with :func:`metacap_sim.units.parse_quantity`). A law may be
+given by name or path (:func:`metacap_sim.library.get_law`), a gas model by name
+(:func:`metacap_sim.gas.make_gas`). Wrong types raise :class:`InputTypeError` (a TypeError),
+impossible values :class:`SceneError` (a ValueError); every message is one line.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+
+import numpy as np
+
+from .errors import InputTypeError, SceneError
+
+
+def show(value, width=60):
+    """A one-line, shortened repr of ``value`` for messages."""
+    text = " ".join(repr(value).split())
+    return text if len(text) <= width else text[:width - 3] + "..."
+
+
+def as_array(values, name, unit):
+    """``values`` (a number, a sequence or an array of numbers) as a float array."""
+    hint = f"pass numbers in {unit}" if unit else "pass numbers"
+    if isinstance(values, (str, bytes)):
+        raise InputTypeError(f"{name} = {show(values)}: a string; {hint} (or parse a "
+                             "quantity with its unit by metacap_sim.units.parse_quantity)")
+    try:
+        arr = np.asarray(values)
+    except (TypeError, ValueError) as err:
+        raise InputTypeError(f"{name} = {show(values)}: not numbers ({err}); {hint}") from None
+    if arr.dtype.kind not in "iuf":
+        raise InputTypeError(f"{name} = {show(values)}: not a number ({type(values).__name__}"
+                             f"); {hint}")
+    return arr.astype(float)
+
+
+def as_number(value, name, unit=""):
+    """``value`` as one float (finite or not: the caller checks its range)."""
+    arr = as_array(value, name, unit)
+    if arr.ndim:
+        raise InputTypeError(f"{name} = {show(value)}: expected one number, got an array of "
+                             f"shape {arr.shape}")
+    return float(arr)
+
+
+def as_positive(value, name, unit):
+    """``value`` as a finite float > 0, else SceneError."""
+    x = as_number(value, name, unit)
+    if not (math.isfinite(x) and x > 0):
+        raise SceneError(f"{name} = {x:g}: must be a finite number > 0 ({unit})")
+    return x
+
+
+def as_count(value, name, low=1):
+    """``value`` as an integer >= ``low`` (an integral float such as 1e5 is accepted)."""
+    x = as_number(value, name)
+    if not (math.isfinite(x) and x.is_integer() and x >= low):
+        raise SceneError(f"{name} = {value}: must be an integer >= {low}")
+    return int(x)
+
+
+def as_choice(value, choices, name):
+    """``value`` if it is one of the strings ``choices``, else SceneError with the closest."""
+    if isinstance(value, str) and value in choices:
+        return value
+    close = difflib.get_close_matches(str(value), list(choices), n=1, cutoff=0.5)
+    hint = f" (did you mean '{close[0]}'?)" if close else ""
+    raise SceneError(f"{name} = {show(value)}{hint}: choose one of {', '.join(choices)}")
+
+
+def as_law(obj, where):
+    """A :class:`~metacap_sim.pvlaw.PVLaw`, or the law of that name or path."""
+    from .pvlaw import PVLaw
+
+    if isinstance(obj, PVLaw):
+        return obj
+    if isinstance(obj, (str, os.PathLike)):
+        from .library import get_law
+
+        return get_law(obj)
+    raise InputTypeError(f"{where} = {show(obj)}: expected a PVLaw or the name or path of a "
+                         f"law, got {type(obj).__name__}")
+
+
+def as_gas(obj, where):
+    """A gas model of :mod:`metacap_sim.gas`, or the one of that name (``isothermal``,
+    ``polytropic``, ``real``)."""
+    from .gas import IdealGas, RealGasIsotherm, make_gas
+
+    if isinstance(obj, (IdealGas, RealGasIsotherm)):
+        return obj
+    if isinstance(obj, str):
+        return make_gas(obj)
+    raise InputTypeError(f"{where} = {show(obj)}: expected a gas model (IdealGas, "
+                         f"RealGasIsotherm) or its name, got {type(obj).__name__}")
