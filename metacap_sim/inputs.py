@@ -25,6 +25,16 @@ def show(value, width=60):
     return text if len(text) <= width else text[:width - 3] + "..."
 
 
+def as_instance(value, kinds, name):
+    """``value`` if it is an instance of one of the classes ``kinds``, else InputTypeError."""
+    kinds = kinds if isinstance(kinds, tuple) else (kinds,)
+    if not isinstance(value, kinds):
+        expected = " or ".join(k.__name__ for k in kinds)
+        raise InputTypeError(f"{name} = {show(value)}: expected {expected}, got "
+                             f"{type(value).__name__}")
+    return value
+
+
 def as_array(values, name, unit):
     """``values`` (a number, a sequence or an array of numbers) as a float array."""
     hint = f"pass numbers in {unit}" if unit else "pass numbers"

@@ -45,9 +45,9 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import InputTypeError, MetacapError, SceneError
+from .errors import MetacapError, SceneError
 from .flow import CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply
-from .inputs import as_choice, as_law, as_number, as_positive, show
+from .inputs import as_choice, as_instance, as_law, as_number, as_positive
 from .library import data_dir, get_law, shipped_law_names
 from .units import GAMMA_AIR, P_ATM, R_AIR, RHO_ISO8778, T_REF, parse_quantity
 
@@ -165,19 +165,19 @@ class Scene:
     gates: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
-        _instance(self.chamber, (Chamber,), "[scene] chamber")
-        _instance(self.cap, (Cap,), "[scene] cap")
+        as_instance(self.chamber, (Chamber,), "[scene] chamber")
+        as_instance(self.cap, (Cap,), "[scene] cap")
         if self.actuator is not None:
-            _instance(self.actuator, (Actuator,), "[scene] actuator")
+            as_instance(self.actuator, (Actuator,), "[scene] actuator")
         for key, kinds in (("sources", (Pump, ConstantMassFlow, RegulatedSupply)),
                            ("vents", (Orifice,))):
-            _instance(getattr(self, key), (dict,), f"[scene] {key}")
+            as_instance(getattr(self, key), (dict,), f"[scene] {key}")
             for name, device in getattr(self, key).items():
-                _instance(name, (str,), f"[scene] {key} name")
-                _instance(device, kinds, f"[scene] {key}['{name}']")
-        _instance(self.gates, (dict,), "[scene] gates")
+                as_instance(name, (str,), f"[scene] {key} name")
+                as_instance(device, kinds, f"[scene] {key}['{name}']")
+        as_instance(self.gates, (dict,), "[scene] gates")
         for key in ("name", "description"):
-            _instance(getattr(self, key), (str,), f"[scene] {key}")
+            as_instance(getattr(self, key), (str,), f"[scene] {key}")
         as_choice(self.model, MODELS, "[scene] model")
         _number(self, "scene", "p0", "Pa", positive=True)
         _number(self, "scene", "t1", "s", positive=True)
@@ -234,7 +234,7 @@ class Scene:
 
     def parameter_key(self, name):
         """The ``prm`` key of a parameter named ``chamber.volume``, ``pump.free_flow``, ..."""
-        _instance(name, (str,), "parameter name")
+        as_instance(name, (str,), "parameter name")
         keys = self.parameters()
         if name in self._CHAMBER_KEYS:
             return self._CHAMBER_KEYS[name]
@@ -333,13 +333,6 @@ def _number(obj, table, key, unit="", positive=False):
     value = getattr(obj, key)
     value = as_positive(value, name, unit) if positive else as_number(value, name, unit)
     object.__setattr__(obj, key, value)
-
-
-def _instance(value, kinds, name):
-    if not isinstance(value, kinds):
-        expected = " or ".join(k.__name__ for k in kinds)
-        raise InputTypeError(f"{name} = {show(value)}: expected {expected}, got "
-                             f"{type(value).__name__}")
 
 
 def _closest(word, choices):

@@ -44,9 +44,10 @@ from functools import cached_property
 
 import numpy as np
 
-from .errors import InputTypeError, SceneError, SolverError
+from .errors import SceneError, SolverError
 from .flow import Orifice, iso6358_mass_flow
-from .inputs import as_array, as_choice, as_count, as_law, as_number, as_positive, show
+from .inputs import (as_array, as_choice, as_count, as_instance, as_law, as_number,
+                     as_positive, show)
 from .numerics import jax_root
 from .units import P_ATM, R_AIR, R_CO2, T_REF
 
@@ -63,13 +64,6 @@ RELIEF = ("the membrane opens at the threshold before the snap and the aperture 
           "whole inflow there: the valve settles open as a relief valve")
 THROTTLES = ("the membrane shuts at the opening threshold before the reverse snap: the valve "
              "throttles at the threshold instead of oscillating")
-
-
-def _expect(obj, kind, name):
-    """InputTypeError unless ``obj`` is a ``kind``."""
-    if not isinstance(obj, kind):
-        raise InputTypeError(f"{name} = {show(obj)}: expected {kind.__name__}, got "
-                             f"{type(obj).__name__}")
 
 
 def _supply_reason(p_supply, p_peak):
@@ -116,7 +110,7 @@ class SupplyInflow:
         ps = np.atleast_1d(as_array(self.pressure, "supply pressure", "Pa"))
         if ps.ndim != 1 or not np.all(np.isfinite(ps)):
             raise SceneError(f"supply pressure {show(self.pressure)}: must be finite gauge Pa")
-        _expect(self.inlet, Orifice, "supply inlet")
+        as_instance(self.inlet, Orifice, "supply inlet")
         object.__setattr__(self, "pressure", ps)
 
     @property
@@ -170,7 +164,7 @@ class Valve:
     def __post_init__(self):
         object.__setattr__(self, "law", as_law(self.law, "valve law"))
         object.__setattr__(self, "chamber", as_positive(self.chamber, "valve chamber", "m^3"))
-        _expect(self.orifice, Orifice, "valve orifice")
+        as_instance(self.orifice, Orifice, "valve orifice")
         as_choice(self.gas, tuple(GASES), "valve gas")
         object.__setattr__(self, "p0", as_positive(self.p0, "valve p0", "Pa"))
         object.__setattr__(self, "temperature",
@@ -465,7 +459,7 @@ def quasistatic_cycle(valve: Valve, inflow, canister=CANISTER_MASS) -> ValveResu
     t_charge = time from x_b to x_s, t_discharge = from x_f to x_r (module docstring), period
     T = t_charge + t_discharge, duty = t_open / T, gas per cycle = integral of q_in over T.
     """
-    _expect(valve, Valve, "valve")
+    as_instance(valve, Valve, "valve")
     if not isinstance(inflow, (MassInflow, SupplyInflow)):
         inflow = MassInflow(inflow)
     canister = as_positive(canister, "canister mass", "kg")
@@ -691,7 +685,7 @@ def valve_scene(valve: Valve, inflow, *, inertance=None, damping_ratio=1.0, name
     from .flow import ConstantMassFlow, RegulatedSupply
     from .scene import Actuator, Cap, Chamber, Scene
 
-    _expect(valve, Valve, "valve")
+    as_instance(valve, Valve, "valve")
     s, r = valve.flow_scale, valve.gas_constant
     if isinstance(inflow, SupplyInflow):
         feed = RegulatedSupply(pressure=float(inflow.pressure[0]), p0=valve.p0,
@@ -762,7 +756,7 @@ def dynamic_runs(valve: Valve, inflow, *, model="hybrid", cycles=4, skip=1,
     """
     from .dynamics import MODELS, sweep
 
-    _expect(valve, Valve, "valve")
+    as_instance(valve, Valve, "valve")
     as_choice(model, MODELS, "model")
     cycles, skip = as_count(cycles, "cycles"), as_count(skip, "skip")
     if not isinstance(inflow, (MassInflow, SupplyInflow)):
