@@ -148,8 +148,8 @@ class Model:
             else jnp.zeros(0)
 
     def flows(self, prm, p, temperature, delivered, gate=None):
-        """Mass flow of each device into the chamber [kg/s], in the chamber's content units
-        (m R_device / R_chamber, so a CO2 source counts by its pressure contribution); a gated
+        """Mass flow of each device into the chamber [kg/s of the device's own gas: a CO2
+        canister's in kg of CO2, so that ``delivered`` is comparable with its content]; a gated
         vent's flow is multiplied by its gate state g_j (0 or 1)."""
         jnp = jax_numpy()
         out = []
@@ -160,10 +160,19 @@ class Model:
                 if k in self.gates:
                     q = q * gate[self.gates.index(k)]
             else:
-                q = device.mass_flow(p, temperature, delivered[k]) * (
-                    device.gas_constant / prm["r"])
+                q = device.mass_flow(p, temperature, delivered[k])
             out.append(q)
         return jnp.stack(out) if out else jnp.zeros(0)
+
+    def content_flows(self, prm, q):
+        """The flows ``q`` in the chamber's content units [kg/s of chamber gas]:
+        q R_device / R_chamber, the mass of chamber gas with the same pressure contribution
+        (m R T / V), so a CO2 source counts by what it adds to the chamber's pressure."""
+        jnp = jax_numpy()
+        ratio = [1.0 if kind == "vent" else
+                 self.scene.device_with(name, prm).gas_constant / prm["r"]
+                 for name, kind, _ in self.devices]
+        return q * jnp.stack(ratio) if ratio else q
 
     def supply_temperatures(self, prm, temperature, q):
         """Temperature of the gas each device moves [K]: its own for inflow, the chamber's
@@ -207,9 +216,9 @@ class Model:
         prm, branch, folds, *gate = args  # (prm, branch, folds[, gate states])
         jax, jnp = jax_module(), jax_numpy()
         ob = self.observe(prm, y, branch, folds, gate[0] if gate else None)
-        q = ob["q"]
+        q = self.content_flows(prm, ob["q"])
         dm = jnp.sum(q)
-        out = {"m": dm / prm["m_ref"], "q": q / prm["m_ref"]}
+        out = {"m": dm / prm["m_ref"], "q": ob["q"] / prm["m_ref"]}
         if self.model == "hybrid":
             return out
         phys = self.phys

@@ -209,3 +209,27 @@ def test_type_errors_are_type_errors_and_value_errors_value_errors(fig1):
         Chamber(-1e-5)
     with pytest.raises(TypeError):
         predict_snap(fig1, "10")
+
+
+def test_co2_canister_delivers_its_content_and_the_chamber_counts_it_by_its_gas_constant():
+    """A 0.05 g canister emptied into a 100 mL chamber closed by a stiff cap: the delivered
+    total is 0.05 g of CO2 (not its air equivalent, 1.52x), and the chamber's content obeys
+    p V = (m_air R_air + m_CO2 R_CO2) T (isothermal), where a rigid chamber would gain
+    R_CO2 m T / V = 27.69 kPa."""
+    from metacap_sim import scene_from_dict, simulate
+    from metacap_sim.units import P_ATM, R_AIR, R_CO2, T_REF
+
+    doc = {"name": "co2", "model": "hybrid", "t1": "20 s", "components": {
+        "can": {"type": "co2_canister", "mass": "0.05 g", "pressure": "100 kPa",
+                "conductance": "0.01 dm3/(s*bar)"},
+        "chamber": {"type": "chamber", "volume": "100 mL", "gas": "isothermal"},
+        "cap": {"type": "cap", "law": "thick_cap"}},
+        "connections": [{"from": "can", "to": "chamber"}, {"from": "cap", "to": "chamber"}]}
+    res = simulate(scene_from_dict(doc), 20.0)
+    s = res.series
+    assert s["delivered"][-1, 0] == pytest.approx(0.05e-3, rel=1e-6)
+    m_air0 = P_ATM * s["volume"][0] / (R_AIR * T_REF)
+    p_end = P_ATM + s["p_gauge"][-1]
+    assert p_end * s["volume"][-1] == pytest.approx(
+        (m_air0 * R_AIR + 0.05e-3 * R_CO2) * T_REF, rel=1e-6)
+    assert R_CO2 * 0.05e-3 * T_REF / 100e-6 == pytest.approx(27.69e3, rel=1e-3)
