@@ -64,8 +64,8 @@ class PVLaw:
         Checks: at least 4 points, all finite, dV strictly increasing (exact duplicate rows are
         dropped with a warning), dV[0] = 0 (``dv_offset`` = a number or ``"first"`` shifts it),
         |P(0)| <= ``p0_tol`` (default 1e-4 max|P|; ``shift_pressure=True`` subtracts P(0)).
-        Volumes must span 1e-15 to 1e3 m^3 and pressures reach 1e-6 to 1e12 Pa (anything else is
-        a unit mistake, and would overflow the interpolant's coefficients).
+        Volumes must span 1e-15 to 1e3 m^3 and pressures stay below 1e12 Pa (anything else is a
+        unit mistake, and would overflow the interpolant's coefficients).
         ``source`` and ``lines`` (file name and 1-based line of each row) go into messages.
         ``interpolation``: ``auto``, ``cubic``, ``pchip`` or ``smoothing`` (see
         :mod:`metacap_sim.interpolation`); ``smoothing`` is the smoothing-spline penalty lam
@@ -236,8 +236,8 @@ def _check_magnitudes(where, dv, p):
     if not 1e-15 <= span <= 1e3:
         raise PVLawError(f"{where}: the volumes span {span:.3g} m^3; a P-V law spans 1e-15 to "
                          "1e3 m^3 (check the volume unit of the table)")
-    if not 1e-6 <= top <= 1e12:
-        raise PVLawError(f"{where}: the largest |P| is {top:.3g} Pa; a P-V law reaches 1e-6 to "
+    if top > 1e12:
+        raise PVLawError(f"{where}: the largest |P| is {top:.3g} Pa; a P-V law stays below "
                          "1e12 Pa (check the pressure unit of the table)")
 
 
