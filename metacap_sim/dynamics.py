@@ -51,6 +51,7 @@ from .chamber import ChamberPhysics, check_law_for_hybrid
 from .errors import InputTypeError, MetacapError, SceneError, SolverError
 from .inputs import as_array, as_choice, as_count, as_number, as_positive, show
 from .scene import MODELS, Scene
+from .units import T_REF
 
 SOLVERS = ("tsit5", "dopri5", "dopri8", "kvaerno5", "kvaerno5-chord", "kvaerno3")
 DEFAULT_SOLVER = {"hybrid": "tsit5", "inertial": "kvaerno5"}
@@ -156,7 +157,8 @@ class Model:
         for k, (name, kind, device) in enumerate(self.devices):
             device = self.scene.device_with(name, prm)
             if kind == "vent":
-                q = -device.mass_flow(p, prm["p0"], temperature)
+                # backflow from ambient arrives at the ambient (reference) temperature
+                q = -device.mass_flow(p, prm["p0"], temperature, T_REF)
                 if k in self.gates:
                     q = q * gate[self.gates.index(k)]
             else:

@@ -81,9 +81,14 @@ class Orifice:
         kw.setdefault("b", (2.0 / (gamma + 1.0)) ** (gamma / (gamma - 1.0)))
         return cls(c=c, **kw)
 
-    def mass_flow(self, p_up, p_down, temperature=T_REF):
+    def mass_flow(self, p_up, p_down, temperature=T_REF, temperature_down=None):
         """Mass flow [kg/s] from the side at ``p_up`` to the side at ``p_down`` (absolute Pa;
-        negative when p_down > p_up), upstream temperature [K]."""
+        negative when p_down > p_up). ``temperature`` [K] is the gas's on the ``p_up`` side,
+        ``temperature_down`` on the other (None: the same); the flow takes the temperature of
+        the side it leaves, T1 of the ISO 6358 law, in either direction."""
+        if temperature_down is not None:
+            temperature = _xp(p_up, p_down, temperature).where(p_up >= p_down, temperature,
+                                                               temperature_down)
         return iso6358_mass_flow(p_up, p_down, self.c, self.b, self.m, temperature,
                                  self.laminar_ratio)
 

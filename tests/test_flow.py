@@ -94,3 +94,15 @@ def test_co2_canister_saturation_and_finite_content():
     assert wide_open.supply_pressure(0.0) == pytest.approx(p_sat)
     with pytest.raises(SceneError, match="critical point"):
         co2_saturation_pressure(310.0)
+
+
+def test_orifice_flow_takes_the_temperature_of_the_side_it_leaves():
+    """ISO 6358's T1 is the upstream temperature in either direction: backflow from ambient
+    into a hot chamber arrives at the ambient temperature, not the chamber's."""
+    o = Orifice(C)
+    hot, ambient = 400.0, T0
+    out = o.mass_flow(2e5, 1e5, hot, ambient)
+    back = o.mass_flow(1e5, 2e5, hot, ambient)
+    assert out == pytest.approx(iso6358_mass_flow(2e5, 1e5, C, temperature=hot))
+    assert back == pytest.approx(-iso6358_mass_flow(2e5, 1e5, C, temperature=ambient))
+    assert -back / out == pytest.approx(np.sqrt(hot / ambient))
