@@ -1,6 +1,7 @@
 """What the sub-commands share: quantities with units parsed at the edge, the options of a
 command that reads laws or runs a solver, and the checks of output files."""
 
+import contextlib
 import functools
 import os
 from pathlib import Path
@@ -55,9 +56,9 @@ def law_options(command):
                                        f"report; law '{name}' names its units in its header")
             path = Path(str(name))
             size = path.stat().st_size if path.is_file() else 0
-            if size < BIG_TABLE_BYTES:
-                return get_law(name, interpolation=interpolation, **units)
-            with working(f"reading {path.name}", expected_s=size / BIG_TABLE_BYTES):
+            busy = (working(f"reading {path.name}", expected_s=size / BIG_TABLE_BYTES)
+                    if size >= BIG_TABLE_BYTES else contextlib.nullcontext())
+            with busy:
                 return get_law(name, interpolation=interpolation, **units)
 
         return command(*args, read_law=read_law, **kwargs)
