@@ -16,10 +16,11 @@ Defaults: the paper's metacap, R = 30 mm, phi = 57.85 deg, t/R = 0.075 (2.25 mm)
 phi_c = 8 deg, t_c = 4 mm (t_c/R = 0.133), N = 8, phi_r = 47.85 deg, theta_r = 35 deg,
 t_r = 8 mm (t_r/R = 0.267); Elite Double 32, mu = 0.36 MPa.
 
-Materials: :class:`NeoHookean` (incompressible, shear modulus mu; small-strain E = 3 mu,
-nu = 1/2) and :class:`CompressibleNeoHookean` (Young's modulus E, Poisson's ratio nu; plane
-stress by condensing the thickness stretch), which is what the classical shell results are
-stated for.
+Materials: :class:`NeoHookean`, :class:`MooneyRivlin` and :class:`Gent` (incompressible, initial
+shear modulus mu; small-strain E = 3 mu, nu = 1/2) and :class:`CompressibleNeoHookean` (Young's
+modulus E, Poisson's ratio nu; plane stress by condensing the thickness stretch), which is what
+the classical shell results are stated for. Each also gives its 3-D strain energy
+``solid_energy(I1, I2, J)`` (numpy or jax.numpy) for solid models.
 """
 
 from __future__ import annotations
@@ -176,6 +177,83 @@ class CapGeometry:
 
 
 # --------------------------------------------------------------------------- materials
+def _volumetric(J, bulk_ratio, xp):
+    """Volumetric penalty of a nearly incompressible solid, kappa/(2 mu) (ln J)^2 per unit
+    reference volume in units of mu; ``bulk_ratio`` = kappa/mu is required (0: the isochoric
+    energy alone, for a caller that integrates the penalty apart)."""
+    if bulk_ratio is None:
+        raise MetacapError("material: solid_energy of an incompressible material needs "
+                           "bulk_ratio = kappa/mu (>= 0)")
+    return 0.5 * bulk_ratio * xp.log(J) ** 2
+
+
+def _plane_stress(l1, l2, dw):
+    """W(lambda1, lambda2) and its first and second derivatives of an incompressible solid
+    W(I1, I2) in plane stress, lambda3 = 1/(lambda1 lambda2):
+    I1 = l1^2 + l2^2 + (l1 l2)^-2, I2 = l1^-2 + l2^-2 + (l1 l2)^2, and by the chain rule
+    W_a = W_I1 I1_a + W_I2 I2_a,
+    W_ab = W_I1 I1_ab + W_I2 I2_ab + W_I1I1 I1_a I1_b + W_I1I2 (I1_a I2_b + I2_a I1_b)
+    + W_I2I2 I2_a I2_b. ``dw(I1, I2)`` gives (W, W_I1, W_I2, W_I1I1, W_I1I2, W_I2I2) in the
+    units of the result."""
+    j2 = 1.0 / (l1 * l1 * l2 * l2)
+    w, wa, wb, waa, wab, wbb = dw(l1 * l1 + l2 * l2 + j2, 1.0 / (l1 * l1) + 1.0 / (l2 * l2)
+                                  + 1.0 / j2)
+    a1, a2 = 2.0 * (l1 - j2 / l1), 2.0 * (l2 - j2 / l2)  # dI1/dl
+    b1, b2 = 2.0 * (l1 * l2 * l2 - 1.0 / l1 ** 3), 2.0 * (l2 * l1 * l1 - 1.0 / l2 ** 3)  # dI2/dl
+    a11, a22 = 2.0 * (1.0 + 3.0 * j2 / (l1 * l1)), 2.0 * (1.0 + 3.0 * j2 / (l2 * l2))
+    b11, b22 = 2.0 * (l2 * l2 + 3.0 / l1 ** 4), 2.0 * (l1 * l1 + 3.0 / l2 ** 4)
+    a12, b12 = 4.0 * j2 / (l1 * l2), 4.0 * l1 * l2
+    w11 = wa * a11 + wb * b11 + waa * a1 * a1 + 2.0 * wab * a1 * b1 + wbb * b1 * b1
+    w22 = wa * a22 + wb * b22 + waa * a2 * a2 + 2.0 * wab * a2 * b2 + wbb * b2 * b2
+    w12 = wa * a12 + wb * b12 + waa * a1 * a2 + wab * (a1 * b2 + a2 * b1) + wbb * b1 * b2
+    return w, wa * a1 + wb * b1, wa * a2 + wb * b2, w11, w12, w22
+
+
+def _uniaxial_stress(l, dw):
+    """W(lambda), W', W'' of an incompressible solid W(I1, I2) in uniaxial stress,
+    lambda2 = lambda3 = lambda^-1/2: I1 = l^2 + 2/l, I2 = 2 l + l^-2 (chain rule as in
+    :func:`_plane_stress`; W' is the nominal stress)."""
+    w, wa, wb, waa, wab, wbb = dw(l * l + 2.0 / l, 2.0 * l + 1.0 / (l * l))
+    a, b = 2.0 * (l - 1.0 / (l * l)), 2.0 * (1.0 - 1.0 / l ** 3)
+    w2 = (wa * (2.0 + 4.0 / l ** 3) + wb * 6.0 / l ** 4 + waa * a * a + 2.0 * wab * a * b
+          + wbb * b * b)
+    return w, wa * a + wb * b, w2
+
+
+class _Incompressible:
+    """Shared by the incompressible materials W(I1, I2) of initial shear modulus
+    ``shear_modulus`` mu [Pa] (small strain: E = 3 mu, nu = 1/2); the subclass gives
+    ``_dw(I1, I2, mu)`` = (W, W_I1, W_I2, W_I1I1, W_I1I2, W_I2I2) per unit volume."""
+
+    def _check_shear_modulus(self):
+        if not 0 < self.shear_modulus < math.inf:
+            raise MetacapError(f"material: shear_modulus = {self.shear_modulus:.6g} Pa: "
+                               "must be > 0 and finite")
+
+    @property
+    def youngs(self):
+        return 3.0 * self.shear_modulus
+
+    @property
+    def poisson(self):
+        return 0.5
+
+    @property
+    def scale(self):
+        """Modulus used to make the equations dimensionless [Pa]."""
+        return self.shear_modulus
+
+    def membrane(self, l1, l2, mu=1.0):
+        """Plane stress (lambda3 = 1/(lambda1 lambda2)): W and its first and second
+        derivatives in (lambda1, lambda2), per unit reference volume, in units of ``mu``."""
+        return _plane_stress(l1, l2, lambda i1, i2: self._dw(i1, i2, mu))
+
+    def uniaxial(self, l, mu=1.0):
+        """Uniaxial stress (the smeared radial ribs): W(lambda), W', W'' per unit reference
+        volume in units of ``mu``, lambda2 = lambda3 = lambda^-1/2."""
+        return _uniaxial_stress(l, lambda i1, i2: self._dw(i1, i2, mu))
+
+
 @dataclass(frozen=True)
 class NeoHookean:
     """Incompressible neo-Hookean solid, W = mu/2 (I1 - 3), shear modulus ``shear_modulus``
@@ -218,6 +296,13 @@ class NeoHookean:
         """Uniaxial stress (the smeared radial ribs): W = mu/2 (l^2 + 2/l - 3)."""
         return (0.5 * mu * (l * l + 2.0 / l - 3.0), mu * (l - 1.0 / (l * l)),
                 mu * (1.0 + 2.0 / l ** 3))
+
+    def solid_energy(self, I1, I2, J, bulk_ratio=None, xp=np):
+        """3-D strain energy per unit reference volume in units of mu, from the invariants of
+        C = F^T F (I1 = tr C, I2 = ((tr C)^2 - tr C^2)/2, J = det F) with the isochoric
+        I1~ = J^(-2/3) I1: W = 1/2 (I1~ - 3) + kappa/(2 mu) (ln J)^2, ``bulk_ratio`` = kappa/mu
+        (required). ``xp``: numpy or jax.numpy (traceable, twice differentiable)."""
+        return 0.5 * (J ** (-2.0 / 3.0) * I1 - 3.0) + _volumetric(J, bulk_ratio, xp)
 
     def describe(self):
         return {"material": self.name, "shear_modulus": f"{self.shear_modulus:.6g} Pa"}
@@ -288,6 +373,98 @@ class CompressibleNeoHookean:
         e = 2 * mu * (1 + self.poisson_ratio)
         return 0.5 * e * (l - 1.0) ** 2, e * (l - 1.0), e * np.ones_like(l)
 
+    def solid_energy(self, I1, I2, J, bulk_ratio=None, xp=np):
+        """3-D strain energy per unit reference volume in units of mu = E/(2(1+nu)), from the
+        invariants of C = F^T F (I1 = tr C, J = det F; I2 unused):
+        W = 1/2 (I1 - 3 - 2 ln J) + L/(2 mu) (ln J)^2, L/mu = 2 nu/(1 - 2 nu) (``bulk_ratio``
+        is ignored: the material's own). ``xp``: numpy or jax.numpy."""
+        lnj = xp.log(J)
+        return 0.5 * (I1 - 3.0 - 2.0 * lnj) + 0.5 * self._lame(1.0) * lnj * lnj
+
     def describe(self):
         return {"material": self.name, "youngs_modulus": f"{self.youngs_modulus:.6g} Pa",
                 "poisson_ratio": f"{self.poisson_ratio:.6g}"}
+
+
+@dataclass(frozen=True)
+class MooneyRivlin(_Incompressible):
+    """Incompressible Mooney-Rivlin solid W = C10 (I1 - 3) + C01 (I2 - 3) [Pa], initial shear
+    modulus mu = 2 (C10 + C01) = ``shear_modulus`` [Pa] and ``ratio`` = C01/(C10 + C01) in
+    [0, 1) (0: neo-Hookean): C10 = (1 - ratio) mu/2, C01 = ratio mu/2. Plane stress exact in
+    the membrane; small-strain E = 3 mu, nu = 1/2 in the bending and coupling terms."""
+
+    shear_modulus: float = 0.36e6
+    ratio: float = 0.2
+    name: str = "Mooney-Rivlin (incompressible)"
+
+    def __post_init__(self):
+        self._check_shear_modulus()
+        if not 0 <= self.ratio < 1:
+            raise MetacapError(f"material: Mooney-Rivlin ratio C01/(C10 + C01) = "
+                               f"{self.ratio:.6g}: must be in [0, 1)")
+
+    def _dw(self, i1, i2, mu):
+        """W = mu/2 ((1 - ratio)(I1 - 3) + ratio (I2 - 3)) and its I-derivatives, in units of
+        ``mu``."""
+        c10, c01 = 0.5 * mu * (1.0 - self.ratio), 0.5 * mu * self.ratio
+        return c10 * (i1 - 3.0) + c01 * (i2 - 3.0), c10, c01, 0.0, 0.0, 0.0
+
+    def solid_energy(self, I1, I2, J, bulk_ratio=None, xp=np):
+        """3-D strain energy per unit reference volume in units of mu, from the invariants of
+        C = F^T F (I1 = tr C, I2 = ((tr C)^2 - tr C^2)/2, J = det F) with the isochoric
+        I1~ = J^(-2/3) I1, I2~ = J^(-4/3) I2:
+        W = (1 - ratio)/2 (I1~ - 3) + ratio/2 (I2~ - 3) + kappa/(2 mu) (ln J)^2,
+        ``bulk_ratio`` = kappa/mu (required). ``xp``: numpy or jax.numpy."""
+        return (0.5 * (1.0 - self.ratio) * (J ** (-2.0 / 3.0) * I1 - 3.0)
+                + 0.5 * self.ratio * (J ** (-4.0 / 3.0) * I2 - 3.0)
+                + _volumetric(J, bulk_ratio, xp))
+
+    def describe(self):
+        mu = self.shear_modulus
+        return {"material": self.name, "shear_modulus": f"{mu:.6g} Pa",
+                "ratio": f"{self.ratio:.6g}", "c10": f"{0.5 * mu * (1 - self.ratio):.6g} Pa",
+                "c01": f"{0.5 * mu * self.ratio:.6g} Pa"}
+
+
+@dataclass(frozen=True)
+class Gent(_Incompressible):
+    """Incompressible Gent solid W = -mu Jm/2 ln(1 - (I1 - 3)/Jm) [Pa], initial shear modulus
+    mu = ``shear_modulus`` [Pa], locking parameter Jm = ``jm`` > 0 (dimensionless: the largest
+    I1 - 3; Jm -> infinity is neo-Hookean). Default Jm = 30: an assumed value of the usual
+    order for elastomers (locking at a uniaxial stretch of 5.7), not a fit of Elite Double 32.
+    Plane stress exact in the membrane; small-strain E = 3 mu, nu = 1/2 in the bending and
+    coupling terms. Beyond the locking stretch (I1 - 3 >= Jm) membrane() and uniaxial() raise
+    FloatingPointError (the continuation then shortens its step)."""
+
+    shear_modulus: float = 0.36e6
+    jm: float = 30.0
+    name: str = "Gent (incompressible)"
+
+    def __post_init__(self):
+        self._check_shear_modulus()
+        if not 0 < self.jm < math.inf:
+            raise MetacapError(f"material: Gent jm = {self.jm:.6g}: must be > 0 and finite "
+                               "(the neo-Hookean is jm -> infinity)")
+
+    def _dw(self, i1, i2, mu):
+        """W = -mu Jm/2 ln x, x = 1 - (I1 - 3)/Jm, W_I1 = mu/(2 x), W_I1I1 = mu/(2 Jm x^2), in
+        units of ``mu`` (ln x as log1p: exact for a large Jm)."""
+        u = (i1 - 3.0) / self.jm
+        x = 1.0 - u
+        if np.any(x <= 0):
+            raise FloatingPointError("Gent: I1 - 3 >= jm (beyond the locking stretch)")
+        return (-0.5 * mu * self.jm * np.log1p(-u), 0.5 * mu / x, 0.0,
+                0.5 * mu / (self.jm * x * x), 0.0, 0.0)
+
+    def solid_energy(self, I1, I2, J, bulk_ratio=None, xp=np):
+        """3-D strain energy per unit reference volume in units of mu, from the invariants of
+        C = F^T F (I1 = tr C, J = det F; I2 unused) with the isochoric I1~ = J^(-2/3) I1:
+        W = -Jm/2 ln(1 - (I1~ - 3)/Jm) + kappa/(2 mu) (ln J)^2, ``bulk_ratio`` = kappa/mu
+        (required). ``xp``: numpy or jax.numpy; inf at and nan beyond the locking stretch
+        (I1~ - 3 >= Jm: no exception, so that it stays traceable)."""
+        return (-0.5 * self.jm * xp.log1p(-(J ** (-2.0 / 3.0) * I1 - 3.0) / self.jm)
+                + _volumetric(J, bulk_ratio, xp))
+
+    def describe(self):
+        return {"material": self.name, "shear_modulus": f"{self.shear_modulus:.6g} Pa",
+                "jm": f"{self.jm:.6g}"}

@@ -75,11 +75,22 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
 @click.option("--ribs-inside", is_flag=True,
               help="Ribs on the concave surface (default: the convex, chamber side).")
 @click.option("--plain", is_flag=True, help="No ribs: a cap of uniform thickness.")
+@click.option("--material", "material_name",
+              type=click.Choice(["neo-hookean", "mooney-rivlin", "gent"]),
+              default="neo-hookean", show_default=True,
+              help="Incompressible material of initial shear modulus --shear-modulus.")
 @click.option("--shear-modulus", type=PRESSURE, default=None,
-              help="Incompressible neo-Hookean shear modulus mu (default 0.36MPa, Elite "
-                   "Double 32).")
+              help="Initial shear modulus mu of the incompressible --material (default "
+                   "0.36MPa, Elite Double 32).")
+@click.option("--mooney-ratio", type=click.FloatRange(0, 1, max_open=True), default=None,
+              help="Mooney-Rivlin C01/(C10 + C01) (default 0.2; only with --material "
+                   "mooney-rivlin).")
+@click.option("--gent-jm", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Gent locking parameter Jm, the largest I1 - 3 (default 30; only with "
+                   "--material gent).")
 @click.option("--youngs-modulus", type=PRESSURE, default=None,
-              help="Compressible neo-Hookean: Young's modulus E (with --poisson).")
+              help="Compressible neo-Hookean: Young's modulus E (with --poisson; not with "
+                   "--material mooney-rivlin or gent).")
 @click.option("--poisson", type=float, default=None, help="Poisson's ratio (with E).")
 @click.option("--rib-model", type=click.Choice(["layer", "beam"]), default="layer",
               show_default=True,
@@ -102,9 +113,9 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
 @click.option("--plot-geometry", type=click.Path(dir_okay=False), default=None,
               help="Drawing of the geometry.")
 def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, rib_thickness,
-        rib_angle, rib_width, ribs_inside, plain, shear_modulus, youngs_modulus, poisson,
-        rib_model, elements, dv_max, normalised, full_path, output, as_json, plot,
-        plot_geometry):
+        rib_angle, rib_width, ribs_inside, plain, material_name, shear_modulus, mooney_ratio,
+        gent_jm, youngs_modulus, poisson, rib_model, elements, dv_max, normalised, full_path,
+        output, as_json, plot, plot_geometry):
     """Compute the P-V law of a clamped, ribbed spherical cap (the metacap of Fig. 1c by
     default) with the axisymmetric shell model of metacap_sim.shell, under volume control
     with arc-length continuation, and write it as a law CSV (`shell` is the same command)."""
@@ -112,6 +123,8 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
         CapGeometry,
         CapGeometryError,
         CompressibleNeoHookean,
+        Gent,
+        MooneyRivlin,
         NeoHookean,
         plot_path,
         solve_cap,
@@ -121,14 +134,29 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
 
     check_outputs({"--output": (output, TABLE), "--plot": (plot, FIGURE),
                    "--plot-geometry": (plot_geometry, FIGURE)})
+    for option, value, owner in (("--mooney-ratio", mooney_ratio, "mooney-rivlin"),
+                                 ("--gent-jm", gent_jm, "gent")):
+        if value is not None and material_name != owner:
+            raise click.UsageError(f"{option} goes with --material {owner}, not "
+                                   f"--material {material_name}")
     if youngs_modulus is not None or poisson is not None:
+        if material_name != "neo-hookean":
+            raise click.UsageError("--youngs-modulus/--poisson are the compressible neo-Hookean: "
+                                   f"not with --material {material_name} (give "
+                                   "--shear-modulus)")
         if shear_modulus is not None:
             raise click.UsageError("give --shear-modulus or --youngs-modulus/--poisson, not both")
         if youngs_modulus is None or poisson is None:
             raise click.UsageError("--youngs-modulus and --poisson go together")
         material = CompressibleNeoHookean(youngs_modulus, poisson)
     else:
-        material = NeoHookean(shear_modulus if shear_modulus is not None else 0.36e6)
+        mu = shear_modulus if shear_modulus is not None else 0.36e6
+        if material_name == "mooney-rivlin":
+            material = MooneyRivlin(mu, 0.2 if mooney_ratio is None else mooney_ratio)
+        elif material_name == "gent":
+            material = Gent(mu) if gent_jm is None else Gent(mu, gent_jm)
+        else:
+            material = NeoHookean(mu)
     try:
         if plain:
             geometry = CapGeometry.plain(radius, angle, thickness)
