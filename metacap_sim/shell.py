@@ -94,6 +94,8 @@ from .shell_geometry import (
     CapGeometry,
     CapGeometryError,
     CompressibleNeoHookean,
+    Gent,
+    MooneyRivlin,
     NeoHookean,
 )
 
@@ -104,6 +106,8 @@ __all__ = [
     "CapGeometryError",
     "CapPath",
     "CompressibleNeoHookean",
+    "Gent",
+    "MooneyRivlin",
     "NeoHookean",
     "classical_pressure",
     "shallow_lambda",
@@ -140,6 +144,37 @@ def shallow_lambda(geometry, poisson):
     return (12 * (1 - poisson ** 2)) ** 0.25 * g.base_radius / math.sqrt(g.radius * g.thickness)
 
 
+def meridian_volume(r, z, derivatives=False):
+    """Chamber-side volume of a meridian polyline (r_i, z_i), i = 0 (pole) .. n (clamped
+    edge), in units of the lengths cubed: V = pi/3 sum (z_i+1 - z_i)(r_i^2 + r_i r_i+1
+    + r_i+1^2), i.e. minus the volume of revolution under the polyline (exact for the polyline,
+    signed, so valid after eversion). With ``derivatives``: also its gradient and sparse
+    Hessian in the unknowns [r_0..r_n, z_0..z_n]."""
+    n = r.size - 1
+    ra, rb, dz = r[:-1], r[1:], np.diff(z)
+    S = ra * ra + ra * rb + rb * rb
+    c = -np.pi / 3  # chamber volume = minus the volume under the cap
+    V = -c * np.sum(dz * S)
+    if not derivatives:
+        return V, None, None
+    g = np.zeros(2 * (n + 1))
+    np.add.at(g, np.arange(n), -c * dz * (2 * ra + rb))
+    np.add.at(g, np.arange(1, n + 1), -c * dz * (ra + 2 * rb))
+    np.add.at(g, n + 1 + np.arange(n), c * S)
+    np.add.at(g, n + 2 + np.arange(n), -c * S)
+    ia, ib = np.arange(n), np.arange(1, n + 1)
+    za, zb = ia + n + 1, ib + n + 1
+    blocks = [(ia, ia, -2 * c * dz), (ia, ib, -c * dz), (ib, ia, -c * dz),
+              (ib, ib, -2 * c * dz),
+              (ia, za, c * (2 * ra + rb)), (ia, zb, -c * (2 * ra + rb)),
+              (ib, za, c * (ra + 2 * rb)), (ib, zb, -c * (ra + 2 * rb))]
+    rows = np.concatenate([b[0] for b in blocks] + [b[1] for b in blocks[4:]])
+    cols = np.concatenate([b[1] for b in blocks] + [b[0] for b in blocks[4:]])
+    vals = np.concatenate([b[2] for b in blocks] + [b[2] for b in blocks[4:]])
+    H = sp.csr_matrix((vals, (rows, cols)), shape=(2 * (n + 1),) * 2)
+    return V, g, H
+
+
 # =========================================================================== discretisation
 class _Model:
     """Dimensionless discrete model: lengths / R, moduli / material.scale, energy / (scale R^3)."""
@@ -149,6 +184,12 @@ class _Model:
             raise MetacapError(f"rib model must be one of {', '.join(RIB_MODELS)}, "
                                f"not {rib_model!r}")
         self.g, self.mat, self.rib_model = geometry, material, rib_model
+        self.kind = "large-rotation shell"
+        self.newton_iterations = 2
+        self.description = ("Reissner-type axisymmetric Kirchhoff shell; ring rib as a thicker "
+                            "band, radial ribs smeared ("
+                            + ("bonded meridional layer" if rib_model == "layer" else
+                               "separate meridional beams, own-axis bending") + ")")
         R = geometry.radius
         # ---- mesh: nodes at every breakpoint, elements shared in proportion of angle
         bps = geometry.breakpoints()
@@ -157,7 +198,8 @@ class _Model:
         phi = np.concatenate([np.linspace(a, b, k, endpoint=False)
                               for a, b, k in zip(bps[:-1], bps[1:], counts)] + [[bps[-1]]])
         self.phi = phi
-        n = self.n = phi.size - 1
+        n = self.n = self.elements = phi.size - 1
+        self.mesh = f"{n} segments along the meridian"
         self.r0, self.z0 = np.sin(phi), np.cos(phi)
         dr0, dz0 = np.diff(self.r0), np.diff(self.z0)
         self.L0 = np.hypot(dr0, dz0)
@@ -245,29 +287,11 @@ class _Model:
 
     def volume(self, q, derivatives=False):
         n = self.n
-        r, z = q[:n + 1], q[n + 1:]
-        ra, rb, dz = r[:-1], r[1:], np.diff(z)
-        S = ra * ra + ra * rb + rb * rb
-        c = -np.pi / 3  # chamber volume = minus the volume under the cap (see the docstring)
-        V = -c * np.sum(dz * S)
-        if not derivatives:
-            return V, None, None
-        g = np.zeros(2 * (n + 1))
-        np.add.at(g, np.arange(n), -c * dz * (2 * ra + rb))
-        np.add.at(g, np.arange(1, n + 1), -c * dz * (ra + 2 * rb))
-        np.add.at(g, n + 1 + np.arange(n), c * S)
-        np.add.at(g, n + 2 + np.arange(n), -c * S)
-        ia, ib = np.arange(n), np.arange(1, n + 1)
-        za, zb = ia + n + 1, ib + n + 1
-        blocks = [(ia, ia, -2 * c * dz), (ia, ib, -c * dz), (ib, ia, -c * dz),
-                  (ib, ib, -2 * c * dz),
-                  (ia, za, c * (2 * ra + rb)), (ia, zb, -c * (2 * ra + rb)),
-                  (ib, za, c * (ra + 2 * rb)), (ib, zb, -c * (ra + 2 * rb))]
-        rows = np.concatenate([b[0] for b in blocks] + [b[1] for b in blocks[4:]])
-        cols = np.concatenate([b[1] for b in blocks] + [b[0] for b in blocks[4:]])
-        vals = np.concatenate([b[2] for b in blocks] + [b[2] for b in blocks[4:]])
-        H = sp.csr_matrix((vals, (rows, cols)), shape=(2 * (n + 1),) * 2)
-        return V, g, H
+        return meridian_volume(q[:n + 1], q[n + 1:], derivatives)
+
+    def meridian(self, q):
+        """The mid-surface nodes (r, z) of state q."""
+        return q[:self.n + 1], q[self.n + 1:]
 
     def energy(self, q, derivatives=True):
         """Strain energy U(q) and (optionally) its gradient and sparse Hessian in q."""
@@ -480,7 +504,8 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
               stop_after_first_peak: bool = False, max_steps: int = 3000,
               step: float = 0.05, max_step: float = 0.5, min_step: float = 1e-7,
               points: int = 150, tol: float = 1e-9, keep_shapes: bool = True,
-              rib_model: str = "layer") -> CapPath:
+              model: str = "shell", rib_model: str | None = None,
+              layers: int = 2) -> CapPath:
     """Trace the volume-controlled equilibrium path of a clamped (ribbed) spherical cap.
 
     ``elements``: segments along the meridian (nodes also at every rib edge). The path starts
@@ -496,9 +521,17 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
     geometry = geometry or CapGeometry()
     material = material or NeoHookean()
     t_start = time.perf_counter()
-    model = _Model(geometry, material, int(elements), rib_model)
+    if model == "shell":
+        fe = _Model(geometry, material, int(elements), rib_model or "layer")
+    elif model == "solid":
+        from .cap_solid import SolidModel
+
+        fe = SolidModel(geometry, material, int(elements), rib_model or "slotted",
+                        layers=int(layers))
+    else:
+        raise MetacapError(f"cap model must be 'shell' or 'solid', not {model!r}")
     R, Ms = geometry.radius, material.scale
-    free = model.free
+    free = fe.free
     nf = free.size
     v_cap = geometry.cap_volume / R ** 3
     dv_target = (2.4 * v_cap) if dv_max is None else dv_max / R ** 3
@@ -512,19 +545,19 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
     scale = np.concatenate([np.full(nf, 1.0 / (xs * math.sqrt(nf))), [1.0 / ps]])
     dv_cap = dv_target / points
 
-    fmap = np.full(model.q0.size, -1)
+    fmap = np.full(fe.q0.size, -1)
     fmap[free] = np.arange(nf)
 
     def full(x):
-        q = model.q0.copy()
+        q = fe.q0.copy()
         q[free] = x
         return q
 
     def system(y):
         q = full(y[:-1])
         P = y[-1]
-        U, gU, HU = model.energy(q)
-        V, gV, HV = model.volume(q, derivatives=True)
+        U, gU, HU = fe.energy(q)
+        V, gV, HV = fe.volume(q, derivatives=True)
         F = gU[free] - P * gV[free]
         c = (HU - P * HV).tocoo()
         rk, ck = fmap[c.row], fmap[c.col]
@@ -532,7 +565,7 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
         K = (rk[keep], ck[keep], c.data[keep])  # the free-free block as COO triplets
         return U, V, F, K, gV[free]
 
-    y = np.concatenate([model.q0[free], [0.0]])
+    y = np.concatenate([fe.q0[free], [0.0]])
     U, V, F, K, gv = system(y)
     # initial tangent: pressure-controlled linear response
     dx = splu(sp.csc_matrix((K[2], (K[0], K[1])), shape=(nf, nf))).solve(gv)
@@ -576,7 +609,7 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
                 # the tangent from the last Newton matrix (|correction| < tol); the stored
                 # energy and volume at the converged point
                 qk = full(yk[:-1])
-                U, V = model.energy(qk, False)[0], model.volume(qk)[0]
+                U, V = fe.energy(qk, False)[0], fe.volume(qk)[0]
                 tau_new = _unit_tangent(lu, tau, scale)
                 # refuse a step that turns the path back on itself (branch jumping)
                 if tau_new @ (tau * scale ** 2) < 0.5 and ds_use > 10 * min_step:
@@ -586,16 +619,17 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
                 ds_use *= 0.35
                 if ds_use < min_step:
                     raise SolverError(f"cap continuation stalled at dV = "
-                                      f"{(pts_V[-1] - model.V0) * R ** 3:.4g} m^3, P = "
+                                      f"{(pts_V[-1] - fe.V0) * R ** 3:.4g} m^3, P = "
                                       f"{y[-1] * Ms:.4g} Pa after {n_steps} steps") from None
         n_steps += 1
-        ds = ds_use * (1.6 if it <= 2 else (1.0 if it <= 4 else 0.6))
+        k = fe.newton_iterations  # the step grows when Newton needs at most k + 1 iterations
+        ds = ds_use * (1.6 if it <= k else (1.0 if it <= k + 2 else 0.6))
         y, tau = yk, tau_new
         pts_y.append(y.copy())
         pts_tau.append(tau.copy())
         pts_U.append(U)
         pts_V.append(V)
-        dvn = V - model.V0
+        dvn = V - fe.V0
         if peak_seen_at is None and pts_tau[-2][-1] > 0 >= tau[-1]:
             peak_seen_at = n_steps
         if stop_after_first_peak and peak_seen_at is not None and n_steps >= peak_seen_at + 3:
@@ -612,10 +646,10 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
             break
     Ys = np.array(pts_y)
     Ts = np.array(pts_tau)
-    dvs = (np.array(pts_V) - model.V0)
+    dvs = (np.array(pts_V) - fe.V0)
     ps_ = Ys[:, -1]
     # dV/ds along the path: grad V . tau; evaluate grad V at each point
-    dvds_all = np.array([model.volume(full(yy[:-1]), True)[1][free] @ tt[:-1]
+    dvds_all = np.array([fe.volume(full(yy[:-1]), True)[1][free] @ tt[:-1]
                          for yy, tt in zip(Ys, Ts)])
     dpds_all = Ts[:, -1]
     sarc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(Ys, axis=0) * scale,
@@ -640,23 +674,19 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
     peaks = locate(dpds_all, +1)
     valleys = locate(dpds_all, -1)
     folds = locate(dvds_all, +1)
-    n = model.n
-    qs = np.array([full(yy[:-1]) for yy in Ys]) if keep_shapes else np.empty((0, 2 * (n + 1)))
+    shapes = [fe.meridian(full(yy[:-1])) for yy in (Ys if keep_shapes else Ys[:0])]
+    r_s = np.array([rr for rr, _ in shapes]).reshape(len(shapes), -1)
+    z_s = np.array([zz for _, zz in shapes]).reshape(len(shapes), -1)
     solve_s = time.perf_counter() - t_start
-    meta = {"source": "metacap_sim.shell: axisymmetric large-rotation shell, volume control, "
+    meta = {"source": f"metacap_sim.shell: axisymmetric {fe.kind}, volume control, "
                       "pseudo-arclength continuation"}
     meta.update(geometry.to_metadata())
     meta.update(material.describe())
-    meta.update({"model": "Reissner-type axisymmetric Kirchhoff shell; ring rib as a thicker "
-                          "band, radial ribs smeared ("
-                          + ("bonded meridional layer" if rib_model == "layer" else
-                             "separate meridional beams, own-axis bending") + ")",
-                 "rib_model": rib_model,
-                 "mesh": f"{n} segments along the meridian",
+    meta.update({"model": fe.description, "rib_model": fe.rib_model, "mesh": fe.mesh,
                  "solve_s": f"{solve_s:.3g}", "volume_folds": str(len(folds))})
-    return CapPath(geometry=geometry, material=material, elements=n, dv=dvs * R ** 3,
-                   p=ps_ * Ms, energy=np.array(pts_U) * Ms * R ** 3,
-                   r=qs[:, :n + 1] * R, z=qs[:, n + 1:] * R, peaks=peaks, valleys=valleys,
+    return CapPath(geometry=geometry, material=material, elements=fe.elements,
+                   dv=dvs * R ** 3, p=ps_ * Ms, energy=np.array(pts_U) * Ms * R ** 3,
+                   r=r_s * R, z=z_s * R, peaks=peaks, valleys=valleys,
                    volume_folds=folds, solve_s=solve_s, steps=n_steps, stop_reason=stop,
                    metadata=meta)
 
