@@ -92,13 +92,19 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
               help="Compressible neo-Hookean: Young's modulus E (with --poisson; not with "
                    "--material mooney-rivlin or gent).")
 @click.option("--poisson", type=float, default=None, help="Poisson's ratio (with E).")
-@click.option("--rib-model", type=click.Choice(["layer", "beam"]), default="layer",
+@click.option("--model", "level", type=click.Choice(["shell", "solid"]), default="shell",
               show_default=True,
-              help="Smeared radial ribs: 'layer' bonded to the shell (composite, upper bound "
-                   "of meridional bending), 'beam' separate beams bending about their own "
-                   "axis (no composite action, lower bound).")
-@click.option("--elements", type=click.IntRange(min=8), default=120, show_default=True,
-              help="Segments along the meridian.")
+              help="'shell': the axisymmetric Kirchhoff shell (fast); 'solid': the section "
+                   "meshed through its thickness (Q9 elements; for deep ribs, slower).")
+@click.option("--rib-model", type=click.Choice(["layer", "beam", "slotted", "bonded"]),
+              default=None,
+              help="Smeared radial ribs. Shell: 'layer' (default) bonded to the shell "
+                   "(composite, upper bound of meridional bending) or 'beam' (own-axis "
+                   "bending, lower bound). Solid: 'slotted' (default) free in the hoop "
+                   "direction or 'bonded' hoop-continuous (the two bounds of hoop stiffness).")
+@click.option("--elements", type=click.IntRange(min=8), default=None,
+              help="Segments (shell, default 120) or Q9 elements (solid, default 30) along "
+                   "the meridian.")
 @click.option("--dv-max", type=Quantity("volume", "mL"), default=None,
               help="Largest volume change (default 2.4 x the cap volume: past eversion).")
 @click.option("--normalised", is_flag=True, help="Write P/mu against dV/R^3.")
@@ -114,7 +120,7 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
               help="Drawing of the geometry.")
 def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, rib_thickness,
         rib_angle, rib_width, ribs_inside, plain, material_name, shear_modulus, mooney_ratio,
-        gent_jm, youngs_modulus, poisson, rib_model, elements, dv_max, normalised, full_path,
+        gent_jm, youngs_modulus, poisson, level, rib_model, elements, dv_max, normalised, full_path,
         output, as_json, plot, plot_geometry):
     """Compute the P-V law of a clamped, ribbed spherical cap (the metacap of Fig. 1c by
     default) with the axisymmetric shell model of metacap_sim.shell, under volume control
@@ -172,7 +178,15 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
         raise click.UsageError(f"--dv-max must be > 0 (got {dv_max * 1e6:.6g} mL)")
     if plot_geometry:
         draw_geometry(geometry, plot_geometry)
-    path = solve_cap(geometry, material, elements=elements, dv_max=dv_max, rib_model=rib_model)
+    shell_ribs, solid_ribs = ("layer", "beam"), ("slotted", "bonded")
+    if rib_model in (solid_ribs if level == "shell" else shell_ribs):
+        raise click.UsageError(f"--rib-model {rib_model} is not a rib model of --model {level} "
+                               f"(choose {' or '.join(shell_ribs if level == 'shell' else solid_ribs)})")
+    rib_model = rib_model or (shell_ribs if level == "shell" else solid_ribs)[0]
+    if elements is None:
+        elements = 120 if level == "shell" else 30
+    path = solve_cap(geometry, material, elements=elements, dv_max=dv_max, model=level,
+                     rib_model=rib_model)
     if output:
         write_path_csv(path, output, full_path=full_path, normalised=normalised)
     if plot:
@@ -184,10 +198,11 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
     if as_json:
         out = dict(feats.to_dict()) if feats else dict.fromkeys(CHARACTERIZE_KEYS)
         out.update({"geometry": {k: getattr(geometry, k) for k in geometry.__dataclass_fields__},
-                    "model": {"shell": path.metadata.get("model"), "rib_model": rib_model,
-                              "material": material.describe()},
+                    "model": {"level": level, "shell": path.metadata.get("model"),
+                              "rib_model": rib_model, "material": material.describe()},
                     "material": material.describe(),
-                    "mesh": {"segments": path.elements, "steps": path.steps,
+                    "mesh": {"segments": path.elements, "description": path.metadata["mesh"],
+                             "steps": path.steps,
                              "stop_reason": path.stop_reason},
                     "solve_s": path.solve_s,
                     "steps": path.steps,
@@ -195,7 +210,7 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
                     "volume_folds": [{"dv_m3": v, "p_pa": p} for v, p in path.volume_folds]})
         click.echo(json.dumps(out, indent=2))
         return
-    click.echo(f"cap: {path.elements} segments, {path.steps} steps, {path.solve_s:.2f} s; "
+    click.echo(f"cap ({level}): {path.metadata['mesh']}, {path.steps} steps, {path.solve_s:.2f} s; "
                f"class: {feats.law_class if feats else '-'}")
     for v, p in path.peaks:
         click.echo(f"  pressure maximum  dV = {v * 1e6:8.4f} mL   P = {p * 1e-3:9.4f} kPa")

@@ -1,0 +1,108 @@
+"""Tests of the axisymmetric solid level of the cap model (metacap_sim.cap_solid): exact
+derivatives, a stress-free reference, the energy as the work of the pressure, the order of
+convergence of the first peak, agreement with the shell level where the shell is valid, and
+the paper's thick cap."""
+
+import json
+
+import numpy as np
+import pytest
+
+from metacap_sim import MetacapError
+from metacap_sim.cap_solid import SolidModel
+from metacap_sim.shell import CapGeometry, CompressibleNeoHookean, NeoHookean, solve_cap
+
+MU = 0.36e6
+THIN = CapGeometry.plain(thickness=0.6e-3)  # t/R = 0.02: a shell theory holds
+
+
+@pytest.mark.parametrize("rib_model, material", [("slotted", NeoHookean()),
+                                                  ("bonded", NeoHookean()),
+                                                  ("slotted", CompressibleNeoHookean(1e6, 0.3))])
+def test_solid_derivatives_match_finite_differences(rib_model, material):
+    model = SolidModel(CapGeometry(), material, 4, rib_model, layers=1)
+    rng = np.random.default_rng(3)
+    q = model.q0.copy()
+    q[model.free] += 2e-3 * rng.standard_normal(model.free.size)
+    _, g, H = model.energy(q)
+    h = 1e-6
+    for _ in range(3):
+        v = np.zeros(q.size)
+        v[model.free] = rng.standard_normal(model.free.size)
+        du = (model.energy(q + h * v, False)[0] - model.energy(q - h * v, False)[0]) / (2 * h)
+        dg = (model.energy(q + h * v)[1] - model.energy(q - h * v)[1]) / (2 * h)
+        assert du == pytest.approx(g @ v, rel=2e-5)  # the 1000 mu bulk term: FD roundoff
+        assert np.max(np.abs(dg - H @ v)) < 1e-5 * np.max(np.abs(H @ v))
+    # the reference state is stress free
+    _, g0, _ = model.energy(model.q0)
+    assert np.max(np.abs(g0[model.free])) < 1e-10
+
+
+@pytest.fixture(scope="module")
+def thin_peaks():
+    """First pressure maxima [Pa] of the thin cap at 20, 40 and 80 elements along, and the
+    40-element path."""
+    paths = {n: solve_cap(THIN, NeoHookean(MU), elements=n, model="solid",
+                          stop_after_first_peak=True) for n in (20, 40, 80)}
+    return paths
+
+
+def test_solid_first_peak_converges_at_high_order(thin_peaks):
+    # measured: 1.63522e-3, 1.62837e-3, 1.62789e-3 mu; differences 6.9e-6, 4.8e-7: order 3.8
+    p = [thin_peaks[n].peaks[0][1] for n in (20, 40, 80)]
+    order = np.log2((p[0] - p[1]) / (p[1] - p[2]))
+    assert order > 3.0
+
+
+def test_solid_agrees_with_the_shell_where_the_shell_holds(thin_peaks):
+    # t/R = 0.02: the Kirchhoff shell (no transverse shear) is 0.44 % stiffer at its first peak
+    shell = solve_cap(THIN, NeoHookean(MU), elements=240, stop_after_first_peak=True)
+    (v_sh, p_sh), (v_so, p_so) = shell.peaks[0], thin_peaks[80].peaks[0]
+    assert 0 < p_sh / p_so - 1 < 0.01
+    assert abs(v_sh / v_so - 1) < 0.02
+
+
+def test_solid_energy_is_the_work_of_the_pressure(thin_peaks):
+    path = thin_peaks[40]
+    work = np.concatenate([[0.0], np.cumsum(0.5 * (path.p[1:] + path.p[:-1])
+                                            * np.diff(path.dv))])
+    assert np.max(np.abs(work - path.energy)) < 2e-3 * np.max(path.energy)
+
+
+@pytest.mark.parametrize("thickness, low, high", [(2.25e-3, 0.03, 0.15), (4.5e-3, 0.02, 0.10)])
+def test_shell_overestimates_the_paper_caps_first_peak(thickness, low, high):
+    # t/R = 0.075 and 0.15 (the paper's thin and thick caps) are thick shells: the Kirchhoff
+    # shell omits transverse shear and thinning. Measured: shell 0.0344 / 0.0786 mu against
+    # the solid's 0.0318 / 0.0749 mu (+8 % / +5 %)
+    geometry = CapGeometry.plain(thickness=thickness)
+    shell = solve_cap(geometry, NeoHookean(MU), elements=120, stop_after_first_peak=True)
+    solid = solve_cap(geometry, NeoHookean(MU), elements=24, model="solid",
+                      stop_after_first_peak=True)
+    assert low < shell.peaks[0][1] / solid.peaks[0][1] - 1 < high
+
+
+def test_cap_command_runs_the_solid_level(run_cli):
+    code, out, _ = run_cli("cap", "--plain", "--thickness", "0.6mm", "--model", "solid",
+                           "--elements", "10", "--dv-max", "0.8mL", "--json")
+    assert code == 0
+    data = json.loads(out)
+    assert data["model"]["level"] == "solid"
+    assert data["model"]["rib_model"] == "slotted"
+    assert "Q9" in data["mesh"]["description"]
+    assert data["pressure_maxima"] and data["volume_folds"]
+
+
+def test_cap_command_refuses_a_rib_model_of_the_other_level(run_cli):
+    code, _, err = run_cli("cap", "--model", "solid", "--rib-model", "beam")
+    assert code == 2
+    assert "not a rib model of --model solid" in err
+    assert "Traceback" not in err
+
+
+def test_solid_options_are_checked_in_one_line():
+    with pytest.raises(MetacapError, match="solid rib model"):
+        solve_cap(THIN, NeoHookean(MU), model="solid", rib_model="layer", elements=8)
+    with pytest.raises(MetacapError, match="cap model"):
+        solve_cap(THIN, NeoHookean(MU), model="membrane")
+    with pytest.raises(MetacapError, match="layers"):
+        solve_cap(THIN, NeoHookean(MU), model="solid", layers=0, elements=8)
