@@ -2,7 +2,10 @@
 control, with pseudo-arclength continuation through pressure maxima and volume folds.
 
 Geometry and materials: :mod:`metacap_sim.shell_geometry` (:class:`CapGeometry`,
-:class:`NeoHookean`, :class:`CompressibleNeoHookean`). Entry point: :func:`solve_cap`.
+:class:`NeoHookean`, :class:`MooneyRivlin`, :class:`Gent`, :class:`CompressibleNeoHookean`).
+Entry point: :func:`solve_cap`, with two levels: this shell (``model="shell"``, the default)
+and the axisymmetric solid of :mod:`metacap_sim.cap_solid` (``model="solid"``), which meshes
+the section through its thickness and checks the shell where its assumptions fail.
 
 Model (Reissner-type axisymmetric shell, Kirchhoff kinematics, finite rotations)
 -------------------------------------------------------------------------------
@@ -50,6 +53,8 @@ Validity
   wavelength (the bending boundary layer sqrt(R t) and the ring's width). Good for t/R below
   ~0.05; t/R = 0.075-0.15 (the paper's thin and thick caps) is a thick shell: expect errors of
   order (t/R) to (t/R)^2 (some % to ~15 %; transverse shear and thickness change omitted).
+  Measured against the solid level (:mod:`metacap_sim.cap_solid`) on the first pressure
+  maximum of plain caps: +0.44 % at t/R = 0.02, +8 % at 0.075, +5 % at 0.15.
 - Membrane: exact hyperelastic at any strain; bending and coupling: linear in the curvature
   changes with the reference thickness (no thinning): fine to ~10-20 % strain, overstiff in
   bending beyond (incompressible thinning t/(lambda1 lambda2) is not included).
@@ -513,10 +518,14 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
     own volume: past eversion), or |P| exceeds ``p_max``, or (``stop_after_first_peak``) a few
     steps past the first pressure maximum. ``step``/``max_step``: initial and largest
     arclength step in the scaled (x, P) metric (adapted to the Newton iterations); ``points``:
-    at least this many steps over [0, dv_max] (volume resolution). ``rib_model``: how the
-    smeared radial ribs act (:data:`RIB_MODELS`: ``"layer"`` bonded composite layer, the
-    default; ``"beam"`` separate beams bending about their own axis). Raises SolverError if
-    the continuation stalls.
+    at least this many steps over [0, dv_max] (volume resolution). ``model``: ``"shell"``
+    (this module's Kirchhoff shell) or ``"solid"`` (:class:`metacap_sim.cap_solid.SolidModel`,
+    Q9 elements through the thickness, ``layers`` of them through the shell; ``elements``
+    then counts Q9 elements along the meridian). ``rib_model``: how the smeared radial ribs
+    act; shell (:data:`RIB_MODELS`): ``"layer"`` bonded composite layer, the default, or
+    ``"beam"`` separate beams bending about their own axis; solid
+    (:data:`metacap_sim.cap_solid.RIB_MODELS`): ``"slotted"`` (default) or ``"bonded"``.
+    Raises SolverError if the continuation stalls.
     """
     geometry = geometry or CapGeometry()
     material = material or NeoHookean()

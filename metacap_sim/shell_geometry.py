@@ -255,10 +255,11 @@ class _Incompressible:
 
 
 @dataclass(frozen=True)
-class NeoHookean:
+class NeoHookean(_Incompressible):
     """Incompressible neo-Hookean solid, W = mu/2 (I1 - 3), shear modulus ``shear_modulus``
     [Pa]. Plane stress (lambda3 = 1/(lambda1 lambda2)) in the membrane; small-strain
-    E = 3 mu, nu = 1/2 in the bending and coupling terms."""
+    E = 3 mu, nu = 1/2 in the bending and coupling terms. Its membrane and uniaxial laws are
+    written out in closed form."""
 
     shear_modulus: float = 0.36e6
     name: str = "neo-Hookean (incompressible)"
@@ -266,19 +267,6 @@ class NeoHookean:
     def __post_init__(self):
         if not self.shear_modulus > 0:
             raise MetacapError("material: the shear modulus must be positive")
-
-    @property
-    def youngs(self):
-        return 3.0 * self.shear_modulus
-
-    @property
-    def poisson(self):
-        return 0.5
-
-    @property
-    def scale(self):
-        """Modulus used to make the equations dimensionless [Pa]."""
-        return self.shear_modulus
 
     def membrane(self, l1, l2, mu=1.0):
         """W and its first and second derivatives in (lambda1, lambda2), per unit reference
