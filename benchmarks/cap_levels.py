@@ -17,7 +17,17 @@ includes its JAX compilation (``compile_s`` = first minus second call, measured 
 coarsest and the finest solid mesh).
 
 Run:  python benchmarks/cap_levels.py   (results/cap_levels.json, results/cap_levels.png;
-about 8 min on 2 cores; ``--plot-only`` redraws the figure from the JSON)
+about 8 min on 2 cores; ``--plot-only`` reclassifies and redraws from the JSON)
+
+Measured (2 shared cores): thin cap first peak, solid 0.0325255 / 0.0318313 / 0.0317891 /
+0.0317923 mu at 6 / 12 / 24 / 48 elements (observed order 3.7, not monotone between 24 and
+48; reference 0.0317926 mu); shell 0.0341279 .. 0.0344603 mu at 30 .. 480 segments, 7.3 % to
+8.4 % above the reference (its model error). One curve to the first peak: shell 1.2-2.5 s,
+solid 2.5-5 s warm plus 6-7 s of JAX compilation per mesh size. Metacap, solid level, whole
+path at 20 elements (about 220 s each): slotted ribs first maximum 0.1635 mu at 16.08 mL
+(1.02 cap volumes, past eversion), lowest pressure after it +0.080 mu: not bistable; bonded
+ribs first maximum 0.291 mu at 10.19 mL, then the continuation switches branches and ends at
+dV < 0: inconclusive.
 """
 
 from __future__ import annotations
@@ -31,9 +41,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from common import RESULTS, dump
-
 from metacap_sim.shell import CapGeometry, NeoHookean, solve_cap
+
+from common import RESULTS, dump
 
 MU = 0.36e6
 SHELL = [30, 60, 120, 240, 480]
@@ -80,20 +90,28 @@ def metacap_paths():
         path = solve_cap(CapGeometry(), NeoHookean(MU), elements=n, model="solid",
                          rib_model=rib_model, max_step=0.1, tol=1e-8)
         wall = time.perf_counter() - start
-        k = int(np.argmax(path.p)) if not path.peaks else int(np.argmin(np.abs(
-            path.dv - path.peaks[0][0])))
-        after = path.p[k:]
-        out[rib_model] = {
-            "elements": n, "time_s": wall, "steps": path.steps, "stop": path.stop_reason,
-            "first_peak": path.peaks[0] if path.peaks else None,
-            "lowest_after_first_peak_pa": float(after.min()),
-            "bistable": bool(np.any(after < 0)),
-            "cap_volume_m3": CapGeometry().cap_volume,
-            "dv_m3": path.dv.tolist(), "p_pa": path.p.tolist()}
-        print(f"  metacap {rib_model}: first peak {path.peaks[:1]}, lowest after it "
-              f"{after.min() / MU:.4f} mu, {wall:.0f} s, {path.steps} steps, "
+        out[rib_model] = {"elements": n, "time_s": wall, "steps": path.steps,
+                          "stop": path.stop_reason,
+                          "first_peak": path.peaks[0] if path.peaks else None,
+                          "cap_volume_m3": CapGeometry().cap_volume,
+                          "dv_m3": path.dv.tolist(), "p_pa": path.p.tolist()}
+        out[rib_model].update(classify(out[rib_model]))
+        print(f"  metacap {rib_model}: first peak {path.peaks[:1]}, lowest after it at dV > 0 "
+              f"{out[rib_model]['lowest_after_first_peak_pa'] / MU:.4f} mu, {wall:.0f} s, {path.steps} steps, "
               f"{path.stop_reason}", flush=True)
     return out
+
+
+def classify(run):
+    """The lowest pressure after the first maximum at dV > 0, and bistable = it is below 0;
+    None (inconclusive) when the continuation ended by running to dV < 0: it then switched
+    branches on the way (the bonded ribs' path does, from 12 mL on), so a zero crossing on
+    it is not shown to be the everted state reached by inflation."""
+    dv, p = np.array(run["dv_m3"]), np.array(run["p_pa"])
+    k = int(np.argmin(np.abs(dv - run["first_peak"][0]))) if run["first_peak"] else 0
+    after = p[k:][dv[k:] > 0]
+    bistable = None if run["stop"] == "dv_negative" else bool(np.any(after < 0))
+    return {"lowest_after_first_peak_pa": float(after.min()), "bistable": bistable}
 
 
 def plot(data):
@@ -129,7 +147,11 @@ def main():
     if "--plot-only" in sys.argv:
         import json
 
-        plot(json.loads((RESULTS / "cap_levels.json").read_text()))
+        data = json.loads((RESULTS / "cap_levels.json").read_text())
+        for run in data["metacap"].values():
+            run.update(classify(run))
+        dump("cap_levels.json", data)
+        plot(data)
         return
     data = {"cost": accuracy_against_cost(), "metacap": metacap_paths()}
     dump("cap_levels.json", data)
