@@ -28,9 +28,9 @@ Radial ribs (N ribs of azimuthal width theta_r, area fraction f = N theta_r / 2 
 into an axisymmetric layer of weight f, in one of :data:`RIB_MODELS`:
 
 - ``"slotted"`` (default): the slots between the ribs let them deform freely in the hoop
-  direction: W_rib(F) = f min over lambda_s of W(F with lambda_h -> lambda_s) (zero hoop
-  stress in the ribs; they stiffen the meridian, not the hoop). The lower bound of the ribs'
-  hoop stiffness.
+  direction: W_rib(F) = f min over alpha of W(F with its hoop column f_h -> alpha f_h/|f_h|)
+  (zero hoop normal stress in the ribs; they stiffen the meridian, not the hoop, and keep
+  their shear stiffness across their width). The lower bound of the ribs' hoop stiffness.
 - ``"bonded"``: W_rib = f W(F): the ribs carry hoop stress as a continuous layer (the upper
   bound; real ribs of 35 deg on 45 deg lie between, their hoop stress falling to zero at each
   slot over a shear-lag length of about their height).
@@ -172,6 +172,7 @@ class SolidModel:
                                 2 * np.flatnonzero(ip == 2 * n_phi),
                                 2 * np.flatnonzero(ip == 2 * n_phi) + 1])
         self.free = np.setdiff1d(np.arange(self.q0.size), fixed)
+        self._edge_nodes = ip == 2 * n_phi
         mid_row = int(np.argmin(np.abs(y_n)))
         mid = np.flatnonzero(iy == mid_row)
         self.mid = mid[np.argsort(ip[mid])]
@@ -208,58 +209,71 @@ class SolidModel:
         ratio = 0.0 if self.incompressible else None
         has_slotted = bool(np.any(self.kinds == "rib"))
 
-        def invariants(F2, lh):
-            C2 = F2.T @ F2
-            tr2 = C2[0, 0] + C2[1, 1]
-            det2 = F2[0, 0] * F2[1, 1] - F2[0, 1] * F2[1, 0]
-            return tr2 + lh * lh, det2 * det2 + lh * lh * tr2, det2 * lh, det2
+        def invariants(f_r, f_h, f_z):
+            # F = [f_r, f_h, f_z]: the images of the reference radial, hoop and axial unit
+            # vectors, in the current (e_r, e_theta, e_z) basis
+            I1 = f_r @ f_r + f_h @ f_h + f_z @ f_z
+            I2 = (jnp.sum(jnp.cross(f_r, f_h) ** 2) + jnp.sum(jnp.cross(f_h, f_z) ** 2)
+                  + jnp.sum(jnp.cross(f_z, f_r) ** 2))
+            return I1, I2, f_r @ jnp.cross(f_h, f_z)
 
-        def at_points(x, pts):
-            N, dN, Rg, w = pts
-            F2 = jnp.einsum("ka,gkb->gab", x, dN)
-            lh = (N @ x[:, 0]) / Rg
-            return F2, lh, w
-
-        def w_full(F2, lh):
-            I1, I2, J, _ = invariants(F2, lh)
+        def w_full(f_r, f_h, f_z):
+            I1, I2, J = invariants(f_r, f_h, f_z)
             return mat.solid_energy(I1, I2, J, ratio, xp=jnp)
 
-        def w_hoop_free(F2, lh):
-            # min over the ribs' own hoop stretch ls of W(F2, ls) (+ the volumetric penalty):
-            # Newton to ls* outside the derivatives, then one differentiated Newton step, which
-            # gives the exact first and second derivatives of the minimum (dls/dF = -W_sF/W_ss)
-            det2 = invariants(F2, lh)[3]
-            if self.incompressible:  # ls = 1/det F2 keeps J = 1: exact, no penalty needed
-                I1, I2, _, _ = invariants(F2, 1.0 / det2)
+        def w_hoop_free(f_r, f_h, f_z):
+            # the ribs' hoop stress relaxed: W at f_h -> alpha e, e = f_h/|f_h| (the
+            # direction kept, so shear across a rib still costs energy), alpha minimising W.
+            # Incompressible: alpha = 1/(e . f_z x f_r) (J = 1, exact, no penalty).
+            # Compressible: Newton to alpha* outside the derivatives, then one differentiated
+            # Newton step, which gives the exact first and second derivatives of the minimum
+            # (the Schur complement)
+            e = f_h / jnp.sqrt(f_h @ f_h)
+            if self.incompressible:
+                al = 1.0 / (e @ jnp.cross(f_z, f_r))
+                I1, I2, _ = invariants(f_r, al * e, f_z)
                 return mat.solid_energy(I1, I2, 1.0, 0.0, xp=jnp)
 
-            def w_of(F, ls):
-                I1, I2, J, _ = invariants(F, ls)
-                return mat.solid_energy(I1, I2, J, None, xp=jnp)
+            def w_of(f_r, e, f_z, al):
+                return mat.solid_energy(*invariants(f_r, al * e, f_z), None, xp=jnp)
 
-            d1 = jax.grad(w_of, 1)
-            d2 = jax.grad(d1, 1)
-            F0 = jax.lax.stop_gradient(F2)
-            ls = jax.lax.stop_gradient(lh)
+            d1 = jax.grad(w_of, 3)
+            d2 = jax.grad(d1, 3)
+            fixed = [jax.lax.stop_gradient(v) for v in (f_r, e, f_z)]
+            al = jax.lax.stop_gradient(jnp.sqrt(f_h @ f_h))
             for _ in range(NEWTON_HOOP):
-                ls = jnp.maximum(ls - d1(F0, ls) / d2(F0, ls), 0.5 * ls)
-            ls = ls - d1(F2, ls) / d2(F2, ls)
-            return w_of(F2, ls)
+                al = jnp.maximum(al - d1(*fixed, al) / d2(*fixed, al), 0.5 * al)
+            al = al - d1(f_r, e, f_z, al) / d2(f_r, e, f_z, al)
+            return w_of(f_r, e, f_z, al)
 
-        def volumetric(F2, lh):
-            J = invariants(F2, lh)[2]
-            return 0.5 * kappa * jnp.log(J) ** 2
+        def volumetric(f_r, f_h, f_z):
+            return 0.5 * kappa * jnp.log(invariants(f_r, f_h, f_z)[2]) ** 2
 
-        def element(x, full_pts, red_pts, is_rib):
-            F2, lh, w = at_points(x, full_pts)
-            iso = jnp.sum(w * jax.vmap(w_full)(F2, lh))
+        def section(full_cols, red_cols, w, wr, is_rib):
+            """Energy of one element from the columns of F at its full (3 x 3) and reduced
+            (2 x 2) Gauss points (each (G, 3) arrays) and the points' weights."""
+            iso = jnp.sum(w * jax.vmap(w_full)(*full_cols))
             if self.incompressible:
-                F2r, lhr, wr = at_points(x, red_pts)
-                iso = iso + jnp.sum(wr * jax.vmap(volumetric)(F2r, lhr))
+                iso = iso + jnp.sum(wr * jax.vmap(volumetric)(*red_cols))
             if self.rib_model == "bonded" or not has_slotted:
                 return jnp.where(is_rib, self.rib_fraction * iso, iso)
-            rib = self.rib_fraction * jnp.sum(w * jax.vmap(w_hoop_free)(F2, lh))
+            rib = self.rib_fraction * jnp.sum(w * jax.vmap(w_hoop_free)(*full_cols))
             return jnp.where(is_rib, rib, iso)
+
+        def columns(x, pts):
+            N, dN, Rg, _ = pts
+            g = jnp.einsum("ka,gkb->gab", x, dN)  # d(r, z)/d(R, Z)
+            zero = jnp.zeros_like(Rg)
+            f_r = jnp.stack([g[:, 0, 0], zero, g[:, 1, 0]], axis=1)
+            f_z = jnp.stack([g[:, 0, 1], zero, g[:, 1, 1]], axis=1)
+            f_h = jnp.stack([zero, (N @ x[:, 0]) / Rg, zero], axis=1)
+            return f_r, f_h, f_z
+
+        def element(x, full_pts, red_pts, is_rib):
+            return section(columns(x, full_pts), columns(x, red_pts), full_pts[3],
+                           red_pts[3], is_rib)
+
+        self.section = section  # used by the non-axisymmetric modes (metacap_sim.cap_modes)
 
         def parts(xe, full_pts, red_pts, is_rib):
             e = jax.vmap(element)(xe, full_pts, red_pts, is_rib)

@@ -80,7 +80,9 @@ Validity
 - Convergence: second order in the segment size for a cap of uniform section (plate limit,
   Budiansky caps, the thin cap's first peak); about first order for the ribbed caps (the
   section and the off-set of the ribs jump at the rib and ring edges).
-- Axisymmetric only: thin caps snap asymmetrically first (Fig. 1a); not computed here.
+- Axisymmetric only: thin caps snap asymmetrically first (Fig. 1a); the solid level checks
+  the Fourier modes n >= 2 along its path (``solve_cap(..., model="solid", modes=...)``,
+  :mod:`metacap_sim.cap_modes`).
 """
 
 from __future__ import annotations
@@ -408,7 +410,10 @@ class CapPath:
     ``dv`` [m^3], ``p`` [Pa], ``energy`` [J] (strain energy at each point), ``r``, ``z`` [m]
     (meridian nodes of each point, shape (points, nodes)); ``peaks`` and ``valleys`` (first
     pressure maxima and minima along the path) and ``volume_folds`` (where dV turns back), each
-    a list of (dV, P) located between steps by cubic Hermite interpolation; ``solve_s``."""
+    a list of (dV, P) located between steps by cubic Hermite interpolation; ``solve_s``;
+    ``asymmetric_onset``: with ``solve_cap(..., modes=...)``, the first point where a Fourier
+    mode n becomes unstable, ``{"mode": n, "dv_m3": ..., "p_pa": ...}``, or None (no mode
+    unstable along the path, or not checked)."""
 
     geometry: CapGeometry
     material: object
@@ -425,6 +430,7 @@ class CapPath:
     steps: int
     stop_reason: str
     metadata: dict = field(default_factory=dict)
+    asymmetric_onset: dict | None = None
 
     @property
     def folds(self) -> bool:
@@ -510,7 +516,7 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
               step: float = 0.05, max_step: float = 0.5, min_step: float = 1e-7,
               points: int = 150, tol: float = 1e-9, keep_shapes: bool = True,
               model: str = "shell", rib_model: str | None = None,
-              layers: int = 2) -> CapPath:
+              layers: int = 2, modes=None) -> CapPath:
     """Trace the volume-controlled equilibrium path of a clamped (ribbed) spherical cap.
 
     ``elements``: segments along the meridian (nodes also at every rib edge). The path starts
@@ -525,6 +531,9 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
     act; shell (:data:`RIB_MODELS`): ``"layer"`` bonded composite layer, the default, or
     ``"beam"`` separate beams bending about their own axis; solid
     (:data:`metacap_sim.cap_solid.RIB_MODELS`): ``"slotted"`` (default) or ``"bonded"``.
+    ``modes`` (solid level only, e.g. ``range(2, 13)``): the Fourier modes n >= 2 whose
+    stability is checked at every step until the first one becomes unstable
+    (:mod:`metacap_sim.cap_modes`; about 40 ms per mode and step).
     Raises SolverError if the continuation stalls.
     """
     geometry = geometry or CapGeometry()
@@ -581,6 +590,15 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
     tau = np.concatenate([dx, [1.0]])
     tau /= np.linalg.norm(tau * scale)
     pts_y, pts_tau, pts_U, pts_V = [y.copy()], [tau.copy()], [U], [V]
+    tracker = None
+    if modes is not None:
+        if model != "solid":
+            raise MetacapError("non-axisymmetric modes are checked by the solid level: give "
+                               "model='solid' with modes")
+        from .cap_modes import OnsetTracker
+
+        tracker = OnsetTracker(fe, modes)
+        tracker.check(full(y[:-1]), y[-1], 0.0)
     ds = step
     stop, n_steps = "dv_max", 0
     peak_seen_at = None
@@ -639,6 +657,8 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
         pts_U.append(U)
         pts_V.append(V)
         dvn = V - fe.V0
+        if tracker is not None and tracker.onset is None:
+            tracker.check(full(y[:-1]), y[-1], dvn)
         if peak_seen_at is None and pts_tau[-2][-1] > 0 >= tau[-1]:
             peak_seen_at = n_steps
         if stop_after_first_peak and peak_seen_at is not None and n_steps >= peak_seen_at + 3:
@@ -687,6 +707,10 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
     r_s = np.array([rr for rr, _ in shapes]).reshape(len(shapes), -1)
     z_s = np.array([zz for _, zz in shapes]).reshape(len(shapes), -1)
     solve_s = time.perf_counter() - t_start
+    onset = None
+    if tracker is not None and tracker.onset is not None:
+        n, dv_o, p_o = tracker.onset
+        onset = {"mode": n, "dv_m3": float(dv_o * R ** 3), "p_pa": float(p_o * Ms)}
     meta = {"source": f"metacap_sim.shell: axisymmetric {fe.kind}, volume control, "
                       "pseudo-arclength continuation"}
     meta.update(geometry.to_metadata())
@@ -697,6 +721,7 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
                    dv=dvs * R ** 3, p=ps_ * Ms, energy=np.array(pts_U) * Ms * R ** 3,
                    r=r_s * R, z=z_s * R, peaks=peaks, valleys=valleys,
                    volume_folds=folds, solve_s=solve_s, steps=n_steps, stop_reason=stop,
+                   asymmetric_onset=onset,
                    metadata=meta)
 
 

@@ -90,6 +90,17 @@ def test_cap_command_runs_the_solid_level(run_cli):
     assert data["model"]["rib_model"] == "slotted"
     assert "Q9" in data["mesh"]["description"]
     assert data["pressure_maxima"] and data["volume_folds"]
+    assert data["nonaxisymmetric_onset"] is None and data["modes_checked"] == []
+
+
+def test_cap_command_reports_the_nonaxisymmetric_onset(run_cli):
+    code, out, _ = run_cli("cap", "--plain", "--model", "solid", "--elements", "8", "--modes",
+                           "3", "--dv-max", "2.5mL", "--json")
+    assert code == 0
+    onset = json.loads(out)["nonaxisymmetric_onset"]
+    assert onset["mode"] == 2 and 1.5e-6 < onset["dv_m3"] < 1.8e-6
+    code, _, err = run_cli("cap", "--modes", "4")
+    assert code == 2 and "--modes needs --model solid" in err
 
 
 def test_cap_command_refuses_a_rib_model_of_the_other_level(run_cli):
@@ -106,3 +117,58 @@ def test_solid_options_are_checked_in_one_line():
         solve_cap(THIN, NeoHookean(MU), model="membrane")
     with pytest.raises(MetacapError, match="layers"):
         solve_cap(THIN, NeoHookean(MU), model="solid", layers=0, elements=8)
+
+
+# --------------------------------------------------------------------- non-axisymmetric modes
+def test_mode_zero_stiffness_is_the_axisymmetric_hessian():
+    from metacap_sim.cap_modes import ModeStability
+    from metacap_sim.shell import meridian_volume
+
+    model = SolidModel(CapGeometry(), NeoHookean(), 4, "slotted", layers=1)
+    modes = ModeStability(model)
+    rng = np.random.default_rng(0)
+    q = model.q0.copy()
+    q[model.free] += 2e-3 * rng.standard_normal(model.free.size)
+    # n = 0 has no sin(n theta) part: twice the (cos) sample is the whole turn
+    K3, HV3 = (2 * M.toarray() for M in modes.hessians(q, 0))
+    nodes = model.X.shape[0]
+    rz = np.stack([3 * np.arange(nodes), 3 * np.arange(nodes) + 2], axis=1).ravel()
+    H = model.energy(q)[2].toarray()
+    assert np.max(np.abs(K3[np.ix_(rz, rz)] - H)) < 1e-12 * np.max(np.abs(H))
+    r, z = model.meridian(q)
+    HV = meridian_volume(r, z, True)[2].toarray()
+    inner = np.arange(1, r.size - 1)  # the pole and the clamped edge are fixed: the two
+    # formulas close the surface differently there
+    order = np.concatenate([inner, r.size + inner])
+    mid_rz = np.concatenate([3 * model.mid[inner], 3 * model.mid[inner] + 2])
+    assert np.max(np.abs(HV3[np.ix_(mid_rz, mid_rz)] - HV[np.ix_(order, order)])) < 1e-12
+
+
+def test_thin_cap_turns_asymmetric_before_its_axisymmetric_peak_and_thick_does_not():
+    # the paper's Fig. 1a/1b: the thin cap (t/R = 0.075) snaps asymmetrically, the thick one
+    # (t/R = 0.15) deforms symmetrically. Measured (12 elements; 24 give 0.13 % less): thin,
+    # mode 2 at dV = 1.659 mL, P = 7.55 kPa = 0.66 of its axisymmetric peak (11.46 kPa); thick,
+    # no mode unstable to its peak (mode 2 only at 1.5 cap volumes, past eversion)
+    thin = solve_cap(CapGeometry.plain(thickness=2.25e-3), NeoHookean(MU), elements=12,
+                     model="solid", modes=range(2, 6), stop_after_first_peak=True)
+    onset = thin.asymmetric_onset
+    assert onset["mode"] == 2
+    assert 0.5 < onset["p_pa"] / thin.peaks[0][1] < 0.8
+    assert 0 < onset["dv_m3"] < thin.peaks[0][0]
+    thick = solve_cap(CapGeometry.plain(thickness=4.5e-3), NeoHookean(MU), elements=12,
+                      model="solid", modes=range(2, 6), stop_after_first_peak=True)
+    assert thick.asymmetric_onset is None
+
+
+def test_nearly_complete_sphere_bifurcates_near_the_classical_pressure():
+    # a 170 deg cap, t/R = 0.02, nu = 0.3 under external pressure: the complete sphere's
+    # modes all bifurcate at p_cl = 2E(t/R)^2/sqrt(3(1 - nu^2)). Measured (48 elements):
+    # axisymmetric maximum 0.965 p_cl, first non-axisymmetric mode (n = 4) at 0.911 p_cl
+    from metacap_sim.shell import classical_pressure
+
+    g = CapGeometry.plain(radius=1.0, angle=np.radians(170.0), thickness=0.02)
+    path = solve_cap(g, CompressibleNeoHookean(1.0, 0.3), elements=48, model="solid",
+                     modes=range(2, 17), stop_after_first_peak=True)
+    p_cl = classical_pressure(1.0, 0.3, 0.02, 1.0)
+    assert 0.93 < path.peaks[0][1] / p_cl < 1.0
+    assert 0.85 < path.asymmetric_onset["p_pa"] / p_cl < path.peaks[0][1] / p_cl

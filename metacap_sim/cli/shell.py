@@ -107,6 +107,10 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
                    "the meridian.")
 @click.option("--dv-max", type=Quantity("volume", "mL"), default=None,
               help="Largest volume change (default 2.4 x the cap volume: past eversion).")
+@click.option("--modes", "max_mode", type=click.IntRange(min=2), default=None,
+              help="With --model solid: check the Fourier modes n = 2..N at every step and "
+                   "report the first load where one becomes unstable (non-axisymmetric "
+                   "onset).")
 @click.option("--normalised", is_flag=True, help="Write P/mu against dV/R^3.")
 @click.option("--path", "full_path", is_flag=True,
               help="Write the whole equilibrium path in arc-length order (dV not monotone "
@@ -121,7 +125,7 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
 def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, rib_thickness,
         rib_angle, rib_width, ribs_inside, plain, material_name, shear_modulus, mooney_ratio,
         gent_jm, youngs_modulus, poisson, level, rib_model, elements, dv_max, normalised, full_path,
-        output, as_json, plot, plot_geometry):
+        output, as_json, plot, plot_geometry, max_mode):
     """Compute the P-V law of a clamped, ribbed spherical cap (the metacap of Fig. 1c by
     default) with the axisymmetric shell model of metacap_sim.shell, under volume control
     with arc-length continuation, and write it as a law CSV (`shell` is the same command)."""
@@ -185,8 +189,12 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
     rib_model = rib_model or (shell_ribs if level == "shell" else solid_ribs)[0]
     if elements is None:
         elements = 120 if level == "shell" else 30
+    if max_mode is not None and level != "solid":
+        raise click.UsageError("--modes needs --model solid (the shell level is axisymmetric "
+                               "only)")
+    modes = range(2, max_mode + 1) if max_mode is not None else None
     path = solve_cap(geometry, material, elements=elements, dv_max=dv_max, model=level,
-                     rib_model=rib_model)
+                     rib_model=rib_model, modes=modes)
     if output:
         write_path_csv(path, output, full_path=full_path, normalised=normalised)
     if plot:
@@ -207,7 +215,9 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
                     "solve_s": path.solve_s,
                     "steps": path.steps,
                     "pressure_maxima": [{"dv_m3": v, "p_pa": p} for v, p in path.peaks],
-                    "volume_folds": [{"dv_m3": v, "p_pa": p} for v, p in path.volume_folds]})
+                    "volume_folds": [{"dv_m3": v, "p_pa": p} for v, p in path.volume_folds],
+                    "nonaxisymmetric_onset": path.asymmetric_onset,
+                    "modes_checked": list(modes) if modes is not None else []})
         click.echo(json.dumps(out, indent=2))
         return
     click.echo(f"cap ({level}): {path.metadata['mesh']}, {path.steps} steps, {path.solve_s:.2f} s; "
@@ -216,6 +226,11 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
         click.echo(f"  pressure maximum  dV = {v * 1e6:8.4f} mL   P = {p * 1e-3:9.4f} kPa")
     for v, p in path.volume_folds:
         click.echo(f"  volume fold       dV = {v * 1e6:8.4f} mL   P = {p * 1e-3:9.4f} kPa")
+    if modes is not None:
+        o = path.asymmetric_onset
+        click.echo(f"  mode n = {o['mode']} unstable at dV = {o['dv_m3'] * 1e6:8.4f} mL   P = "
+                   f"{o['p_pa'] * 1e-3:9.4f} kPa" if o else
+                   f"  no mode n = 2..{max_mode} unstable along the path")
     if feats:
         click.echo(f"  everted state [mL]: {fmt(feats.everted_dv, 1e6)}   E_r [mJ]: "
                    f"{fmt(feats.stored_energy, 1e3)}   E_b [mJ]: "
