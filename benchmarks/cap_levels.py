@@ -10,7 +10,9 @@ Cases (incompressible neo-Hookean, mu = 0.36 MPa, R = 30 mm, phi = 57.85 deg):
   model error (no transverse shear, no thinning);
 - ``metacap``: the paper's metacap, the whole path with the solid level, ribs ``slotted``
   (free in the hoop direction) and ``bonded`` (hoop-continuous): first maxima, lowest
-  pressure after the first maximum, and whether it is bistable (the path crosses P = 0).
+  pressure after the first maximum, and whether it is bistable (the path crosses P = 0);
+- ``metacap_modes``: the same (slotted, 16 elements) with the Fourier modes n = 2..12
+  checked to its first axisymmetric maximum (``--modes-only`` redoes this part alone).
 
 Times: each curve once, in one process, side by side; the first solid call of each mesh size
 includes its JAX compilation (``compile_s`` = first minus second call, measured on the
@@ -27,7 +29,9 @@ solid 2.5-5 s warm plus 6-7 s of JAX compilation per mesh size. Metacap, solid l
 path at 20 elements (about 220 s each): slotted ribs first maximum 0.1635 mu at 16.08 mL
 (1.02 cap volumes, past eversion), lowest pressure after it +0.080 mu: not bistable; bonded
 ribs first maximum 0.291 mu at 10.19 mL, then the continuation switches branches and ends at
-dV < 0: inconclusive.
+dV < 0: inconclusive. Modes (slotted, 16 elements, 47 s): mode n = 3 turns unstable at
+dV = 6.55 mL, P = 37.6 kPa (0.104 mu), 0.61 of the first axisymmetric maximum (61.1 kPa at
+16.7 mL): the axisymmetric path past 6.6 mL is not the one the cap follows.
 """
 
 from __future__ import annotations
@@ -41,9 +45,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from metacap_sim.shell import CapGeometry, NeoHookean, solve_cap
-
 from common import RESULTS, dump
+
+from metacap_sim.shell import CapGeometry, NeoHookean, solve_cap
 
 MU = 0.36e6
 SHELL = [30, 60, 120, 240, 480]
@@ -114,6 +118,19 @@ def classify(run):
     return {"lowest_after_first_peak_pa": float(after.min()), "bistable": bistable}
 
 
+def metacap_modes():
+    """The paper's metacap (solid level, slotted ribs, 16 elements) with the Fourier modes
+    n = 2..12 checked to its first axisymmetric maximum."""
+    start = time.perf_counter()
+    path = solve_cap(CapGeometry(), NeoHookean(MU), elements=16, model="solid",
+                     modes=range(2, 13), stop_after_first_peak=True)
+    out = {"elements": 16, "modes": [2, 12], "time_s": time.perf_counter() - start,
+           "onset": path.asymmetric_onset, "first_peak": path.peaks[0] if path.peaks else None}
+    print(f"  metacap modes: onset {out['onset']}, first axisymmetric peak "
+          f"{out['first_peak']}, {out['time_s']:.0f} s", flush=True)
+    return out
+
+
 def plot(data):
     import matplotlib
 
@@ -153,7 +170,15 @@ def main():
         dump("cap_levels.json", data)
         plot(data)
         return
-    data = {"cost": accuracy_against_cost(), "metacap": metacap_paths()}
+    if "--modes-only" in sys.argv:  # add or redo the metacap's mode check alone
+        import json
+
+        data = json.loads((RESULTS / "cap_levels.json").read_text())
+        data["metacap_modes"] = metacap_modes()
+        dump("cap_levels.json", data)
+        return
+    data = {"cost": accuracy_against_cost(), "metacap": metacap_paths(),
+            "metacap_modes": metacap_modes()}
     dump("cap_levels.json", data)
     plot(data)
 

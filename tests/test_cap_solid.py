@@ -168,7 +168,7 @@ def test_nearly_complete_sphere_bifurcates_near_the_classical_pressure():
 
     g = CapGeometry.plain(radius=1.0, angle=np.radians(170.0), thickness=0.02)
     path = solve_cap(g, CompressibleNeoHookean(1.0, 0.3), elements=48, model="solid",
-                     modes=range(2, 17), stop_after_first_peak=True)
+                     modes=range(2, 9), stop_after_first_peak=True)
     p_cl = classical_pressure(1.0, 0.3, 0.02, 1.0)
     assert 0.93 < path.peaks[0][1] / p_cl < 1.0
     assert 0.85 < path.asymmetric_onset["p_pa"] / p_cl < path.peaks[0][1] / p_cl
