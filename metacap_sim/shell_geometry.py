@@ -265,8 +265,7 @@ class NeoHookean(_Incompressible):
     name: str = "neo-Hookean (incompressible)"
 
     def __post_init__(self):
-        if not self.shear_modulus > 0:
-            raise MetacapError("material: the shear modulus must be positive")
+        self._check_shear_modulus()
 
     def membrane(self, l1, l2, mu=1.0):
         """W and its first and second derivatives in (lambda1, lambda2), per unit reference
