@@ -100,7 +100,9 @@ class ModeStability:
 
         self._volume_hessian = jax.jit(jax.hessian(volume))
         mid = model.mid
-        self._mid_dofs = np.stack([3 * mid, 3 * mid + 1, 3 * mid + 2], axis=1).ravel()
+        mid_dofs = np.stack([3 * mid, 3 * mid + 1, 3 * mid + 2], axis=1).ravel()
+        self._hv_rows, self._hv_cols = (a.ravel() for a in np.meshgrid(mid_dofs, mid_dofs,
+                                                                       indexing="ij"))
         nodes = model.X.shape[0]
         on_axis = np.isclose(model.X[:, 0], 0.0, atol=1e-12)
         fixed_nodes = np.flatnonzero(on_axis | model._edge_nodes)
@@ -125,10 +127,7 @@ class ModeStability:
                           shape=(self._n_dofs, self._n_dofs))
         r, z = m.meridian(q)
         hv = np.asarray(self._volume_hessian(np.zeros((r.size, 3)), r, z, float(n)))
-        hv = hv.reshape(3 * r.size, 3 * r.size)
-        idx = self._mid_dofs
-        ii, jj = np.meshgrid(idx, idx, indexing="ij")
-        HV = sp.csr_matrix((hv.ravel(), (ii.ravel(), jj.ravel())),
+        HV = sp.csr_matrix((hv.ravel(), (self._hv_rows, self._hv_cols)),
                            shape=(self._n_dofs, self._n_dofs))
         return K, HV
 

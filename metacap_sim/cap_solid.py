@@ -59,7 +59,7 @@ from .errors import MetacapError
 from .shell import meridian_volume
 
 RIB_MODELS = ("slotted", "bonded")
-NEWTON_HOOP = 8  # Newton iterations for the ribs' free hoop stretch (from 1/det F2)
+NEWTON_HOOP = 8  # Newton iterations for the ribs' relaxed hoop stretch (compressible only)
 
 
 def _lagrange3(x):
@@ -207,7 +207,7 @@ class SolidModel:
         full = self._points(3)
         reduced = self._points(2)
         ratio = 0.0 if self.incompressible else None
-        has_slotted = bool(np.any(self.kinds == "rib"))
+        has_ribs = bool(np.any(self.kinds == "rib"))
 
         def invariants(f_r, f_h, f_z):
             # F = [f_r, f_h, f_z]: the images of the reference radial, hoop and axial unit
@@ -255,7 +255,7 @@ class SolidModel:
             iso = jnp.sum(w * jax.vmap(w_full)(*full_cols))
             if self.incompressible:
                 iso = iso + jnp.sum(wr * jax.vmap(volumetric)(*red_cols))
-            if self.rib_model == "bonded" or not has_slotted:
+            if self.rib_model == "bonded" or not has_ribs:
                 return jnp.where(is_rib, self.rib_fraction * iso, iso)
             rib = self.rib_fraction * jnp.sum(w * jax.vmap(w_hoop_free)(*full_cols))
             return jnp.where(is_rib, rib, iso)
@@ -276,8 +276,7 @@ class SolidModel:
         self.section = section  # used by the non-axisymmetric modes (metacap_sim.cap_modes)
 
         def parts(xe, full_pts, red_pts, is_rib):
-            e = jax.vmap(element)(xe, full_pts, red_pts, is_rib)
-            g = jax.vmap(jax.grad(element))(xe, full_pts, red_pts, is_rib)
+            e, g = jax.vmap(jax.value_and_grad(element))(xe, full_pts, red_pts, is_rib)
             h = jax.vmap(jax.hessian(element))(xe, full_pts, red_pts, is_rib)
             return jnp.sum(e), g, h
 
