@@ -539,6 +539,9 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
     geometry = geometry or CapGeometry()
     material = material or NeoHookean()
     t_start = time.perf_counter()
+    if modes is not None and model != "solid":
+        raise MetacapError("non-axisymmetric modes are checked by the solid level: give "
+                           "model='solid' with modes")
     if model == "shell":
         fe = _Model(geometry, material, int(elements), rib_model or "layer")
     elif model == "solid":
@@ -592,9 +595,6 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
     pts_y, pts_tau, pts_U, pts_V = [y.copy()], [tau.copy()], [U], [V]
     tracker = None
     if modes is not None:
-        if model != "solid":
-            raise MetacapError("non-axisymmetric modes are checked by the solid level: give "
-                               "model='solid' with modes")
         from .cap_modes import OnsetTracker
 
         tracker = OnsetTracker(fe, modes)

@@ -129,6 +129,8 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
     """Compute the P-V law of a clamped, ribbed spherical cap (the metacap of Fig. 1c by
     default) with the axisymmetric shell model of metacap_sim.shell, under volume control
     with arc-length continuation, and write it as a law CSV (`shell` is the same command)."""
+    from ..cap_solid import RIB_MODELS as SOLID_RIBS
+    from ..shell import RIB_MODELS as SHELL_RIBS
     from ..shell import (
         CapGeometry,
         CapGeometryError,
@@ -180,18 +182,18 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
         raise click.UsageError(err.render(OPTION_OF)) from None
     if dv_max is not None and not dv_max > 0:
         raise click.UsageError(f"--dv-max must be > 0 (got {dv_max * 1e6:.6g} mL)")
-    if plot_geometry:
-        draw_geometry(geometry, plot_geometry)
-    shell_ribs, solid_ribs = ("layer", "beam"), ("slotted", "bonded")
-    if rib_model in (solid_ribs if level == "shell" else shell_ribs):
+    level_ribs = SOLID_RIBS if level == "solid" else SHELL_RIBS
+    if rib_model is not None and rib_model not in level_ribs:
         raise click.UsageError(f"--rib-model {rib_model} is not a rib model of --model {level} "
-                               f"(choose {' or '.join(shell_ribs if level == 'shell' else solid_ribs)})")
-    rib_model = rib_model or (shell_ribs if level == "shell" else solid_ribs)[0]
+                               f"(choose {' or '.join(level_ribs)})")
+    rib_model = rib_model or level_ribs[0]
     if elements is None:
         elements = 120 if level == "shell" else 30
     if max_mode is not None and level != "solid":
         raise click.UsageError("--modes needs --model solid (the shell level is axisymmetric "
                                "only)")
+    if plot_geometry:
+        draw_geometry(geometry, plot_geometry)
     modes = range(2, max_mode + 1) if max_mode is not None else None
     path = solve_cap(geometry, material, elements=elements, dv_max=dv_max, model=level,
                      rib_model=rib_model, modes=modes)
