@@ -728,9 +728,6 @@ class FitResult:
     def plot(self, path):
         """Data, fit and residuals against time, the trace's jumps (grey bands) and the
         model's events (dashed) marked."""
-        import matplotlib
-
-        matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
         tr = self.trace

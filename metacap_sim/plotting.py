@@ -1,4 +1,5 @@
-"""Figures. Matplotlib is imported only when a figure is drawn, with the Agg backend."""
+"""Figures, drawn when asked for and written to a file. Matplotlib is imported only then, and
+its backend is left as the user (or matplotlib) chose it: a library never switches it."""
 
 from __future__ import annotations
 
@@ -6,9 +7,6 @@ import numpy as np
 
 
 def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt

@@ -163,9 +163,6 @@ class NetworkResult:
 
     def plot(self, path):
         """Node pressures and element volumes against time, events marked."""
-        import matplotlib
-
-        matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
         fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
