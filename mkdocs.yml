@@ -37,7 +37,7 @@ plugins:
       scripts:
         - docs/gen_pages.py
   - mkdocs-jupyter:
-      execute: true
+      execute: false  # the notebooks come executed from docs/gen_pages.py
       include: ["studies/*.ipynb"]
       allow_errors: false
   - mkdocstrings:

@@ -1,21 +1,31 @@
 """Pages generated at build time (mkdocs-gen-files), so that they cannot drift from the code:
 the scene-file reference from the schema in ``metacap_sim.scene``, the command-line reference
-from the click commands, the studies from ``notebooks/`` and the benchmark charts."""
+from the click commands, the studies from ``notebooks/`` and the benchmark charts.
 
+The studies are the executed notebooks: the copies the test run left in ``build/notebooks/``
+when they are current, else executed here (``notebooks/executor.py``); the build stops when a
+page would lack a figure its notebook drew."""
+
+import sys
 from pathlib import Path
 
 import click
 import mkdocs_gen_files
+import nbformat
 
 from metacap_sim import scene as scene_module
 from metacap_sim.cli import _register, cli
 from metacap_sim.network.scene_file import NETWORK_KEYS
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "notebooks"))
+from executor import check_figures, executed  # noqa: E402
 
 for notebook in sorted((ROOT / "notebooks").glob("*.ipynb")):
+    nb = executed(notebook)
+    check_figures(nb, notebook.name)
     with mkdocs_gen_files.open(f"studies/{notebook.name}", "w") as out:
-        out.write(notebook.read_text(encoding="utf-8"))
+        nbformat.write(nb, out)
 
 for chart in sorted((ROOT / "benchmarks" / "results").glob("*.png")):
     with mkdocs_gen_files.open(f"images/{chart.name}", "wb") as out:
