@@ -26,13 +26,14 @@ side the gas leaves; ambient is air at P0 and 293.15 K):
 
     dm_j,i/dt = sum of F_i over the node's sources and edges
     isothermal:  dC_j/dt = T_j sum_i R_i dm_j,i/dt                 (p V = sum_i m_i R_i T)
-    adiabatic / energy:  dC_j/dt = (gamma - 1) V^(gamma - 1) (H_j + hA (T_wall - T_j)),
+    adiabatic / energy:  dC_j/dt = (gamma - 1) V^(gamma - 1) (H_j + hA (T_wall - T_j))
+                 for a node of its start gas,
                  H_j = sum of q cp_up T_up (enthalpy carried in and out),
                  T_j = p V / sum_i m_i R_i
 
-(the second from dU/dt = H + Q - p dV/dt with U = p V/(gamma - 1); gamma is the node's gas's
-at the start, so a node whose mixture changes keeps that gamma in its internal energy, while
-the enthalpy it receives uses each incoming gas's own cp). Every linear invariant (total mass
+(the second from dU/dt = H + Q - p dV/dt with the internal energy of the mixture's species,
+U = sum_i m_i cv_i T; n is the start gas's gamma and serves only as the content's coordinate:
+see :meth:`NetworkModel.content_rate` for a node whose mixture changes). Every linear invariant (total mass
 of each species over nodes, sources and ambient) is kept exactly by the Runge-Kutta steps.
 """
 
@@ -361,16 +362,20 @@ class NetworkModel:
         for s, (_, j, _) in enumerate(self.feeds):
             dm[j] = dm[j] + ob["f_feeds"][s]
             heat[j] = heat[j] + ob["h_feeds"][s]
+        r, cv = jnp.asarray(self.R), jnp.asarray(self.cp - self.R)
+        rates = ob["v"] if self.level == "inertial" else None
         dc = []
         for j, node in enumerate(self.net.nodes):
             ref = tab["nodes"][j]
             if node.gas == "isothermal":
-                rate = ob["temperature"][j] * (dm[j] @ jnp.asarray(self.R))
+                rate = ob["temperature"][j] * (dm[j] @ r)
             else:
-                n = self.exponent(j)
                 wall = (prm[f"{node.name}.heat_transfer"]
                         * (prm[f"{node.name}.wall_temperature"] - ob["temperature"][j]))
-                rate = (n - 1.0) * ob["volume"][j] ** (n - 1.0) * (heat[j] + wall)
+                k = self.cap_of_node.get(j)
+                volume_rate = rates[k] if rates is not None and k is not None else None
+                rate = self.content_rate(j, ob["p"][j], ob["volume"][j], ob["masses"][j],
+                                         dm[j], heat[j] + wall, volume_rate, r, cv)
             dc.append(rate / ref["c0"])
         m0 = jnp.stack([tab["nodes"][j]["m0"] for j in range(n_nodes)])
         d0 = jnp.stack([tab["nodes"][j]["m0"] for _, j, _ in self.feeds]) if self.feeds \
@@ -379,6 +384,30 @@ class NetworkModel:
         if self.level == "inertial":
             out.update(self.cap_motion(y, ob, prm, tab))
         return out
+
+    def content_rate(self, j, p, volume, masses, mass_rates, heat, volume_rate, r, cv):
+        """dC/dt [Pa m^(3n)/s] of an adiabatic or energy node j (C = p V^n, n the start
+        gas's gamma) holding the ideal mixture ``masses`` [kg] at ``p`` [Pa] in ``volume``
+        [m^3], from its internal energy U = sum_i m_i cv_i T = p V / g, g = sum m_i R_i /
+        sum m_i cv_i (so the mixture's own gamma = 1 + g):
+
+            dU/dt = H + Q - p dV/dt                      (``heat`` = H + Q [W])
+            d(pV)/dt = g (H + Q - p dV/dt) + p V (dg/dt) / g
+            dC/dt = V^(n-1) (d(pV)/dt + (n - 1) p dV/dt)
+                  = V^(n-1) (g (H + Q) + p V (dg/dt) / g + (n - 1 - g) p dV/dt),
+
+        with dg/dt / g = sum dm_i R_i / sum m_i R_i - sum dm_i cv_i / sum m_i cv_i.
+        ``volume_rate`` dV/dt [m^3/s] is known for an inertial cap and 0 for a rigid node;
+        on a node whose volume follows its pressure (a quasi-static cap or an actuator;
+        None) the work term's coefficient takes the start gas's n - 1 for the mixture's g
+        (exact while the node holds its start gas, as C's branch tables assume)."""
+        n = self.exponent(j)
+        g = (masses @ r) / (masses @ cv)
+        composition = (mass_rates @ r) / (masses @ r) - (mass_rates @ cv) / (masses @ cv)
+        rate = g * heat + p * volume * composition
+        if volume_rate is not None:
+            rate = rate + (n - 1.0 - g) * p * volume_rate
+        return volume ** (n - 1.0) * rate
 
     def cap_motion(self, y, ob, prm, tab):
         """Scaled d(x, v)/dt of the inertial caps: M dv/dt + c v = (p - P0) - P_c(x)."""

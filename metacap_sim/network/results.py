@@ -29,20 +29,36 @@ class NetworkResult:
     stats: dict
     species: tuple
     element_nodes: dict
+    at_t1: dict  # the state at t1 (``final``), whether or not t1 is an output time
 
     @classmethod
     def from_pieces(cls, net, mdl, fns, prm, tab, pieces, events, solver, t1, step_pieces,
-                    stats):
+                    stats, end):
         """Observables of the saved points of every segment, in one jitted pass;
         ``step_pieces``: the solver's steps when the output is on the user's times (the
-        inertial snaps are found on them)."""
+        inertial snaps are found on them); ``end``: the piece of the one state at t1."""
         start = time.perf_counter()
-        ts, ys, ob = _observed(fns, prm, tab, pieces)
-        n = ts.size
+        ts, ys, ob = _observed(fns, prm, tab, pieces + [end])
+        n = ts.size - 1
+        at_t1 = {k: v[n] for k, v in ob.items()}
+        ts, ys, ob = ts[:n], {k: v[:n] for k, v in ys.items()}, {k: v[:n] for k, v in ob.items()}
         p0 = prm["p0"]
         nodes = {node.name: {"p_gauge": ob["p"][:, j] - p0, "temperature": ob["temperature"][:, j],
                              "volume": ob["volume"][:, j], "mass": ob["masses"][:, j, :]}
                  for j, node in enumerate(net.nodes)}
+        final = {"t_s": float(t1),
+                 "nodes": {node.name: {"p_gauge_pa": float(at_t1["p"][j] - p0),
+                                       "temperature_k": float(at_t1["temperature"][j]),
+                                       "mass_kg": {s: float(at_t1["masses"][j, i])
+                                                   for i, s in enumerate(mdl.species)}}
+                           for j, node in enumerate(net.nodes)},
+                 "elements": {name: {"dv_m3": float(at_t1["x"][k])}
+                              for k, (_, name, _) in enumerate(mdl.caps)}}
+        for j, node in enumerate(net.nodes):
+            for name, _ in node.actuators:
+                pg = float(at_t1["p"][j] - p0)
+                final["elements"][name] = {
+                    "dv_m3": float(hermite(mdl.act_tables[name], pg, np)) if pg > 0 else 0.0}
         elements, element_nodes = {}, {}
         for k, (j, name, _) in enumerate(mdl.caps):
             elements[name] = {"dv": ob["x"][:, k], "kind": "cap"}
@@ -95,7 +111,7 @@ class NetworkResult:
                                   "law or change the scene")
         return cls(scene=net.name, model=mdl.level, solver=solver, t1=t1, t=ts, nodes=nodes,
                    elements=elements, flows=flows, events=events, stats=stats,
-                   species=tuple(mdl.species), element_nodes=element_nodes)
+                   species=tuple(mdl.species), element_nodes=element_nodes, at_t1=final)
 
     # ------------------------------------------------------------------ outputs
     def series_of(self, name):
@@ -106,28 +122,21 @@ class NetworkResult:
         raise KeyError(name)
 
     def final(self):
-        """The state at the last time: per node gauge pressure, temperature and species
-        masses, per element its volume change (SI); a one-chamber network also keeps the
-        top-level keys of the one-chamber result."""
-        i = -1
-        out = {"t_s": float(self.t[i]),
-               "nodes": {name: {"p_gauge_pa": float(n["p_gauge"][i]),
-                                "temperature_k": float(n["temperature"][i]),
-                                "mass_kg": {s: float(n["mass"][i, k])
-                                            for k, s in enumerate(self.species)}}
-                         for name, n in self.nodes.items()},
-               "elements": {name: {"dv_m3": float(e["dv"][i])}
-                            for name, e in self.elements.items()}}
+        """The state at t1 (also when t1 is not one of the output times): per node gauge
+        pressure, temperature and species masses, per element its volume change (SI); a
+        one-chamber network also keeps the top-level keys of the one-chamber result."""
+        out = {"t_s": self.at_t1["t_s"],
+               "nodes": {k: dict(v) for k, v in self.at_t1["nodes"].items()},
+               "elements": {k: dict(v) for k, v in self.at_t1["elements"].items()}}
         if len(self.nodes) == 1:
-            (node,) = self.nodes.values()
+            (node,) = out["nodes"].values()
             caps = [k for k, e in self.elements.items() if e["kind"] == "cap"]
             acts = [k for k, e in self.elements.items() if e["kind"] == "actuator"]
-            out.update(p_gauge_pa=float(node["p_gauge"][i]),
-                       temperature_k=float(node["temperature"][i]),
-                       gas_mass_kg=float(node["mass"][i].sum()))
+            out.update(p_gauge_pa=node["p_gauge_pa"], temperature_k=node["temperature_k"],
+                       gas_mass_kg=sum(node["mass_kg"].values()))
             if caps:
-                out["cap_dv_m3"] = float(self.elements[caps[0]]["dv"][i])
-            out["actuator_dv_m3"] = float(sum(self.elements[a]["dv"][i] for a in acts))
+                out["cap_dv_m3"] = out["elements"][caps[0]]["dv_m3"]
+            out["actuator_dv_m3"] = sum(out["elements"][a]["dv_m3"] for a in acts)
         return out
 
     def to_dict(self):

@@ -203,15 +203,8 @@ def _compiled(mdl, solver, max_steps, dense, n_jumps):
 
 
 def output_times(save_at, t1):
-    """``save_at`` checked: a 1-D array of finite, non-decreasing times in [0, t1] [s]."""
-    times = as_array(save_at, "save_at", "s")
-    if times.ndim != 1 or not times.size:
-        raise SceneError(f"save_at: got {times.size} time(s) of shape {times.shape}; pass a "
-                         "1-D sequence of at least one time in s")
-    if np.any(np.diff(times) < 0) or times[0] < 0 or times[-1] > t1 * (1 + 1e-12):
-        raise SceneError(f"save_at: times must be non-decreasing and inside [0, {t1:g}] s "
-                         f"(got {times[0]:g} .. {times[-1]:g} s)")
-    return np.minimum(times, t1)
+    """``save_at`` checked by the one check of every level (:func:`~metacap_sim.inputs.as_times`)."""
+    return as_times(save_at, t1, limit=NETWORK_POINTS)
 
 
 def jump_times(net, t1):
@@ -288,6 +281,7 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
         pieces.append(tuple(piece) + (branch.copy(), gate.copy()))
 
         if code == dfx.RESULTS.successful._value:
+            y_end = last  # the state at t_stop (t1, or one ulp before a waveform edge there)
             break
         if not ended:
             message = dfx.RESULTS._index_to_message[code].split("\n")[0]
@@ -304,6 +298,8 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
                           f"{t1:g} s")
     if t_stop != t1:  # report the end as t1
         pieces[-1] = (np.where(pieces[-1][0] == t_stop, t1, pieces[-1][0]),) + pieces[-1][1:]
+    end = (np.array([t1]), {k: np.asarray(v)[None] for k, v in y_end.items()},
+           branch.copy(), gate.copy())
     compile_s = fns.compile_s - compiled_before
     run_s = time.perf_counter() - run_start - (fns.compile_s - compiled_in_setup)
     return NetworkResult.from_pieces(net, mdl, fns, prm, tab, pieces, events, solver, t1,
@@ -311,7 +307,7 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
                                      {"steps": steps, "rejected_steps": rejected,
                                       "setup_s": setup_s, "compile_s": compile_s,
                                       "run_s": run_s, "rtol": rtol,
-                                      "atol": atol, "max_steps": max_steps})
+                                      "atol": atol, "max_steps": max_steps}, end)
 
 
 def _after_event(net, mdl, fns, prm, tab, t_end, last, mask, branch, gate):

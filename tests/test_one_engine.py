@@ -1,0 +1,98 @@
+"""Issue 19, "one engine, one law, one name": the defects the two engines' drift caused.
+
+- A mixture's internal energy is that of its species, U = sum_i m_i cv_i T.
+- ``final`` is the state at t1, also when the output times stop short of it.
+- A one-chamber scene fed CO2 counts its CO2 as CO2.
+"""
+
+import numpy as np
+import pytest
+from pytest import approx as rel
+
+from metacap_sim import simulate
+from metacap_sim.flow import CO2Canister, ConstantMassFlow, Orifice
+from metacap_sim.network import Feed, Network, Node, simulate_network
+from metacap_sim.scene import Cap, Chamber, Scene, load_scene
+from metacap_sim.species import species_arrays
+from metacap_sim.units import P_ATM, R_AIR, T_REF
+
+TIGHT = {"rtol": 1e-10, "atol": 1e-12}
+Q_CO2, V_BOX, T1 = 1e-4, 100e-6, 1.0  # 0.1 g/s of CO2 into 100 mL of air for 1 s
+
+
+@pytest.fixture(scope="module")
+def co2_into_adiabatic_air():
+    net = Network(nodes=(Node("box", V_BOX, gas="adiabatic"),),
+                  sources=(Feed("co2", "box", ConstantMassFlow(Q_CO2, species="co2",
+                                                               temperature=T_REF)),),
+                  name="co2_fill", t1=T1)
+    times = np.linspace(0.0, T1, 11)
+    return times, simulate_network(net, save_at=times, **TIGHT)
+
+
+def test_co2_into_adiabatic_air_follows_the_ideal_mixture_energy(co2_into_adiabatic_air):
+    """A rigid adiabatic box of air fed CO2 at T_in: U = U0 + cp_CO2 T_in q t with
+    U = (m_air cv_air + m_CO2 cv_CO2) T and p V = (m_air R_air + m_CO2 R_CO2) T."""
+    times, res = co2_into_adiabatic_air
+    r, gamma, cp, _ = species_arrays()
+    cv = cp - r
+    m_air = P_ATM * V_BOX / (R_AIR * T_REF)
+    m_co2 = Q_CO2 * times
+    energy = m_air * cv[0] * T_REF + cp[1] * T_REF * m_co2
+    temperature = energy / (m_air * cv[0] + m_co2 * cv[1])
+    pressure = (m_air * r[0] + m_co2 * r[1]) * temperature / V_BOX
+    box = res.nodes["box"]
+    i = np.searchsorted(res.t, times)
+    assert box["mass"][i, 1] == rel(m_co2, rel=1e-9, abs=1e-15)
+    assert box["temperature"][i] == rel(temperature, rel=1e-8)
+    assert box["p_gauge"][i] + P_ATM == rel(pressure, rel=1e-8)
+    # the start gas's gamma kept in U (the old model) would read far higher: the test can
+    # tell the two apart
+    wrong = P_ATM + (gamma[0] - 1.0) * cp[1] * T_REF * Q_CO2 * T1 / V_BOX
+    assert abs(wrong / pressure[-1] - 1.0) > 0.05
+
+
+def test_final_is_the_state_at_t1_when_the_times_stop_short(co2_into_adiabatic_air):
+    """Output times up to 0.5 s of a 1 s run: ``final`` is still the state at t1."""
+    _, full = co2_into_adiabatic_air
+    net = Network(nodes=(Node("box", V_BOX, gas="adiabatic"),),
+                  sources=(Feed("co2", "box", ConstantMassFlow(Q_CO2, species="co2",
+                                                               temperature=T_REF)),),
+                  name="co2_fill", t1=T1)
+    short = simulate_network(net, save_at=np.linspace(0.0, 0.5, 6), **TIGHT)
+    assert short.t[-1] == rel(0.5)
+    fin, ref = short.final(), full.final()
+    assert fin["t_s"] == T1
+    assert fin["p_gauge_pa"] == rel(ref["p_gauge_pa"], rel=1e-9)
+    assert fin["p_gauge_pa"] == rel(full.nodes["box"]["p_gauge"][-1], rel=1e-9)
+    assert fin["nodes"]["box"]["mass_kg"]["co2"] == rel(Q_CO2 * T1, rel=1e-9)
+    assert short.to_dict()["final"]["t_s"] == T1
+
+
+def test_final_of_a_cap_scene_at_t1_with_short_times():
+    """The gripper with output times before its end: ``final`` is the state at t1 (its cap
+    volume the run's last one) and the series end where the user asked."""
+    scene = load_scene("gripper_10mL")
+    net = Network.from_scene(scene)
+    full = simulate_network(net)
+    short = simulate_network(net, save_at=np.linspace(0.0, 0.6 * net.t1, 4))
+    assert short.t[-1] < net.t1
+    assert short.final()["t_s"] == net.t1
+    assert short.final()["cap_dv_m3"] == rel(full.final()["cap_dv_m3"], rel=1e-7)
+    assert short.final()["p_gauge_pa"] == rel(full.nodes["chamber"]["p_gauge"][-1], rel=1e-7)
+
+
+def test_one_chamber_co2_canister_counts_its_co2():
+    """A chamber with a cap fed by a CO2 canister: the CO2 is reported as CO2 and the air
+    keeps its start mass (the one-chamber engine counted the CO2 as air)."""
+    law = load_scene("gripper_10mL").cap.law
+    scene = Scene(chamber=Chamber(volume=50e-6), cap=Cap(law),
+                  sources={"canister": CO2Canister(pressure=60e3, orifice=Orifice(c=2e-10))},
+                  t1=0.5, model="auto")
+    res = simulate(scene)
+    fin = res.final()
+    masses = fin["nodes"]["chamber"]["mass_kg"]
+    air0 = P_ATM * 50e-6 / (R_AIR * T_REF)
+    assert masses["air"] == rel(air0, rel=1e-9)
+    assert masses["co2"] > 0.05 * air0
+    assert fin["gas_mass_kg"] == rel(masses["air"] + masses["co2"], rel=1e-12)
