@@ -90,9 +90,14 @@ def _read_metadata(path: Path) -> dict:
     """The ``# key: value`` lines before the header of a law file (keys as the loader makes
     them: lower case, spaces as underscores)."""
     meta = {}
-    with open(path, encoding="utf-8-sig") as handle:
-        for raw in handle:
-            line = raw.strip()
+    with open(path, "rb") as handle:
+        for number, raw in enumerate(handle, start=1):
+            try:
+                line = raw.decode("utf-8-sig" if number == 1 else "utf-8").strip()
+            except UnicodeDecodeError as err:
+                raise SceneError(f"{path}: line {number} is not UTF-8 text (byte "
+                                 f"0x{raw[err.start]:02x} at column {err.start + 1}); save the "
+                                 "law file as UTF-8, or move it out of the family") from None
             if not line:
                 continue
             if not line.startswith("#"):
@@ -156,6 +161,7 @@ class Family:
         else:
             dims = _varying_keys(metas)
             if not dims:
+                _name_a_file_without(metas)
                 raise SceneError(f"family '{text}': the files' metadata have no numeric key "
                                  "that varies between them; write the coordinates as "
                                  "'# t_c: 4 mm' lines, or name them with coords=")
@@ -218,6 +224,23 @@ def _varying_keys(metas) -> tuple:
         if len(values) > 1:
             keys.append(key)
     return tuple(keys)
+
+
+def _name_a_file_without(metas):
+    """Raise naming a file that lacks a numeric metadata key some other files have (the
+    reason no coordinate varies in every file: a stray or unreadable file, say)."""
+    for key in sorted(set().union(*map(set, metas.values())) - NOT_COORDINATES):
+        having = [p for p in metas if key in metas[p]]
+        try:
+            for p in having:
+                parse_coordinate(key, metas[p][key])
+        except SceneError:
+            continue
+        without = [p for p in metas if key not in metas[p]]
+        if without:
+            raise SceneError(f"{without[0]}: no coordinate '{key}' in its metadata, unlike "
+                             f"{having[0]}; add a line '# {key}: <value with unit>' or move "
+                             "the file out of the family")
 
 
 # ------------------------------------------------------------------ constructed families

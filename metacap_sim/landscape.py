@@ -43,16 +43,19 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shutil
 import sys
 import time
+import uuid
 import warnings
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .errors import MetacapError, SceneError
+from .errors import MetacapError, MetacapWarning, SceneError
 from .family import Family
 from .units import P_ATM, parse_list, parse_quantity
 
@@ -71,6 +74,10 @@ MEASURES = {**{m: ("features", u, None) for m, u in FEATURES.items()},
 AXES = {"v0": ("m^3", "chamber volume V0"), "inflow": ("kg/s", "valve inflow")}
 JOURNAL = "_journal"
 FORMAT = "metacap-sim landscape 1"
+MAX_POINTS = 1_000_000  # a larger grid only when asked (max_points=, --max-points)
+MAX_AXIS = 10_000_000  # values of one axis at most
+BATCH_POINTS = 10_000  # points of one law computed (and saved) together at most
+ANNOUNCE_POINTS = 10_000  # a run this large says its size and an estimate on stderr
 
 
 # ------------------------------------------------------------------------------ inputs
@@ -90,8 +97,8 @@ def parse_axis(text, kind, default_unit, name):
     except ValueError:
         raise SceneError(f"{name}: '{parts[2]}' in '{text}' is not a whole number of "
                          "points") from None
-    if n < 1:
-        raise SceneError(f"{name}: '{text}' asks for {n} points; give at least 1")
+    if not 1 <= n <= MAX_AXIS:
+        raise SceneError(f"{name}: '{text}' asks for {n} points; give 1 to {MAX_AXIS}")
     if len(parts) == 4 and parts[3] == "log":
         if lo <= 0 or hi <= 0:
             raise SceneError(f"{name}: a log axis needs ends > 0, got '{text}'")
@@ -370,8 +377,135 @@ def _array_hash(*arrays):
     return h.hexdigest()
 
 
-def _has_dataset(path):
-    return (path / ".zgroup").is_file() or (path / "zarr.json").is_file()
+TITLE = "metacap-sim design landscape"
+ZARR_FILES = {".zgroup", ".zattrs", ".zmetadata", ".zarray", "zarr.json"}
+_CHUNK = re.compile(r"^\d+(\.\d+)*$")
+
+
+def _is_journal(folder):
+    """Whether ``folder`` holds only journal batches (``*.npz``, finished or cut short)."""
+    return folder.is_dir() and all(p.is_file() and p.suffix == ".npz" for p in folder.iterdir())
+
+
+def _is_array_folder(folder):
+    """Whether ``folder`` holds only what Zarr (format 2) writes for one array."""
+    return folder.is_dir() and all(
+        p.is_file() and (p.name in (".zarray", ".zattrs") or _CHUNK.match(p.name))
+        for p in folder.iterdir())
+
+
+def _store_kind(path):
+    """(kind, detail) of what is at ``path``: ``new`` (nothing, or an empty folder), ``ours``
+    (a landscape store of metacap-sim: its ``.zattrs`` say so and every entry is one it
+    writes), ``journal`` (only the journal of a run of ours cut short before its first
+    store), ``zarr`` (a Zarr store that is not readable as ours: another program's, or damaged)
+    or ``other`` (anything else: the user's files). ``detail`` says why, for the messages."""
+    if not path.exists() or (path.is_dir() and not any(path.iterdir())):
+        return "new", ""
+    entries = {p.name: p for p in path.iterdir()}
+    if set(entries) == {JOURNAL} and _is_journal(entries[JOURNAL]):
+        return "journal", ""
+    try:
+        ours = json.loads((path / ".zattrs").read_bytes()).get("title") == TITLE
+    except (OSError, ValueError, AttributeError):
+        ours = False
+    if ours:
+        foreign = sorted(n for n, p in entries.items() if not (
+            (n in ZARR_FILES and p.is_file()) or (n == JOURNAL and _is_journal(p))
+            or _is_array_folder(p)))
+        if foreign:
+            return "other", f"'{foreign[0]}' in it was not written by metacap-sim"
+        return "ours", ""
+    if set(entries) & ZARR_FILES:
+        why = "its .zattrs are not those of a landscape" if ".zattrs" in entries else \
+            "it has no .zattrs of a landscape"
+        return "zarr", why
+    names = ", ".join(sorted(entries)[:3]) + (", ..." if len(entries) > 3 else "")
+    return "other", f"it holds {names}"
+
+
+def _check_store(path, overwrite, inputs):
+    """Refuse ``path`` as the store when it holds an input (a law file of the family, the
+    actuator), is a folder that metacap-sim did not write (never replaced), or is a Zarr
+    store that is not readable as ours (replaced only with ``overwrite``); first settles
+    what a store swap cut short left. Returns the kind of :func:`_store_kind`."""
+    if path.suffix.lower() != ".zarr":
+        raise SceneError(f"store '{path}': name a .zarr folder")
+    if path.exists() and not path.is_dir():
+        raise SceneError(f"store '{path}': exists and is not a folder")
+    here = path.resolve()
+    for source in inputs:
+        full = Path(source).resolve()
+        if full == here or here in full.parents:
+            what = "is" if full == here else "holds"
+            raise SceneError(f"store '{path}' {what} the input '{source}'; writing the store "
+                             "would delete it: choose another -o")
+    _clear_leftovers(path)
+    kind, detail = _store_kind(path)
+    if kind == "other":
+        raise SceneError(f"'{path}' is not a landscape store ({detail}); metacap-sim replaces "
+                         "only its own stores: choose another -o")
+    if kind == "zarr" and not overwrite:
+        raise SceneError(f"store '{path}' is not a metacap-sim landscape ({detail}); "
+                         "replace it with --overwrite, or choose another -o")
+    return kind
+
+
+def _clear_leftovers(path):
+    """Settle the folders a store swap cut short leaves beside ``path``: ``.old`` (the previous
+    store) comes back when ``path`` is gone; ``.writing`` and a leftover ``.old`` are removed,
+    if they hold nothing but a store of ours."""
+    old, tmp = (path.with_name(path.name + s) for s in (".old", ".writing"))
+    if not path.exists() and _store_kind(old)[0] == "ours":
+        os.replace(old, path)
+    for p in (tmp, old):
+        if p.exists():
+            if _store_kind(p)[0] not in ("new", "ours", "zarr", "journal"):
+                raise SceneError(f"'{p}' is in the way of the store '{path}' and was not "
+                                 "written by metacap-sim: move it away")
+            shutil.rmtree(p)
+
+
+def _read_store(path):
+    """The dataset at ``path`` (loaded), and the points (a boolean mask over ``done``'s dims)
+    whose chunk file of some variable is missing. Raises SceneError naming the store when a
+    part of it cannot be read."""
+    import xarray as xr
+
+    for name in (".zgroup", ".zattrs", ".zmetadata"):
+        try:
+            json.loads((path / name).read_bytes())
+        except (OSError, ValueError) as err:
+            why = "is missing" if isinstance(err, FileNotFoundError) else "is not Zarr's JSON"
+            raise SceneError(f"store '{path}' is damaged (its {name} {why}); compute it again "
+                             "with --overwrite, or choose another -o") from None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ds = xr.open_zarr(path, consolidated=True, chunks=None).load()
+        config = json.loads(ds.attrs["config"])
+        if config.get("format") != FORMAT or "done" not in ds:
+            raise SceneError(f"format {config.get('format')!r}")
+    except Exception as err:  # noqa: BLE001  (every reader error means the same to the user)
+        raise SceneError(f"store '{path}' is damaged ({_message(err)[:200]}); compute it "
+                         "again with --overwrite, or choose another -o") from None
+    lost = np.zeros(ds["done"].shape, bool)
+    missing = []
+    for name, var in ds.variables.items():
+        chunks = var.encoding.get("chunks") or var.shape
+        grid = [range(math.ceil(n / c)) if n else range(0) for n, c in zip(var.shape, chunks)]
+        for idx in np.ndindex(*[len(g) for g in grid]):
+            key = ".".join(map(str, idx)) or "0"
+            if (path / name / key).is_file():
+                continue
+            if name in ds.dims:
+                raise SceneError(f"store '{path}' is damaged (the chunk {name}/{key} of a "
+                                 "coordinate is missing); compute it again with --overwrite")
+            missing.append(f"{name}/{key}")
+            sel = dict.fromkeys(ds["done"].dims, slice(None))
+            sel.update({d: slice(i * c, (i + 1) * c) for d, i, c in zip(var.dims, idx, chunks)})
+            lost[tuple(sel.values())] = True
+    return ds, lost, missing
 
 
 def _relevant(config):
@@ -387,18 +521,19 @@ def _check_config(path, stored, config):
         if old.get(key) != new[key]:
             raise SceneError(f"{path}: its points were computed with {key} = "
                              f"{json.dumps(old.get(key))}, this run asks {json.dumps(new[key])}; "
-                             "write to another store or delete this one")
+                             "write to another store, or replace this one with --overwrite")
 
 
 def _load_store(path, grid, config, measures):
-    """Copy the matching points of the stored dataset at ``path`` into ``grid``."""
-    import xarray as xr
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        ds = xr.open_zarr(path, consolidated=True).load()
-    stored = json.loads(ds.attrs.get("config", "{}"))
-    _check_config(path, stored, config)
+    """Copy the matching points of the stored dataset at ``path`` into ``grid`` (not those
+    whose chunk files are missing: they are computed again, with a warning)."""
+    ds, lost, missing = _read_store(path)
+    _check_config(path, json.loads(ds.attrs["config"]), config)
+    if missing:
+        warnings.warn(f"store '{path}': {len(missing)} chunk file(s) missing "
+                      f"({', '.join(missing[:3])}{', ...' if len(missing) > 3 else ''}); "
+                      f"their {int(np.count_nonzero(lost & ds['done'].values))} points are "
+                      "computed again", MetacapWarning, stacklevel=3)
     point_dims = list(grid.family.dims) + list(grid.axes)
     if list(ds["done"].dims) != point_dims:
         return  # other axes: nothing matches point for point
@@ -414,7 +549,8 @@ def _load_store(path, grid, config, measures):
     fam_old, fam_new = np.ix_(*old_idx[:nf]), np.ix_(*new_idx[:nf])
     same_law = (ds["law_sha"].values.astype(object)[fam_old] == grid.sha[fam_new]) & \
         (grid.sha[fam_new] != "")
-    done = ds["done"].values[old_sel] & same_law.reshape(same_law.shape + (1,) * len(grid.axes))
+    done = (ds["done"].values & ~lost)[old_sel] & \
+        same_law.reshape(same_law.shape + (1,) * len(grid.axes))
     target_done = grid.done[new_sel]
     for m in grid.values:
         old = ds[m].broadcast_like(ds["done"]).transpose(*point_dims).values[old_sel]
@@ -427,7 +563,9 @@ def _load_store(path, grid, config, measures):
     grid.cls[fam_new] = np.where(same_law, cls, grid.cls[fam_new])
 
 
-def _journal_write(folder, config_hash, count, batch):
+def _journal_write(folder, config_hash, run, count, batch):
+    """Save ``batch`` (results of :func:`_compute_task`) as the journal file number ``count``
+    of the run named ``run``: written beside its place under a hidden name, then renamed."""
     folder.mkdir(parents=True, exist_ok=True)
     arrays = {}
     for k, (key, v0, inflow, values, cls, errors) in enumerate(batch):
@@ -441,10 +579,11 @@ def _journal_write(folder, config_hash, count, batch):
         arrays[f"{k}.error"] = np.asarray(errors, dtype=str)
     arrays["config"] = np.array(config_hash)
     arrays["items"] = np.array(len(batch))
-    tmp = folder / f".{count:08d}.{os.getpid()}.npz"
+    name = f"{run}-{count:08d}.npz"
+    tmp = folder / f".{name}"
     with open(tmp, "wb") as handle:
         np.savez(handle, **arrays)
-    os.replace(tmp, folder / f"{os.getpid()}-{count:08d}.npz")
+    os.replace(tmp, folder / name)  # a batch is in the journal whole, or not at all
 
 
 def _journal_read(folder, config_hash, grid):
@@ -453,7 +592,7 @@ def _journal_read(folder, config_hash, grid):
     points = 0
     if not folder.is_dir():
         return 0
-    for path in sorted(folder.glob("*.npz")):
+    for path in sorted(folder.glob("[!.]*.npz")):  # hidden: a file cut short while written
         try:
             data = np.load(path, allow_pickle=False)
             if str(data["config"]) != config_hash:
@@ -477,8 +616,8 @@ def _journal_read(folder, config_hash, grid):
                 grid.put(key, axes["v0"], axes["inflow"], values, str(data[f"{k}.class"]),
                          errors)
                 points += errors.size
-        except (KeyError, ValueError, OSError, EOFError):
-            continue  # a batch cut short by the kill: its points are computed again
+        except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile):
+            continue  # a damaged batch: its points are computed again
     return points
 
 
@@ -520,7 +659,7 @@ def _dataset(grid, config, measures, computed, reused, elapsed):
                      {"long_name": "error message of a failed point ('' = none)"})
     n_points = int(sum(grid.done[fi].size for fi in grid.members))
     failed = int(sum(np.count_nonzero(grid.error[fi] != "") for fi in grid.members))
-    attrs = {"title": "metacap-sim design landscape", "config": json.dumps(config),
+    attrs = {"title": TITLE, "config": json.dumps(config),
              "measures": json.dumps(list(measures)), "family": grid.family.source,
              "family_dims": json.dumps(fam_dims), "axes": json.dumps(axis_dims),
              "laws": len(grid.members), "points": n_points, "computed": int(computed),
@@ -536,12 +675,11 @@ def _write_store(ds, path):
     only once the new one is complete."""
     tmp = path.with_name(path.name + ".writing")
     old = path.with_name(path.name + ".old")
-    for p in (tmp, old):
-        if p.exists():
-            shutil.rmtree(p)
+    _clear_leftovers(path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        ds.to_zarr(tmp, mode="w", zarr_format=2, consolidated=True)
+        ds.to_zarr(tmp, mode="w", zarr_format=2, consolidated=True,
+                   write_empty_chunks=True)  # every chunk a file: a missing one was lost
     if path.exists():
         os.replace(path, old)
     os.replace(tmp, path)
@@ -550,18 +688,38 @@ def _write_store(ds, path):
 
 
 def open_landscape(path):
-    """The dataset stored at ``path`` by :func:`landscape`."""
-    import xarray as xr
-
+    """The dataset stored at ``path`` by :func:`landscape` (SceneError naming the store when
+    it is not one, is damaged or misses chunk files)."""
     path = Path(path)
-    if not _has_dataset(path):
+    kind, detail = _store_kind(path)
+    if kind in ("new", "journal"):
         raise SceneError(f"{path}: no landscape stored there")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return xr.open_zarr(path, consolidated=True).load()
+    if kind != "ours":
+        raise SceneError(f"store '{path}' is not a metacap-sim landscape ({detail})")
+    ds, _, missing = _read_store(path)
+    if missing:
+        raise SceneError(f"store '{path}': chunk file(s) {', '.join(missing[:3])} missing; "
+                         "run the landscape on it again to compute their points")
+    return ds
 
 
 # ---------------------------------------------------------------------------- executing
+
+def _split(items, size=BATCH_POINTS):
+    """``items`` with every law's pending points cut into batches of at most ``size`` points
+    along its first axis (a killed run loses one batch; the progress moves in small steps)."""
+    out = []
+    for key, v0, inflow in items:
+        axes = [a for a in (v0, inflow) if a is not None]
+        if math.prod(a.size for a in axes) <= size:
+            out.append((key, v0, inflow))
+            continue
+        rows = max(1, size // math.prod(a.size for a in axes[1:]))
+        for start in range(0, axes[0].size, rows):
+            part = axes[0][start:start + rows]
+            out.append((key, part, inflow) if v0 is not None else (key, None, part))
+    return out
+
 
 def _tasks(items, n_workers, serial):
     """Group the per-law items into tasks: one law per task in this process (each is saved
@@ -587,14 +745,21 @@ def _run_serial(tasks, payload, on_result):
         on_result(_compute_task(payload, task))
 
 
+def _distributed():
+    """The ``distributed`` module, or a one-line SceneError naming the extra to install."""
+    try:
+        import distributed
+    except ModuleNotFoundError:
+        raise SceneError("running on workers (--workers, --scheduler) needs dask.distributed: "
+                         'pip install "metacap-sim[distributed]"') from None
+    return distributed
+
+
 def _client(workers, scheduler, processes):
     """(client, cluster or None, whether to close the client)."""
-    try:
-        from distributed import Client, LocalCluster
-    except ModuleNotFoundError:
-        raise SceneError("running on workers needs dask.distributed: pip install "
-                         "'metacap-sim[distributed]'") from None
     import logging
+
+    Client, LocalCluster = _distributed().Client, _distributed().LocalCluster
 
     if scheduler is not None:
         if isinstance(scheduler, Client):
@@ -611,9 +776,8 @@ def _client(workers, scheduler, processes):
 
 
 def _run_dask(items, payload, workers, scheduler, processes, on_result):
-    from distributed import as_completed
-
     client, cluster, close = _client(workers, scheduler, processes)
+    as_completed = _distributed().as_completed
     try:
         n_workers = max(1, len(client.scheduler_info().get("workers", {})) or int(workers or 1))
         tasks = _tasks(items, n_workers, serial=False)
@@ -642,10 +806,16 @@ def _run_dask(items, payload, workers, scheduler, processes, on_result):
 
 
 class _Progress:
-    """Points done, rate and time left on stderr (only on a terminal, tqdm's rule)."""
+    """Points done, rate and time left on stderr (the bar only on a terminal, tqdm's rule).
+    A run of at least ANNOUNCE_POINTS points also says on any stderr how many it computes,
+    before the work, and after its second batch how long the rest should take (the first
+    pays for imports and the start of workers)."""
 
-    def __init__(self, total, enabled):
-        self.bar = None
+    def __init__(self, total, enabled, what):
+        self.bar, self.total, self.done, self.batches = None, total, 0, []
+        self.announce = enabled is not False and total >= ANNOUNCE_POINTS
+        if self.announce:
+            self.say(f"landscape: computing {total} points ({what})")
         if total and enabled is not False:
             from tqdm import tqdm
 
@@ -653,22 +823,56 @@ class _Progress:
                             disable=None if enabled is None else False, smoothing=0.1,
                             desc="landscape", dynamic_ncols=True)
 
+    @staticmethod
+    def say(text):
+        """One line on stderr that leaves the bar whole."""
+        from tqdm import tqdm
+
+        tqdm.write(text, file=sys.stderr)
+
     def update(self, n):
+        self.done += n
+        self.batches.append(time.perf_counter())
         if self.bar is not None:
             self.bar.update(n)
+        if self.announce and len(self.batches) == 2 and self.done < self.total:
+            rate = n / max(self.batches[1] - self.batches[0], 1e-9)
+            self.say(f"landscape: about {_duration((self.total - self.done) / rate)} for the "
+                     f"other {self.total - self.done} points ({rate:.3g} points/s)")
 
     def close(self):
         if self.bar is not None:
             self.bar.close()
 
 
+def _duration(seconds):
+    """``seconds`` for a person: 40 s, 12 min, 3.1 h."""
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.0f} min" if seconds < 7200 else f"{seconds / 3600:.1f} h"
+
+
 # ------------------------------------------------------------------------------- API
+
+def _check_size(family, axes, measures, max_points):
+    """Refuse a grid (family grid x axes) of more than ``max_points`` points before any work,
+    naming its size, the memory it needs and the option that allows it."""
+    shape = [a.size for a in family.axes().values()] + [a.size for a in axes.values()]
+    size = math.prod(shape)
+    if size > max_points:
+        memory = size * (8 * len(measures) + 9) / 1e6  # a float a measure, error and done
+        raise SceneError(f"the landscape has {size} points ({' x '.join(map(str, shape))}, "
+                         f"about {memory:.3g} MB), more than the limit of {max_points}; "
+                         "allow it with --max-points N (max_points=), or take fewer values")
+
+
 
 def landscape(family, measures, v0=None, actuator=None, store=None, workers=None,
               scheduler=None, *, inflow=None, chamber=None, orifice_c=None, orifice_b=0.5,
               valve_gas="air", gas="isothermal", n=None, fluid="Air", onset="stability",
               p0=P_ATM, coords=None, interpolation="auto", retry_failed=False,
-              processes=True, progress=None, callback=None):
+              overwrite=False, max_points=MAX_POINTS, processes=True, progress=None,
+              callback=None):
     """Evaluate ``measures`` at every point of ``family`` x axes; see the module docstring.
 
     ``family``: a :class:`~metacap_sim.family.Family`, or a folder/glob of law files.
@@ -677,10 +881,14 @@ def landscape(family, measures, v0=None, actuator=None, store=None, workers=None
     needed by the valve measures, with ``chamber`` [m^3] and ``orifice_c`` [m^3/(s Pa)]).
     ``actuator``: a law (object, name or path) for ``de_actuator_j``. ``gas``/``n``/``fluid``,
     ``onset``, ``p0`` [Pa]: the closed-chamber snap. ``store``: a ``.zarr`` folder to save to,
-    resume from and extend. ``workers``: run on a local Dask cluster of that many worker
-    processes (``processes=False``: threads of this process); ``scheduler``: an address or a
-    ``distributed.Client``. ``retry_failed``: compute the stored failures again.
-    ``progress``: None (a bar on a terminal), True or False. ``callback(done, total)`` is
+    resume from and extend; it must be new, empty or a store of ours, never a folder of other
+    files or one holding an input (``overwrite=True`` starts it afresh, and replaces a
+    damaged store or another program's Zarr store). ``max_points``: the largest grid (family
+    grid x axes) computed (default MAX_POINTS). ``workers``: run on a local Dask cluster of
+    that many worker processes (``processes=False``: threads of this process);
+    ``scheduler``: an address or a ``distributed.Client``. ``retry_failed``: compute the stored failures again.
+    ``progress``: None (a bar on a terminal; the point count and a time estimate on stderr
+    from ANNOUNCE_POINTS points on), True or False. ``callback(done, total)`` is
     called after each batch is saved (raising from it stops the run; saved points stay).
 
     Returns the dataset; ``attrs["computed"]`` and ``attrs["reused"]`` count the points
@@ -690,6 +898,10 @@ def landscape(family, measures, v0=None, actuator=None, store=None, workers=None
 
     t_start = time.perf_counter()
     measures = check_measures(measures)
+    if workers is not None or scheduler is not None:
+        _distributed()  # before any work
+    inputs = [actuator] if isinstance(actuator, (str, Path)) and Path(actuator).is_file() \
+        else []
     fam = family if isinstance(family, Family) else Family.from_path(
         family, coords=coords, interpolation=interpolation)
     groups = {MEASURES[m][0] for m in measures}
@@ -704,9 +916,14 @@ def landscape(family, measures, v0=None, actuator=None, store=None, workers=None
     elif v0 is not None:
         raise SceneError("v0 goes with a snap measure (de_total_j, de_air_j, de_cap_j, ...)")
     if "valve" in groups:
-        if inflow is None or chamber is None or orifice_c is None:
-            raise SceneError("valve measures need inflow, chamber and orifice_c "
-                             "(--inflow, --chamber, --orifice-c)")
+        missing = [f"{name} (--{name.replace('_', '-')})" for name, x in
+                   (("inflow", inflow), ("chamber", chamber), ("orifice_c", orifice_c))
+                   if x is None]
+        if missing:
+            raise SceneError(f"valve measures ({', '.join(m for m in measures if m in VALVE)})"
+                             f" need "
+                             f"{' and '.join(missing)}: the valve's inflows, chamber volume "
+                             "and aperture conductance")
         axes["inflow"] = inflow
     elif inflow is not None:
         raise SceneError("inflow goes with a valve measure (frequency_hz, mass_per_cycle_kg)")
@@ -726,19 +943,17 @@ def landscape(family, measures, v0=None, actuator=None, store=None, workers=None
     config = _config(fam, axes, spec, interpolation)
     config_hash = _array_hash(np.frombuffer(json.dumps(config, sort_keys=True).encode(),
                                             np.uint8).astype(float))
+    _check_size(fam, axes, measures, max_points)
     grid = _Grid(fam, axes, measures)
 
     path = None if store is None else Path(store)
     journal = None
     if path is not None:
-        if path.suffix.lower() != ".zarr":
-            raise SceneError(f"store '{path}': name a .zarr folder")
-        if path.exists() and not path.is_dir():
-            raise SceneError(f"store '{path}': exists and is not a folder")
-        old = path.with_name(path.name + ".old")
-        if not path.exists() and old.exists():
-            os.replace(old, path)  # a swap cut short: the previous store is the old one
-        if _has_dataset(path):
+        inputs += [fam.source] * Path(fam.source).is_dir() + [m.path for m in fam.members]
+        kind = _check_store(path, overwrite, inputs)
+        if overwrite and kind != "new":
+            shutil.rmtree(path)
+        elif kind == "ours":
             _load_store(path, grid, config, measures)
         journal = path / JOURNAL
         _journal_read(journal, config_hash, grid)
@@ -749,13 +964,15 @@ def landscape(family, measures, v0=None, actuator=None, store=None, workers=None
                           for fi in grid.members))
     total = int(sum(math.prod(a.size for a in it[1:] if a is not None) for it in items))
     counter = {"batches": 0, "points": 0}
-    bar = _Progress(total, progress)
+    run = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"  # names this run's journal files
+    what = f"{len(fam)} laws" + "".join(f" x {a.size} {d}" for d, a in axes.items())
+    bar = _Progress(total, progress, what + (f"; {reused} reused" if reused else ""))
 
     def on_result(results):
         for res in results:
             grid.put(*res)
         if journal is not None:
-            _journal_write(journal, config_hash, counter["batches"], results)
+            _journal_write(journal, config_hash, run, counter["batches"], results)
         done = sum(np.asarray(r[5]).size for r in results)
         counter["batches"] += 1
         counter["points"] += done
@@ -768,6 +985,7 @@ def landscape(family, measures, v0=None, actuator=None, store=None, workers=None
             keys = {it[0] for it in items}
             laws = {m.coords: fam.load(m) for m in fam.members if m.coords in keys}
             payload = {"laws": laws, "spec": spec}
+            items = _split(items)
             if workers is None and scheduler is None:
                 _run_serial(_tasks(items, 1, serial=True), payload, on_result)
             else:

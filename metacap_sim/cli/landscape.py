@@ -76,6 +76,11 @@ class Axis(click.ParamType):
               default="auto", show_default=True, help="Interpolant of the family's tables.")
 @click.option("-o", "--output", "store", type=click.Path(file_okay=False), default=None,
               help="Zarr store (a .zarr folder) to save to; rerunning resumes and extends it.")
+@click.option("--overwrite", is_flag=True,
+              help="Start the -o store afresh (also replaces a damaged store or another "
+              "program's Zarr store; never a folder of other files).")
+@click.option("--max-points", type=click.IntRange(min=1), default=None,
+              help="Largest grid (family grid x axes) to compute [default: 1000000].")
 @click.option("--retry-failed", is_flag=True, help="Compute the stored failed points again.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
               help="Write a figure (.png, .pdf, .svg, ...): contour maps over two coordinates "
@@ -86,14 +91,16 @@ class Axis(click.ParamType):
 @click.option("--scheduler", default=None,
               help="Run on an existing Dask cluster (tcp://HOST:PORT; see 'dask scheduler').")
 def landscape(family, measures, coords, v0, gas, n, fluid, onset, p0, actuator, inflow,
-              chamber, orifice_c, orifice_b, interpolation, store, retry_failed, plot_path,
-              as_json, workers, scheduler):
+              chamber, orifice_c, orifice_b, interpolation, store, overwrite, max_points,
+              retry_failed, plot_path, as_json, workers, scheduler):
     """Measures of every law of FAMILY (a folder or glob of law files whose '# t_c: 4 mm'
     metadata lines are its coordinates) over the coordinates and the --v0 / --inflow axes.
 
-    Progress (points done, rate, time left) goes to stderr on a terminal.
+    Progress (points done, rate, time left) goes to stderr on a terminal; a run of 10,000
+    points or more also prints its point count and, after the first batch, a time estimate.
+    A grid over --max-points is refused before any work.
     """
-    from ..landscape import check_measures, landscape as run, plot_landscape, to_json
+    from ..landscape import MAX_POINTS, check_measures, landscape as run, plot_landscape, to_json
     from ..library import get_law
 
     if workers is not None and scheduler is not None:
@@ -107,7 +114,8 @@ def landscape(family, measures, coords, v0, gas, n, fluid, onset, p0, actuator, 
     ds = run(family, measures, v0=v0, actuator=act, store=store, workers=workers,
              scheduler=scheduler, inflow=inflow, chamber=chamber, orifice_c=orifice_c,
              orifice_b=orifice_b, gas=gas, n=n, fluid=fluid, onset=onset, p0=p0,
-             coords=coords, interpolation=interpolation, retry_failed=retry_failed)
+             coords=coords, interpolation=interpolation, retry_failed=retry_failed,
+             overwrite=overwrite, max_points=max_points or MAX_POINTS)
     if plot_path:
         plot_landscape(ds, plot_path, measures)
     if as_json:
