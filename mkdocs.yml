@@ -1,7 +1,9 @@
 site_name: metacap-sim
 site_description: Reduced-order simulation of snapping metacaps, gas chambers, channels and actuators
 docs_dir: docs
-exclude_docs: gen_pages.py
+exclude_docs: |
+  gen_pages.py
+  sphinx_roles.py
 strict: true
 theme:
   name: material
@@ -45,6 +47,8 @@ plugins:
         python:
           options:
             docstring_style: sphinx
+            extensions:
+              - docs/sphinx_roles.py:SphinxRoles  # :class:`X` and the like as links
             show_source: false
             show_root_heading: true
             members_order: source
@@ -54,5 +58,6 @@ markdown_extensions:
   - pymdownx.arithmatex:
       generic: true
   - pymdownx.superfences
-extra_javascript:
-  - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
+extra_javascript:  # MathJax served with the site (docs/gen_pages.py), no CDN
+  - javascripts/mathjax.js
+  - javascripts/mathjax/tex-mml-chtml.js

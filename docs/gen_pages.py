@@ -6,6 +6,7 @@ The studies are the executed notebooks: the copies the test run left in ``build/
 when they are current, else executed here (``notebooks/executor.py``); the build stops when a
 page would lack a figure its notebook drew."""
 
+import importlib.util
 import sys
 from pathlib import Path
 
@@ -26,6 +27,17 @@ for notebook in sorted((ROOT / "notebooks").glob("*.ipynb")):
     check_figures(nb, notebook.name)
     with mkdocs_gen_files.open(f"studies/{notebook.name}", "w") as out:
         nbformat.write(nb, out)
+
+# MathJax, so that the maths render without reaching any server: the combined TeX component,
+# the TeX extensions it loads on demand and its fonts, from the package that ships MathJax 3.
+MATHJAX = Path(importlib.util.find_spec("mathjax").submodule_search_locations[0]) / "static" / "mathjax"
+ES5 = MATHJAX / "es5"
+for path in [ES5 / "tex-mml-chtml.js", *(ES5 / "input" / "tex" / "extensions").rglob("*.js"),
+             *(ES5 / "output" / "chtml" / "fonts" / "woff-v2").glob("*.woff")]:
+    with mkdocs_gen_files.open(f"javascripts/mathjax/{path.relative_to(ES5)}", "wb") as out:
+        out.write(path.read_bytes())
+with mkdocs_gen_files.open("javascripts/mathjax/LICENSE", "wb") as out:
+    out.write((MATHJAX / "LICENSE").read_bytes())
 
 for chart in sorted((ROOT / "benchmarks" / "results").glob("*.png")):
     with mkdocs_gen_files.open(f"images/{chart.name}", "wb") as out:
