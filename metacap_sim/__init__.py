@@ -3,6 +3,7 @@
 Importing the package is light: JAX, diffrax and CoolProp load only on the paths that need them.
 """
 
+from ._version import __version__
 from .coupling import CouplingResult, couple, couple_sweep
 from .dynamics import SimulationResult, sweep
 from .errors import MetacapError, PVLawError, SceneError, SolverError
@@ -31,4 +32,3 @@ __all__ = [
     "quasistatic_cycle", "scene_from_dict", "shipped_law_names", "shipped_scene_names", "simulate",
     "simulate_network", "snap_on_path", "sweep",
 ]
-__version__ = "0.1.0"

@@ -56,7 +56,7 @@ import scipy.sparse as sp
 
 from ._jax import jax_module, jax_numpy
 from .errors import MetacapError
-from .shell import meridian_volume
+from .shell_geometry import meridian_volume
 
 RIB_MODELS = ("slotted", "bonded")
 NEWTON_HOOP = 8  # Newton iterations for the ribs' relaxed hoop stretch (compressible only)

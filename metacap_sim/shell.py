@@ -104,6 +104,7 @@ from .shell_geometry import (
     Gent,
     MooneyRivlin,
     NeoHookean,
+    meridian_volume,
 )
 
 __all__ = [
@@ -149,37 +150,6 @@ def shallow_lambda(geometry, poisson):
     """Shallow-cap parameter lambda = (12(1-nu^2))^(1/4) a / sqrt(R t), a = R sin(phi)."""
     g = geometry
     return (12 * (1 - poisson ** 2)) ** 0.25 * g.base_radius / math.sqrt(g.radius * g.thickness)
-
-
-def meridian_volume(r, z, derivatives=False):
-    """Chamber-side volume of a meridian polyline (r_i, z_i), i = 0 (pole) .. n (clamped
-    edge), in units of the lengths cubed: V = pi/3 sum (z_i+1 - z_i)(r_i^2 + r_i r_i+1
-    + r_i+1^2), i.e. minus the volume of revolution under the polyline (exact for the polyline,
-    signed, so valid after eversion). With ``derivatives``: also its gradient and sparse
-    Hessian in the unknowns [r_0..r_n, z_0..z_n]."""
-    n = r.size - 1
-    ra, rb, dz = r[:-1], r[1:], np.diff(z)
-    S = ra * ra + ra * rb + rb * rb
-    c = -np.pi / 3  # chamber volume = minus the volume under the cap
-    V = -c * np.sum(dz * S)
-    if not derivatives:
-        return V, None, None
-    g = np.zeros(2 * (n + 1))
-    np.add.at(g, np.arange(n), -c * dz * (2 * ra + rb))
-    np.add.at(g, np.arange(1, n + 1), -c * dz * (ra + 2 * rb))
-    np.add.at(g, n + 1 + np.arange(n), c * S)
-    np.add.at(g, n + 2 + np.arange(n), -c * S)
-    ia, ib = np.arange(n), np.arange(1, n + 1)
-    za, zb = ia + n + 1, ib + n + 1
-    blocks = [(ia, ia, -2 * c * dz), (ia, ib, -c * dz), (ib, ia, -c * dz),
-              (ib, ib, -2 * c * dz),
-              (ia, za, c * (2 * ra + rb)), (ia, zb, -c * (2 * ra + rb)),
-              (ib, za, c * (ra + 2 * rb)), (ib, zb, -c * (ra + 2 * rb))]
-    rows = np.concatenate([b[0] for b in blocks] + [b[1] for b in blocks[4:]])
-    cols = np.concatenate([b[1] for b in blocks] + [b[0] for b in blocks[4:]])
-    vals = np.concatenate([b[2] for b in blocks] + [b[2] for b in blocks[4:]])
-    H = sp.csr_matrix((vals, (rows, cols)), shape=(2 * (n + 1),) * 2)
-    return V, g, H
 
 
 # =========================================================================== discretisation

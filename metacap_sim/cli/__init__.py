@@ -12,16 +12,7 @@ import warnings
 import click
 
 from ..errors import MetacapError
-
-
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(package_name="metacap-sim")
-def cli():
-    """Reduced-order simulator of snapping metacaps, gas chambers, orifices and actuators.
-
-    All inputs accept units ("90 mL", "50kPa"); bare numbers are read in the unit each
-    option's help names. JSON output is always SI.
-    """
+from .app import cli
 
 
 def _register():

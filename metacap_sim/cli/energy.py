@@ -8,7 +8,7 @@ import click
 from ..errors import SceneError
 from ..library import DEFAULT_LAW
 from ..units import P_ATM
-from . import cli
+from .app import cli
 from .options import FIGURE, TABLE, Quantity, check_outputs, fmt, law_options
 
 

@@ -11,7 +11,7 @@ import json
 import click
 
 from ..units import P_ATM
-from . import cli
+from .app import cli
 from .options import FIGURE, Quantity, check_outputs, fmt, law_options, solver_options
 
 
