@@ -55,7 +55,7 @@ class LawFeatures:
     loop_energy: float | None
     range: tuple
     interpolation: str = "cubic"
-    noise: float = 0.0
+    noise: float | None = 0.0  # [Pa]; None: too few rows to estimate (the interpolant is exact)
 
     def to_dict(self):
         """The JSON contract of ``metacap-sim characterize --json`` (SI units)."""

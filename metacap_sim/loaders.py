@@ -15,18 +15,24 @@ is skipped; the caller gives the units.
 
 from __future__ import annotations
 
+import difflib
+import math
+import os
 import re
 from pathlib import Path
 
 import numpy as np
 
-from .errors import PVLawError, SceneError
+from .errors import InputTypeError, PVLawError, SceneError
+from .inputs import as_instance, as_number
 from .interpolation import INTERPOLATIONS
 from .pvlaw import PVLaw
 from .units import parse_quantity, unit_factor
 
 _NORMALISED = {"volume": ("dv_over_r3", "dv/r^3", "dv/r3"), "pressure": ("p_over_mu", "p/mu")}
 _BRACKETED = re.compile(r"^(.*?)\s*[\[(]\s*([^\])]*)\s*[\])]\s*$")
+LAW_OPTIONS = ("interpolation", "extrapolate", "shift_pressure", "dv_offset", "p0_tol",
+               "smoothing")
 
 
 def load_law(path, *, name=None, volume_unit=None, pressure_unit=None, shear_modulus=None,
@@ -39,7 +45,8 @@ def load_law(path, *, name=None, volume_unit=None, pressure_unit=None, shear_mod
     :meth:`PVLaw.from_arrays`. A file's ``# interpolation: pchip`` line (written for laws with
     jumps, where a spline would overshoot) is its default interpolation.
     """
-    path = Path(path)
+    path = _as_path(path, "load_law path")
+    _check_options(options, LAW_OPTIONS, "load_law")
     metadata, dv, p, lines = _read_table(path, volume_unit, pressure_unit, shear_modulus, radius)
     law_name = name or metadata.get("name") or path.stem
     if "interpolation" not in options and metadata.get("interpolation") in INTERPOLATIONS:
@@ -68,11 +75,35 @@ def load_path(path, volume_unit=None, pressure_unit=None, *, name=None, shear_mo
     """
     from .path import FoldingPath
 
-    path = Path(path)
+    path = _as_path(path, "load_path path")
     metadata, dv, p, lines = _read_table(path, volume_unit, pressure_unit, shear_modulus, radius)
     path_name = name or metadata.get("name") or path.stem
     return FoldingPath(dv, p, name=path_name, metadata=metadata, source=str(path),
                        lines=lines, **options)
+
+
+def _as_path(path, name):
+    """``path`` (a string or path-like) as a Path, else InputTypeError."""
+    return Path(as_instance(path, (str, os.PathLike), name))
+
+
+def _check_options(options, known, where):
+    """Refuse keyword arguments not in ``known``, naming the closest valid one."""
+    for key in options:
+        if key not in known:
+            close = difflib.get_close_matches(key, known, n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise InputTypeError(f"{where}: unknown keyword argument '{key}'{hint}; valid: "
+                                 f"{', '.join(known)}")
+
+
+def _scale(value, name, unit):
+    """A shear modulus or radius given by the caller: a finite number > 0."""
+    x = as_number(value, name, unit)
+    if not (math.isfinite(x) and x > 0):
+        raise PVLawError(f"{name} = {x:g}: must be a finite number > 0 ({unit}) to scale a "
+                         "normalised law")
+    return x
 
 
 def read_text(path, error=PVLawError, what="the file"):
@@ -223,10 +254,11 @@ def _column_scales(path, lineno, header, metadata, shear_modulus, radius):
     (_, v_unit), (_, p_unit) = _classify(header[0]), _classify(header[1])
     where = f"{path} line {lineno}"
     if "normalised" in (v_unit, p_unit):
-        mu = shear_modulus if shear_modulus is not None else _meta(path, metadata,
-                                                                    "shear_modulus", "pressure")
-        r = radius if radius is not None else _meta(path, metadata, "radius", "length")
-        if not (mu > 0 and r > 0):
+        mu = (_scale(shear_modulus, "shear_modulus", "Pa") if shear_modulus is not None
+              else _meta(path, metadata, "shear_modulus", "pressure"))
+        r = _scale(radius, "radius", "m") if radius is not None else _meta(path, metadata,
+                                                                           "radius", "length")
+        if not (mu > 0 and r > 0 and math.isfinite(mu * r)):
             raise PVLawError(f"{path}: shear modulus and radius must be > 0 to scale a "
                              "normalised law")
     try:

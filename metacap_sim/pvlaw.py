@@ -19,14 +19,16 @@ trajectories afterwards and raise :class:`SolverError` when a trajectory left th
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ._jax import is_jax_array, is_tracer
-from .errors import MetacapWarning, PVLawError
-from .interpolation import INTERPOLATIONS, NOISE_FACTOR, interpolate
+from .errors import InputTypeError, MetacapWarning, PVLawError
+from .inputs import as_array, as_instance, as_number, show
+from .interpolation import INTERPOLATIONS, MIN_NOISE_ROWS, NOISE_FACTOR, interpolate
 
 EXTRAPOLATIONS = ("error", "linear", "clip")
 
@@ -39,7 +41,8 @@ class PVLaw:
     the piecewise cubic P = sum_k c[k] (dV - b_i)^(3-k) on [b_i, b_i+1]; ``energy_at_breaks``
     [J]; ``interpolation``, the interpolant used (``cubic``, ``pchip`` or ``smoothing``), and
     ``requested_interpolation`` (the same, or ``auto``); ``noise``, the table's estimated noise
-    level [Pa]; ``extrapolate``; ``metadata`` (the file's ``# key: value`` lines).
+    level [Pa] (None for a table too short to estimate it, see
+    :data:`~metacap_sim.interpolation.MIN_NOISE_ROWS`); ``extrapolate``; ``metadata`` (the file's ``# key: value`` lines).
     """
 
     name: str
@@ -50,7 +53,7 @@ class PVLaw:
     energy_at_breaks: np.ndarray
     interpolation: str = "cubic"
     requested_interpolation: str = "auto"
-    noise: float = 0.0
+    noise: float | None = 0.0
     extrapolate: str = "error"
     metadata: dict = field(default_factory=dict)
 
@@ -69,10 +72,17 @@ class PVLaw:
         ``source`` and ``lines`` (file name and 1-based line of each row) go into messages.
         ``interpolation``: ``auto``, ``cubic``, ``pchip`` or ``smoothing`` (see
         :mod:`metacap_sim.interpolation`); ``smoothing`` is the smoothing-spline penalty lam
-        (None: the smallest that leaves no extremum smaller than the noise). An explicit
-        interpolation that keeps extrema smaller than the noise gives a :class:`MetacapWarning`.
+        > 0 (None: the smallest that leaves no extremum smaller than the noise). An explicit
+        interpolation that keeps extrema smaller than the noise gives a :class:`MetacapWarning`,
+        and so does ``smoothing`` without lam on a table too short to estimate its noise (it is
+        then kept exact, ``cubic``). Arguments of the wrong type raise :class:`InputTypeError`.
         """
-        where = source or name
+        where = source or as_instance(name, str, "name")
+        offset = _dv_offset(dv_offset)
+        lam = _positive_or_none(smoothing, "smoothing", "the smoothing-spline penalty lam",
+                                where)
+        p0_tol = _positive_or_none(p0_tol, "p0_tol", "the tolerance on |P(0)| [Pa]", where,
+                                   zero=True)
         if interpolation not in INTERPOLATIONS:
             raise PVLawError(f"{where}: interpolation '{interpolation}' is not one of "
                              f"{', '.join(INTERPOLATIONS)}")
@@ -88,14 +98,14 @@ class PVLaw:
             i = bad[0] + 1
             raise PVLawError(f"{at(i)}: dV = {dv[i]:.6g} m^3 after {dv[i - 1]:.6g} m^3; "
                              "dV must be strictly increasing")
-        if dv_offset is not None:
-            dv = dv - (dv[0] if dv_offset == "first" else float(dv_offset))
+        if offset is not None:
+            dv = dv - (dv[0] if offset == "first" else offset)
         span = dv[-1] - dv[0]
         if abs(dv[0]) > 1e-9 * span:
             raise PVLawError(f"{at(0)}: the table starts at dV = {dv[0]:.6g} m^3; it must start "
                              "at 0 (the undeformed state), or pass dv_offset='first'")
         dv[0] = 0.0
-        tol = 1e-4 * np.max(np.abs(p)) if p0_tol is None else float(p0_tol)
+        tol = 1e-4 * np.max(np.abs(p)) if p0_tol is None else p0_tol
         if shift_pressure:
             p = p - p[0]
         elif abs(p[0]) > tol:
@@ -105,8 +115,13 @@ class PVLaw:
             raise PVLawError(f"{where}: every pressure is zero")
         check_magnitudes(where, dv, p)
 
-        fit = interpolate(dv, p, interpolation, smoothing)
-        if interpolation != "auto":
+        fit = interpolate(dv, p, interpolation, lam)
+        if interpolation == "smoothing" and fit.method != "smoothing":
+            warnings.warn(f"{where}: {dv.size} rows are too few to estimate the table's noise "
+                          f"(smoothing needs {MIN_NOISE_ROWS} rows, or a penalty: smoothing="
+                          "lam); the interpolant is kept exact (cubic)", MetacapWarning,
+                          stacklevel=2)
+        elif interpolation != "auto":
             _warn_spurious(where, fit)
         meta = dict(metadata or {})
         if source:
@@ -155,7 +170,7 @@ class PVLaw:
                 self._check_range(np.asarray(dv))
         else:
             xp = np
-            dv = np.asarray(dv, dtype=float)
+            dv = as_array(dv, f"law '{self.name}': dv", "m^3")
             if self.extrapolate == "error":
                 self._check_range(dv)
         breaks, coeffs = xp.asarray(self.breaks), xp.asarray(self.coeffs)
@@ -200,9 +215,36 @@ class PVLaw:
 
     def __repr__(self):
         chosen = " (auto)" if self.requested_interpolation == "auto" else ""
+        noise = ("noise not estimated (too few rows)" if self.noise is None
+                 else f"noise {self.noise:.3g} Pa")
         return (f"PVLaw('{self.name}', {self.dv.size} points, dV in [0, "
-                f"{self.dv_max * 1e6:.4g}] mL, {self.interpolation}{chosen}, "
-                f"noise {self.noise:.3g} Pa)")
+                f"{self.dv_max * 1e6:.4g}] mL, {self.interpolation}{chosen}, {noise})")
+
+
+def _dv_offset(value):
+    """``dv_offset``: None, ``"first"`` or a finite volume [m^3]."""
+    if value is None or (isinstance(value, str) and value == "first"):
+        return value
+    if isinstance(value, (str, bytes)):
+        raise InputTypeError(f"dv_offset = {show(value)}: expected a volume in m^3 (a number) "
+                             "or 'first' (shift the first row to dV = 0)")
+    x = as_number(value, "dv_offset", "m^3")
+    if not math.isfinite(x):
+        raise PVLawError(f"dv_offset = {x:g}: must be a finite volume in m^3 or 'first'")
+    return x
+
+
+def _positive_or_none(value, name, what, where, zero=False):
+    """None, or ``value`` as a number > 0 (>= 0 with ``zero``; inf only then), else an error
+    naming the argument and its range."""
+    if value is None:
+        return None
+    x = as_number(value, name)
+    ok = x >= 0 if zero else (x > 0 and math.isfinite(x))
+    if not ok:
+        bound = ">= 0" if zero else "a finite number > 0"
+        raise PVLawError(f"{where}: {name} = {x:g}: {what} must be {bound} (or None)")
+    return x
 
 
 def check_magnitudes(where, dv, p, noun="law"):

@@ -142,7 +142,7 @@ class _Branch:
 
 def _branch_of(law, gas, p0, features):
     """The :class:`_Branch` of ``law`` for ``gas`` at ambient ``p0``; None without a peak."""
-    from scipy.optimize import minimize_scalar
+    from scipy.optimize.elementwise import find_minimum
 
     if not features.peaks:
         return None
@@ -154,15 +154,17 @@ def _branch_of(law, gas, p0, features):
     x, h = x[np.isfinite(h)], h[np.isfinite(h)]
     if x.size < 3:
         return _Branch(pk, end, np.inf, np.nan, (), False)
-    # split h at its extrema, each refined by a bounded scalar search
+    # split h at its extrema, all refined at once by a bracketed minimisation of sign * h
     turns = np.flatnonzero(np.diff(np.sign(np.diff(h))) != 0) + 1
-    cuts = []
-    for k in turns:
-        sign = 1.0 if h[k] < h[k - 1] else -1.0  # +1 at a minimum, -1 at a maximum
-        res = minimize_scalar(lambda v: sign * float(_h(law, gas, p0, v)),
-                              bounds=(x[k - 1], x[k + 1]), method="bounded",
-                              options={"xatol": 1e-12 * law.dv_max})
-        cuts.append((res.x, sign * res.fun) if sign * res.fun < sign * h[k] else (x[k], h[k]))
+    sign = np.where(h[turns] < h[turns - 1], 1.0, -1.0)  # +1 at a minimum, -1 at a maximum
+    cut_x, cut_h = x[turns], h[turns]
+    if turns.size:
+        res = find_minimum(lambda v, s: s * _h(law, gas, p0, v),
+                           (x[turns - 1], x[turns], x[turns + 1]), args=(sign,),
+                           tolerances={"xatol": 1e-12 * law.dv_max, "xrtol": 0.0})
+        better = sign * res.f_x < sign * cut_h  # False where a bracket was not valid (NaN)
+        cut_x, cut_h = np.where(better, res.x, cut_x), np.where(better, sign * res.f_x, cut_h)
+    cuts = list(zip(cut_x.tolist(), cut_h.tolist()))
     pieces, start = [], (pk, np.inf)
     for cut in cuts + [(end, np.inf)]:
         inside = (x > start[0]) & (x < cut[0])

@@ -28,7 +28,7 @@ def test_nodes_are_reproduced_exactly(interpolation):
 @pytest.mark.parametrize("interpolation", ["cubic", "pchip", "smoothing"])
 def test_energy_is_the_integral_of_pressure(interpolation):
     rng = np.random.default_rng(1)
-    dv = np.sort(np.concatenate(([0.0], rng.uniform(0, 8 * ML, 40))))
+    dv = np.sort(np.concatenate(([0.0], rng.uniform(0, 8 * ML, 80))))  # enough rows to smooth
     p = 5e4 * np.sin(dv / (3 * ML)) * np.exp(-dv / (5 * ML))
     law = PVLaw.from_arrays(dv, p, interpolation=interpolation)
     for x in np.linspace(0, law.dv_max, 7):

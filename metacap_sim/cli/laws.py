@@ -5,7 +5,7 @@ import json
 import click
 
 from ..library import DEFAULT_LAW, get_law, shipped_law_names
-from . import cli
+from .app import cli
 from .options import FIGURE, check_outputs, fmt, law_options
 
 
@@ -43,6 +43,9 @@ def characterize(law, read_law, as_json):
     click.echo(f"  energy barrier E_b [mJ]:  {fmt(feats.energy_barrier, 1e3)}")
     click.echo(f"  stored energy E_r [mJ]:   {fmt(feats.stored_energy, 1e3)}")
     click.echo(f"  loop energy [mJ]:         {fmt(feats.loop_energy, 1e3)}")
+    noise = ("not estimated: too few rows, the interpolant is exact" if feats.noise is None
+             else f"{feats.noise * 1e-3:.3g} kPa")
+    click.echo(f"  interpolation:            {feats.interpolation}, table noise {noise}")
 
 
 @cli.command()
