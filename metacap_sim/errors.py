@@ -8,10 +8,14 @@ into one line on stderr and exit status 2.
 
 class MetacapError(Exception):
     """Base class of every error raised on purpose by metacap-sim. Its message is one line:
-    line breaks inside it (from a user's value, say) are shown as ``\\n``."""
+    line breaks inside it (from a user's value, say) are shown as ``\\n``, ``\\x0c``, ..."""
 
     def __init__(self, message=""):
-        super().__init__(str(message).replace("\r", "\\r").replace("\n", "\\n"))
+        super().__init__(str(message).translate(_LINE_BREAKS))
+
+
+# every character str.splitlines() breaks at, written as its escape
+_LINE_BREAKS = str.maketrans({c: repr(c)[1:-1] for c in "\r\n\v\f\x1c\x1d\x1e\x85\u2028\u2029"})
 
 
 class PVLawError(MetacapError, ValueError):

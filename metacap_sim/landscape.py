@@ -532,8 +532,8 @@ def _load_store(path, grid, config, measures):
     if missing:
         warnings.warn(f"store '{path}': {len(missing)} chunk file(s) missing "
                       f"({', '.join(missing[:3])}{', ...' if len(missing) > 3 else ''}); "
-                      f"their {int(np.count_nonzero(lost & ds['done'].values))} points are "
-                      "computed again", MetacapWarning, stacklevel=3)
+                      f"their {int(np.count_nonzero(lost))} points are computed again",
+                      MetacapWarning, stacklevel=3)
     point_dims = list(grid.family.dims) + list(grid.axes)
     if list(ds["done"].dims) != point_dims:
         return  # other axes: nothing matches point for point
@@ -586,6 +586,13 @@ def _journal_write(folder, config_hash, run, count, batch):
     os.replace(tmp, folder / name)  # a batch is in the journal whole, or not at all
 
 
+def _on_grid(values, axis):
+    """``values`` as the values of ``axis`` they match to 1e-12 (as the store's points are
+    matched), or None when one of them matches none."""
+    idx = _match(values, axis)
+    return None if np.any(idx < 0) else np.asarray(axis)[idx]
+
+
 def _journal_read(folder, config_hash, grid):
     """Put the journal's batches (a run that stopped early) into ``grid``; returns how many
     points they held."""
@@ -598,16 +605,19 @@ def _journal_read(folder, config_hash, grid):
             if str(data["config"]) != config_hash:
                 continue
             for k in range(int(data["items"])):
-                key = tuple(data[f"{k}.key"])
-                if any(float(c) not in grid.index[d] for d, c in zip(grid.family.dims, key)):
+                key = [_on_grid([c], axis) for c, axis in zip(data[f"{k}.key"],
+                                                                grid.fam_axes.values())]
+                if any(c is None for c in key):
                     continue
+                key = tuple(float(c[0]) for c in key)
                 fi = grid.family_index(key)
                 axes = {n: (data[f"{k}.{n}"] if f"{k}.{n}" in data else None)
                         for n in ("v0", "inflow")}
                 if any((a is None) != (n not in grid.axes) for n, a in axes.items()):
                     continue
-                if any(a is not None and any(float(v) not in grid.index[n] for v in a)
-                       for n, a in axes.items()):
+                axes = {n: a if a is None else _on_grid(a, grid.axes[n])
+                        for n, a in axes.items()}
+                if any(axes[n] is None for n in grid.axes):
                     continue
                 values = {m: data[f"{k}.m.{m}"] for m in grid.values}
                 if fi not in grid.members or len(values) != len(grid.values):
@@ -625,7 +635,7 @@ def _dataset(grid, config, measures, computed, reused, elapsed):
     """The :class:`xarray.Dataset` of ``grid`` (measures over their own dims)."""
     import xarray as xr
 
-    from . import __version__
+    from ._version import __version__
 
     fam_dims, axis_dims = list(grid.family.dims), list(grid.axes)
     point_dims = fam_dims + axis_dims
