@@ -30,7 +30,8 @@ for notebook in sorted((ROOT / "notebooks").glob("*.ipynb")):
 
 # MathJax, so that the maths render without reaching any server: the combined TeX component,
 # the TeX extensions it loads on demand and its fonts, from the package that ships MathJax 3.
-MATHJAX = Path(importlib.util.find_spec("mathjax").submodule_search_locations[0]) / "static" / "mathjax"
+MATHJAX = Path(importlib.util.find_spec("mathjax").submodule_search_locations[0], "static",
+               "mathjax")
 ES5 = MATHJAX / "es5"
 for path in [ES5 / "tex-mml-chtml.js", *(ES5 / "input" / "tex" / "extensions").rglob("*.js"),
              *(ES5 / "output" / "chtml" / "fonts" / "woff-v2").glob("*.woff")]:

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import SceneError
+from .inputs import as_instance, as_number, as_positive, show
 from .units import GAMMA_AIR, T_REF
 
 GAS_KINDS = ("isothermal", "polytropic", "real")
@@ -38,9 +39,11 @@ class IdealGas:
     n: float = 1.0
 
     def __post_init__(self):
-        if not (np.isfinite(self.n) and self.n >= 1.0):
-            raise SceneError(f"polytropic index n = {self.n}: must be >= 1 (1 = isothermal, "
+        n = as_number(self.n, "polytropic index n")
+        if not (np.isfinite(n) and n >= 1.0):
+            raise SceneError(f"polytropic index n = {n}: must be >= 1 (1 = isothermal, "
                              f"{GAMMA_AIR} = adiabatic air)")
+        object.__setattr__(self, "n", n)
 
     @property
     def name(self):
@@ -89,6 +92,9 @@ class RealGasIsotherm:
 
     def __post_init__(self):
         from scipy.interpolate import CubicSpline
+
+        as_instance(self.fluid, str, "fluid")
+        object.__setattr__(self, "temperature", as_positive(self.temperature, "temperature", "K"))
 
         try:
             from CoolProp.CoolProp import PropsSI
@@ -151,11 +157,12 @@ class RealGasIsotherm:
 
 def make_gas(kind="isothermal", n=None, fluid="Air", temperature=T_REF):
     """Build a gas model from its name: ``isothermal``, ``polytropic`` (index ``n``, default
-    gamma = 1.4) or ``real`` (CoolProp ``fluid`` along the isotherm ``temperature`` [K])."""
+    gamma = 1.4) or ``real`` (CoolProp ``fluid`` along the isotherm ``temperature`` [K]).
+    A wrong type raises InputTypeError, an impossible value SceneError, naming the argument."""
+    if not (isinstance(kind, str) and kind in GAS_KINDS):
+        raise SceneError(f"unknown gas model {show(kind)}; choose one of {', '.join(GAS_KINDS)}")
     if kind == "isothermal":
         return IdealGas(1.0)
     if kind == "polytropic":
-        return IdealGas(GAMMA_AIR if n is None else float(n))
-    if kind == "real":
-        return RealGasIsotherm(fluid, temperature)
-    raise SceneError(f"unknown gas model '{kind}'; choose one of {', '.join(GAS_KINDS)}")
+        return IdealGas(GAMMA_AIR if n is None else n)
+    return RealGasIsotherm(fluid, temperature)

@@ -110,3 +110,34 @@ def as_gas(obj, where):
         return make_gas(obj)
     raise InputTypeError(f"{where} = {show(obj)}: expected a gas model (IdealGas, "
                          f"RealGasIsotherm) or its name, got {type(obj).__name__}")
+
+
+MAX_POINTS = 1_000_000
+"""The most output times (or waveform edges, or solver steps) a run takes: 8 MB a series on
+the one-chamber levels; beyond it a run is refused before any work."""
+NETWORK_POINTS = 50_000
+"""The most output times of a run on the network engine: its output pass holds about 33 kB a
+point (padded to a power of four), 2 GB at this limit."""
+
+
+def as_times(values, t1, name="save_at", limit=MAX_POINTS):
+    """``values`` as output times [s]: a 1-D float array of 1 to ``limit`` finite times,
+    strictly increasing, inside [0, t1] (a last time within 1e-12 t1 above t1 is taken as
+    t1). The one check of output times of every model level; SceneError naming ``name``."""
+    ts = as_array(values, name, "s")
+    rule = f"output times must be strictly increasing, inside [0, {t1:g}] s (0 to t1)"
+    if ts.ndim != 1 or not ts.size:
+        raise SceneError(f"{name}: got {ts.size} time(s) of shape {ts.shape}; {rule}, as a "
+                         "1-D sequence of at least one")
+    if ts.size > limit:
+        raise SceneError(f"{name}: {ts.size:,} output times, more than the limit of "
+                         f"{limit:,}; ask for fewer")
+    bad = np.flatnonzero(~np.isfinite(ts) | (ts < 0) | (ts > t1 * (1 + 1e-12)))
+    if bad.size:
+        raise SceneError(f"{name}[{bad[0]}] = {ts[bad[0]]:g} s: {rule}")
+    bad = np.flatnonzero(np.diff(ts) <= 0)
+    if bad.size:
+        i = bad[0] + 1
+        raise SceneError(f"{name}[{i}] = {ts[i]:g} s is not after {name}[{i - 1}] = "
+                         f"{ts[i - 1]:g} s: {rule}")
+    return np.minimum(ts, t1)

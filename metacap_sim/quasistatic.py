@@ -50,7 +50,7 @@ from . import ppoly
 from .content import content_slope, gas_content
 from .errors import SceneError, SolverError
 from .flow import CO2Canister, Orifice, Pump
-from .inputs import as_array, as_count, as_positive
+from .inputs import as_array, as_count, as_positive, as_times
 from .numerics import find_root, law_grid
 from .units import T_REF
 
@@ -796,14 +796,10 @@ def simulate_quasistatic(scene, t1=None, save_at=None, *, points=POINTS, gauss=G
     ctx = _Context(scene, scene.parameters())
     path = _Path(ctx, t1, points, gauss)
     ev = path.event_rows()
-    if save_at is None:
+    ts = None if save_at is None else as_times(save_at, t1)
+    if ts is None:
         t, x, D, kk = path.default_rows()  # the event points are nodes already
     else:
-        ts = np.atleast_1d(as_array(save_at, "save_at", "s")).astype(float).ravel()
-        if ts.size and (np.any(ts < 0) or np.any(ts > t1 * (1 + 1e-12))
-                        or not np.all(np.isfinite(ts))):
-            raise SceneError(f"save_at: times must lie in [0, t1 = {t1:g}] s")
-        ts = np.sort(ts)
         if ev is not None:
             ts = ts[~np.isin(ts, ev[0])]
         x, D, kk = path.at_times(ts)

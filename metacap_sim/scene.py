@@ -489,9 +489,10 @@ def _source(ctype, v, p0, where, folder=None):
 
         if v.get("waveform") is not None and v.get("table") is not None:
             raise SceneError(f"{where}: give 'waveform' or 'table', not both")
-        extra["waveform"] = waveform_from_toml(
-            v["waveform"] if v.get("waveform") is not None else v["table"],
-            f"{where} {'waveform' if v.get('waveform') is not None else 'table'}", folder)
+        extra["waveform"] = (
+            waveform_from_toml(v["waveform"], f"{where} waveform", folder)
+            if v.get("waveform") is not None
+            else waveform_from_toml({"table": v["table"]}, where, folder))
     try:
         if ctype == "pump":
             return Pump(free_flow=v["free_flow"] / RHO_ISO8778,
@@ -652,10 +653,15 @@ def load_scene(name_or_path) -> Scene:
 
 
 def scene_files(name_or_path) -> list[Path]:
-    """The files :func:`load_scene` reads: the TOML file and the law files it names."""
+    """The files :func:`load_scene` reads: the TOML file, the law files and the sources' time
+    tables it names."""
+    from .waveform import source_tables
+
     path = _scene_path(name_or_path)
     comps = _read_toml(path).get("components")
-    laws = [table["law"] for table in (comps.values() if isinstance(comps, dict) else ())
-            if isinstance(table, dict) and isinstance(table.get("law"), str)]
+    tables = [t for t in (comps.values() if isinstance(comps, dict) else ())
+              if isinstance(t, dict)]
+    laws = [table["law"] for table in tables if isinstance(table.get("law"), str)]
     located = (Path(_law_location(law, path.parent)[0]) for law in laws)
-    return [path] + [p for p in located if p.is_file()]
+    return ([path] + [p for p in located if p.is_file()]
+            + [p for table in tables for p in source_tables(table, path.parent)])

@@ -32,6 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import MetacapError
+from .inputs import as_number
 
 DEG = math.pi / 180.0
 
@@ -221,12 +222,19 @@ def _uniaxial_stress(l, dw):
     return w, wa * a + wb * b, w2
 
 
+def _coerce(material, key, unit=""):
+    """The material's field ``key`` as a float, in place (InputTypeError naming it if not a
+    number)."""
+    object.__setattr__(material, key, as_number(getattr(material, key), f"material: {key}", unit))
+
+
 class _Incompressible:
     """Shared by the incompressible materials W(I1, I2) of initial shear modulus
     ``shear_modulus`` mu [Pa] (small strain: E = 3 mu, nu = 1/2); the subclass gives
     ``_dw(I1, I2, mu)`` = (W, W_I1, W_I2, W_I1I1, W_I1I2, W_I2I2) per unit volume."""
 
     def _check_shear_modulus(self):
+        _coerce(self, "shear_modulus", "Pa")
         if not 0 < self.shear_modulus < math.inf:
             raise MetacapError(f"material: shear_modulus = {self.shear_modulus:.6g} Pa: "
                                "must be > 0 and finite")
@@ -308,6 +316,8 @@ class CompressibleNeoHookean:
     name: str = "neo-Hookean (compressible)"
 
     def __post_init__(self):
+        _coerce(self, "youngs_modulus", "Pa")
+        _coerce(self, "poisson_ratio")
         if not self.youngs_modulus > 0:
             raise MetacapError("material: Young's modulus must be positive")
         if not -1.0 < self.poisson_ratio < 0.5:
@@ -387,6 +397,7 @@ class MooneyRivlin(_Incompressible):
 
     def __post_init__(self):
         self._check_shear_modulus()
+        _coerce(self, "ratio")
         if not 0 <= self.ratio < 1:
             raise MetacapError(f"material: Mooney-Rivlin ratio C01/(C10 + C01) = "
                                f"{self.ratio:.6g}: must be in [0, 1)")
@@ -430,6 +441,7 @@ class Gent(_Incompressible):
 
     def __post_init__(self):
         self._check_shear_modulus()
+        _coerce(self, "jm")
         if not 0 < self.jm < math.inf:
             raise MetacapError(f"material: Gent jm = {self.jm:.6g}: must be > 0 and finite "
                                "(the neo-Hookean is jm -> infinity)")

@@ -17,7 +17,7 @@ the choice and its reason are in ``result.stats["model_choice"]``.
 from __future__ import annotations
 
 from .errors import InputTypeError, SceneError
-from .inputs import as_choice, show
+from .inputs import MAX_POINTS, NETWORK_POINTS, as_choice, as_positive, as_times, show
 from .scene import SCENE_MODELS, Scene
 
 
@@ -64,13 +64,21 @@ def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
     ``save_at``: output times [s] (the event points are always added). The solver options
     (``solver``, ``rtol``, ``atol``, ``max_steps``, ``max_segments``: see
     :func:`metacap_sim.dynamics.simulate`) apply to the ODE levels; given with ``auto`` they
-    select one. Returns a SimulationResult (one chamber) or NetworkResult."""
+    select one. Returns a SimulationResult (one chamber) or NetworkResult. Output times and
+    step budgets beyond :func:`output_limit` are refused before any work."""
     from .network import Network, simulate_network
 
     options = {"solver": solver, "rtol": rtol, "atol": atol, "max_steps": max_steps,
                "max_segments": max_segments}
     given = [k for k, v in options.items() if v is not None]
     level, reason = choose_model(scene, model, bool(given))
+    t_end = scene.t1 if t1 is None else as_positive(t1, "t1", "s")
+    limit = output_limit(scene, level)
+    if save_at is not None:
+        save_at = as_times(save_at, t_end, limit=limit)
+    if max_steps is not None and as_positive(max_steps, "max_steps", "steps") > MAX_POINTS:
+        raise SceneError(f"max_steps = {max_steps:g}: more than the limit of {MAX_POINTS:,} "
+                         "steps")
     if level == "quasistatic":
         from .quasistatic import simulate_quasistatic
 
@@ -78,10 +86,9 @@ def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
             raise SceneError(f"{', '.join(given)}: options of the ODE levels; the quasistatic "
                              "level is a quadrature (choose model = 'hybrid' to use them)")
         result = simulate_quasistatic(scene, t1, save_at=save_at)
-    elif isinstance(scene, Network) or _modulated(scene) or (
-            level == "hybrid" and scene.chamber.gas == "energy"):
-        # the one-chamber hybrid engine takes closed-mass gas laws only; the network engine
-        # has the energy equation in its hybrid model
+    elif _on_network(scene, level):
+        # the one-chamber hybrid engine takes closed-mass gas laws of air only; the network
+        # engine has the energy equation in its hybrid model and a mass for each species
         net = scene if isinstance(scene, Network) else Network.from_scene(scene)
         if max_segments is not None:
             raise SceneError("max_segments: an option of the one-chamber engine; the network "
@@ -95,6 +102,29 @@ def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
         result = simulate_chamber(scene, t1, model=level, save_at=save_at, **options)
     result.stats["model_choice"] = reason
     return result
+
+
+def output_limit(scene, level):
+    """The most output times a run of ``scene`` at the model ``level`` takes:
+    :data:`~metacap_sim.inputs.NETWORK_POINTS` on the network engine, else
+    :data:`~metacap_sim.inputs.MAX_POINTS`."""
+    return NETWORK_POINTS if level != "quasistatic" and _on_network(scene, level) else MAX_POINTS
+
+
+def _on_network(scene, level):
+    """True when the ODE ``level`` runs ``scene`` on the network engine: a network, or one
+    chamber the one-chamber engine cannot run (a waveform, a gas other than air, the energy
+    equation: that engine takes closed-mass gas laws of air only)."""
+    from .network import Network
+
+    return isinstance(scene, Network) or _modulated(scene) or _foreign_gas(scene) or (
+        level == "hybrid" and scene.chamber.gas == "energy")
+
+
+def _foreign_gas(scene):
+    """True when a source of the one-chamber ``scene`` feeds a gas other than air (the
+    network engine carries the mass of each species; the one-chamber engine has air only)."""
+    return any(getattr(d, "species", "air") != "air" for d in scene.sources.values())
 
 
 def _modulated(scene):

@@ -31,7 +31,7 @@ import numpy as np
 
 from ._jax import is_jax_array
 from .errors import SceneError
-from .inputs import as_array, as_choice, as_number
+from .inputs import MAX_POINTS, as_array, as_choice, as_number
 from .units import parse_quantity, unit_factor
 
 SHAPES = ("square", "sine", "ramp", "step")
@@ -120,7 +120,8 @@ class Waveform:
     factor = value
 
     def jump_times(self, t1):
-        """Times in (0, t1] [s] where w jumps or has a kink (NumPy array, increasing)."""
+        """Times in (0, t1] [s] where w jumps or has a kink (NumPy array, increasing); a
+        square wave of more than MAX_POINTS / 4 periods before t1 is refused (SceneError)."""
         if self.shape == "sine":
             times = np.array([])
         elif self.shape == "ramp":
@@ -128,6 +129,13 @@ class Waveform:
         elif self.shape == "step":
             times = self.start + np.array([0.0, self.rise])
         else:
+            periods = (t1 - self.start) / self.period
+            if periods > MAX_POINTS // 4:
+                raise SceneError(f"waveform period = {self.period:g} s: t1 = {t1:g} s spans "
+                                 f"{periods:.3g} periods, more than the limit of "
+                                 f"{MAX_POINTS // 4:,} (4 edges each, {MAX_POINTS:,} solver "
+                                 f"stops); use a period >= {t1 / (MAX_POINTS // 4):.3g} s or "
+                                 "a shorter t1")
             first = math.floor(-self.start / self.period)
             starts = self.start + self.period * np.arange(first, first + t1 / self.period + 2)
             edges = starts[:, None] + np.array([0.0, self.rise, self.duty * self.period,
@@ -278,13 +286,30 @@ def waveform_from_toml(value, where, folder="."):
         raise SceneError(f"{where}: {err}") from None
 
 
+def _table_candidates(text, folder):
+    """The paths a scene's ``table = "..."`` may name: as is when absolute, else against
+    ``folder``, then the current directory."""
+    path = Path(text)
+    return [path] if path.is_absolute() else [Path(folder) / path, path]
+
+
 def _table_path(text, folder, where):
     if not isinstance(text, str):
         raise SceneError(f"{where} table: expected a file path, got {text!r}")
-    path = Path(text)
-    tried = [path] if path.is_absolute() else [Path(folder) / path, path]
+    tried = _table_candidates(text, folder)
     for candidate in tried:
         if candidate.is_file():
             return candidate
     raise SceneError(f"{where} table '{text}': no such file (tried "
                      f"{', '.join(map(str, tried))})")
+
+
+def source_tables(component, folder):
+    """The files the TOML table ``component`` of a source reads as its time table
+    (``table = "flow.csv"`` or ``waveform = { table = "flow.csv" }``), found as
+    :func:`waveform_from_toml` finds them; none for a file that is not there."""
+    wave = component.get("waveform")
+    names = (component.get("table"), wave.get("table") if isinstance(wave, dict) else None)
+    found = (next((p for p in _table_candidates(text, folder) if p.is_file()), None)
+             for text in names if isinstance(text, str))
+    return [p for p in found if p is not None]

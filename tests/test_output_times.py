@@ -46,7 +46,7 @@ def test_series_at_the_requested_times_follow_the_closed_form():
     q, v0 = 2e-5, 50e-6
     scene = Scene(chamber=Chamber(volume=v0), cap=Cap(LINEAR),
                   sources={"feed": ConstantMassFlow(q)})
-    times = np.r_[0.0, 0.013, 0.013, 0.2, 0.41, 0.77, 1.0]
+    times = np.r_[0.0, 0.013, 0.05, 0.2, 0.41, 0.77, 1.0]
     s = simulate(scene, 1.0, save_at=times).series
     assert np.array_equal(s["t"], times)
     m = P_ATM * v0 / RT + q * times

@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from ..errors import MetacapError
+from ..inputs import MAX_POINTS
 from ..pvlaw import INTERPOLATIONS
 from ..units import parse_list, parse_quantity
 from .progress import working
@@ -84,8 +85,9 @@ def solver_options(command):
             click.option("--rtol", type=float, default=None, help="Relative tolerance."),
             click.option("--atol", type=float, default=None,
                          help="Absolute tolerance (scaled states)."),
-            click.option("--max-steps", type=click.IntRange(min=1), default=None,
-                         help="Step budget of each solve segment."))):
+            click.option("--max-steps", type=click.IntRange(min=1, max=MAX_POINTS),
+                         default=None, help="Step budget of each solve segment (1 to "
+                         f"{MAX_POINTS:,})."))):
         command = option(command)
     return command
 

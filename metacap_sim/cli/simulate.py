@@ -4,7 +4,8 @@ import json
 
 import click
 
-from . import cli
+from .app import cli
+from ..inputs import MAX_POINTS, NETWORK_POINTS
 from .options import FIGURE, TABLE, Quantity, check_outputs, solver_options
 
 
@@ -17,10 +18,11 @@ from .options import FIGURE, TABLE, Quantity, check_outputs, solver_options
               "answers the scene).")
 @solver_options
 @click.option("--dt", type=Quantity("time", "s"), default=None,
-              help="Output every DT (bare number in s) from 0 to t1, plus the events.")
+              help="Output every DT (bare number in s) from 0 to t1, plus the events; at most "
+              f"{MAX_POINTS:,} output times ({NETWORK_POINTS:,} on the network engine).")
 @click.option("--times", type=Quantity("time", "s", many=True), default=None,
-              help="Output at these times (comma-separated, e.g. '0.1,0.5s,800ms'), plus the "
-              "events.")
+              help="Output at these times (comma-separated, strictly increasing, e.g. "
+              "'0.1,0.5s,800ms'), plus the events; at most as many as --dt allows.")
 @click.option("-o", "--output", "csv_path", type=click.Path(dir_okay=False),
               help="Write the time series as CSV (SI units in the header).")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
@@ -34,11 +36,13 @@ def simulate(scene, t1, model, solver, rtol, atol, max_steps, dt, times, csv_pat
 
     check_outputs({"--output": (csv_path, TABLE), "--plot": (plot_path, FIGURE)},
                   scene_files(scene))
-    from ..simulation import simulate as run
+    from ..simulation import choose_model, output_limit, simulate as run
 
     loaded = load_scene(scene)
     t_end = loaded.t1 if t1 is None else t1
-    save_at = _output_times(dt, times, t_end)
+    ode_options = any(v is not None for v in (solver, rtol, atol, max_steps))
+    level, _ = choose_model(loaded, model, ode_options)
+    save_at = _output_times(dt, times, t_end, output_limit(loaded, level))
     result = run(loaded, t1, model=model, solver=solver, rtol=rtol, atol=atol,
                  max_steps=max_steps, save_at=save_at)
     if csv_path:
@@ -74,18 +78,31 @@ def simulate(scene, t1, model, solver, rtol, atol, max_steps, dt, times, csv_pat
                f" mL, gas {fin['gas_mass_kg'] * 1e3:.5g} g")
 
 
-def _output_times(dt, times, t1):
-    """The output times of --dt / --times (not both), or None."""
+def _output_times(dt, times, t1, limit):
+    """The output times of --dt / --times (not both), or None; at most ``limit`` of them,
+    counted before the grid of --dt is built."""
+    import math
+
     import numpy as np
+
+    from ..inputs import as_times
 
     if dt is not None and times is not None:
         raise click.UsageError("give --dt or --times, not both")
-    if dt is not None:
-        if not 0 < dt <= t1:
-            raise click.BadParameter(f"{dt:g} s: must be in (0, t1 = {t1:g} s]",
-                                     param_hint="--dt")
-        return np.append(np.arange(0.0, t1, dt), t1)
-    return None if times is None else np.asarray(times, float)
+    if times is not None:
+        return as_times(times, t1, "--times", limit)
+    if dt is None:
+        return None
+    if not 0 < dt <= t1:
+        raise click.BadParameter(f"{dt:g} s: must be in (0, t1 = {t1:g} s]", param_hint="--dt")
+    steps = math.floor(t1 / dt * (1 + 1e-12))
+    engine = " on the network engine" if limit == NETWORK_POINTS else ""
+    if steps + 1 > limit:
+        raise click.BadParameter(f"{dt:g} s: {steps + 1:,} output times from 0 to t1 = "
+                                 f"{t1:g} s, more than the limit of {limit:,}{engine}; "
+                                 f"use --dt >= {t1 / (limit - 1):.3g} s", param_hint="--dt")
+    grid = dt * np.arange(steps + 1)
+    return as_times(np.append(grid[grid < t1 * (1 - 1e-12)], t1), t1, "--dt", limit)
 
 
 def _network_summary(result):

@@ -208,6 +208,7 @@ class Network:
         """A copy with the number at ``path`` (a key of :meth:`parameters`) set to ``value``,
         rebuilt through the constructors, so validated like a new network."""
         keys = self.parameters()
+        as_instance(path, str, "parameter path")
         if path not in keys:
             import difflib
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from .._jax import jax_module, jax_numpy
 from ..errors import SceneError, SolverError
-from ..inputs import as_array, as_choice, as_count, as_number, as_positive
+from ..inputs import NETWORK_POINTS, as_choice, as_count, as_number, as_positive, as_times
 from .description import Network
 from .model import NetworkModel
 from .results import NetworkResult
@@ -203,7 +203,7 @@ def _compiled(mdl, solver, max_steps, dense, n_jumps):
 
 
 def output_times(save_at, t1):
-    """``save_at`` checked by the one check of every level (:func:`~metacap_sim.inputs.as_times`)."""
+    """``save_at`` checked by the one check of every level (:func:`..inputs.as_times`)."""
     return as_times(save_at, t1, limit=NETWORK_POINTS)
 
 
