@@ -62,3 +62,21 @@ def is_tracer(x) -> bool:
     import jax
 
     return isinstance(x, jax.core.Tracer)
+
+
+_compile_notice = None
+
+
+def set_compile_notice(notice):
+    """Let ``notice(what)``, a context manager factory (the CLI's progress bar), run around
+    every first call of a compiled program in this process, or None for silence (the
+    default: a library prints nothing)."""
+    global _compile_notice
+    _compile_notice = notice
+
+
+def compiling(what):
+    """The context of a first call of the program ``what`` (trace or load, and compile)."""
+    from contextlib import nullcontext
+
+    return nullcontext() if _compile_notice is None else _compile_notice(what)

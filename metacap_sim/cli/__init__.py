@@ -43,7 +43,12 @@ def show_warning(message, category, filename, lineno, file=None, line=None):
 
 def main(argv=None):
     """Entry point of the console script."""
+    from .._jax import set_compile_notice
+    from .progress import working
+
     _register()
+    set_compile_notice(lambda what: working(
+        "compiling (first run of this scene structure; cached afterwards)", expected_s=30.0))
     with warnings.catch_warnings():
         warnings.showwarning = show_warning
         try:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._jax import jax_module, jax_numpy
+from .._jax import compiling, jax_module, jax_numpy
 from ..errors import InputTypeError, MetacapError, SceneError, SolverError
 from ..inputs import as_array, as_choice, as_count, as_number, as_positive, show
 from ..scene import MODELS, Scene
@@ -228,7 +228,8 @@ class _Runner:
         compile_s = 0.0
         if exe is None:
             start = time.perf_counter()
-            exe = self.executables[sig] = self.jitted.lower(*args).compile()
+            with compiling("one-chamber solve"):
+                exe = self.executables[sig] = self.jitted.lower(*args).compile()
             compile_s = time.perf_counter() - start
         start = time.perf_counter()
         out = exe(*args)
