@@ -35,6 +35,7 @@ from .errors import MetacapError
 from .inputs import as_number
 
 DEG = math.pi / 180.0
+MAX_RADIUS = 100.0  # [m]: R^3 and the cap's volumes stay far from overflow
 
 
 class CapGeometryError(MetacapError):
@@ -82,8 +83,8 @@ class CapGeometry:
                      "ring_angle", "rib_thickness", "rib_angle", "rib_width"):
             if not math.isfinite(getattr(self, name)):
                 fail(f"{{{name}}} must be finite")
-        if not self.radius > 0:
-            fail(f"{{radius}} = {mm(self.radius)}: must be > 0")
+        if not 0 < self.radius <= MAX_RADIUS:
+            fail(f"{{radius}} = {mm(self.radius)}: must be in (0, {MAX_RADIUS:g} m]")
         if not 0 < self.thickness < self.radius:
             fail(f"{{thickness}} = {mm(self.thickness)}: must be > 0 and below {{radius}} = "
                  f"{mm(self.radius)}")

@@ -3,11 +3,12 @@ its geometry."""
 
 import json
 import math
+import warnings
 
 import click
 
-from ..errors import MetacapError
-from . import cli
+from ..errors import MetacapError, MetacapWarning
+from .app import cli
 from .options import FIGURE, TABLE, Quantity, check_outputs, fmt
 
 
@@ -44,6 +45,29 @@ OPTION_OF = {"radius": "--radius", "angle": "--angle", "thickness": "--thickness
              "ring_angle": "--ring-angle", "ribs": "--ribs", "rib_thickness": "--rib-thickness",
              "rib_angle": "--rib-angle", "rib_width": "--rib-width",
              "ribs_outside": "--ribs-inside"}
+MAX_ELEMENTS = {"shell": 480, "solid": 120}  # 4 x the defaults: a solve of minutes at most
+MAX_MODE = 24  # --modes: Fourier modes 2..24 (the metacap's first unstable one is n = 2 or 3)
+LAW_SPAN = (1e-15, 1e3)  # [m^3]: the volume span of a P-V law (pvlaw)
+
+
+def _check_volume_span(geometry, dv_max):
+    """Refuse, before the solve, a cap whose volume range (``dv_max``, default 2.4 x the cap
+    volume) a P-V law cannot hold: its features would all be null."""
+    span = 2.4 * geometry.cap_volume if dv_max is None else dv_max
+    if LAW_SPAN[0] <= span <= LAW_SPAN[1]:
+        return
+    what = (f"--dv-max = {span:.3g} m^3" if dv_max is not None else
+            f"the volume range (2.4 x the cap volume) = {span:.3g} m^3")
+    hint = ""
+    if dv_max is None and span < LAW_SPAN[0]:  # small angle: cap volume ~ pi R^3 phi^4 / 4
+        phi = (4 * LAW_SPAN[0] / (2.4 * math.pi * geometry.radius ** 3)) ** 0.25
+        hint = (f"; at --radius {geometry.radius * 1e3:.4g} mm use --angle >= "
+                f"{math.degrees(phi):.3g} deg" if phi < math.pi / 4 else
+                "; use a larger --radius")
+    raise click.UsageError(f"{what}: a P-V law spans {LAW_SPAN[0]:g} to {LAW_SPAN[1]:g} m^3"
+                           f"{hint}")
+
+
 # the keys of `metacap-sim characterize --json` (LawFeatures.to_dict), for a path whose law
 # has no features
 CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv_m3",
@@ -103,11 +127,12 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
                    "bending, lower bound). Solid: 'slotted' (default) free in the hoop "
                    "direction or 'bonded' hoop-continuous (the two bounds of hoop stiffness).")
 @click.option("--elements", type=click.IntRange(min=8), default=None,
-              help="Segments (shell, default 120) or Q9 elements (solid, default 30) along "
-                   "the meridian.")
+              help="Segments (shell, default 120, at most "
+                   f"{MAX_ELEMENTS['shell']}) or Q9 elements (solid, default 30, at most "
+                   f"{MAX_ELEMENTS['solid']}) along the meridian.")
 @click.option("--dv-max", type=Quantity("volume", "mL"), default=None,
               help="Largest volume change (default 2.4 x the cap volume: past eversion).")
-@click.option("--modes", "max_mode", type=click.IntRange(min=2), default=None,
+@click.option("--modes", "max_mode", type=click.IntRange(min=2, max=MAX_MODE), default=None,
               help="With --model solid: check the Fourier modes n = 2..N at every step and "
                    "report the first load where one becomes unstable (non-axisymmetric "
                    "onset).")
@@ -182,6 +207,7 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
         raise click.UsageError(err.render(OPTION_OF)) from None
     if dv_max is not None and not dv_max > 0:
         raise click.UsageError(f"--dv-max must be > 0 (got {dv_max * 1e6:.6g} mL)")
+    _check_volume_span(geometry, dv_max)
     level_ribs = SOLID_RIBS if level == "solid" else SHELL_RIBS
     if rib_model is not None and rib_model not in level_ribs:
         raise click.UsageError(f"--rib-model {rib_model} is not a rib model of --model {level} "
@@ -189,6 +215,9 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
     rib_model = rib_model or level_ribs[0]
     if elements is None:
         elements = 120 if level == "shell" else 30
+    if elements > MAX_ELEMENTS[level]:
+        raise click.UsageError(f"--elements {elements}: --model {level} takes 8 to "
+                               f"{MAX_ELEMENTS[level]} elements")
     if max_mode is not None and level != "solid":
         raise click.UsageError("--modes needs --model solid (the shell level is axisymmetric "
                                "only)")
@@ -203,7 +232,8 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
         plot_path(path, plot)
     try:
         feats = path.law().features()
-    except MetacapError:
+    except MetacapError as err:
+        warnings.warn(f"no law features (class, energies null): {err}", MetacapWarning)
         feats = None
     if as_json:
         out = dict(feats.to_dict()) if feats else dict.fromkeys(CHARACTERIZE_KEYS)
