@@ -7,6 +7,7 @@ when they are current, else executed here (``notebooks/executor.py``); the build
 page would lack a figure its notebook drew."""
 
 import importlib.util
+import logging
 import sys
 from pathlib import Path
 
@@ -20,11 +21,17 @@ from metacap_sim.network.scene_file import NETWORK_KEYS
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "notebooks"))
-from executor import check_figures, executed  # noqa: E402
+from executor import check_figures, execute, kept  # noqa: E402
 
+log = logging.getLogger("mkdocs.gen_pages")
 for notebook in sorted((ROOT / "notebooks").glob("*.ipynb")):
-    nb = executed(notebook)
-    check_figures(nb, notebook.name)
+    nb = kept(notebook)
+    if nb is None:
+        log.info("%s: no current executed copy in build/notebooks/, executing it",
+                 notebook.name)
+        nb = execute(notebook)
+    images = check_figures(nb, notebook.name)
+    log.info("%s: %d images", notebook.name, images)
     with mkdocs_gen_files.open(f"studies/{notebook.name}", "w") as out:
         nbformat.write(nb, out)
 

@@ -2,8 +2,8 @@
 
 ``pytest`` runs every notebook through :func:`execute` (``notebooks/conftest.py``), which writes
 the executed copy to ``build/notebooks/<name>.ipynb``; the docs build (``docs/gen_pages.py``)
-takes that copy through :func:`executed` when it was made from the same notebook and the same
-package, and executes the notebook itself otherwise. Either way every figure the notebook draws
+takes that copy (:func:`kept`) when it was made from the same notebook and the same package,
+and executes the notebook itself otherwise. Either way every figure the notebook draws
 must be on its page: :func:`check_figures` compares, cell by cell, the matplotlib figures that
 were open when they were due to be shown (at ``plt.show()`` and at the end of the cell) with the
 figures in the cell's outputs. This module needs nbclient and ipykernel, not pytest.
@@ -93,16 +93,15 @@ def execute(notebook):
     return nb
 
 
-def executed(notebook):
-    """The executed copy of ``notebook``: the one in ``build/notebooks/`` if it is current,
-    else a new execution."""
+def kept(notebook):
+    """The executed copy of ``notebook`` in ``build/notebooks/`` if it is current, else None."""
     notebook = Path(notebook)
     copy = BUILD / notebook.name
     if copy.exists():
         nb = nbformat.read(copy, as_version=4)
         if nb.metadata.get("executed", {}).get("source_key") == source_key(notebook):
             return nb
-    return execute(notebook)
+    return None
 
 
 def _is_figure(output):

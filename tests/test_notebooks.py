@@ -34,7 +34,7 @@ def write(tmp_path, monkeypatch):
     return write
 
 
-def test_figures_counted_shown_and_kept(write, monkeypatch):
+def test_figures_counted_shown_and_kept(write):
     path = write("import matplotlib.pyplot as plt\nplt.plot([1, 2])",
                  "fig = plt.figure(); plt.close(fig)\nplt.plot([3]); plt.show()",
                  "print('no figure')")
@@ -42,10 +42,9 @@ def test_figures_counted_shown_and_kept(write, monkeypatch):
     assert nb.metadata["executed"]["figures_drawn"] == [1, 1, 0]
     assert executor.check_figures(nb, path.name) == 2
     assert [c.source for c in nb.cells] == [c.source for c in nbformat.read(path, 4).cells]
-    monkeypatch.setattr(executor, "execute", lambda notebook: "executed again")
-    assert executor.executed(path) == nb  # current: the kept copy
+    assert executor.kept(path) == nb  # current
     path.write_text(path.read_text().replace("no figure", "still no figure"))
-    assert executor.executed(path) == "executed again"  # stale
+    assert executor.kept(path) is None  # stale
 
 
 def test_a_figure_lost_to_a_backend_switch_is_refused(write):
