@@ -26,7 +26,23 @@ reuses every stored point whose law file (by content hash), coordinates, axis va
 scene settings match, so a killed run loses only the batches in flight and a family that
 gained files computes only theirs. The store holds what was asked last: points of earlier
 runs outside the current grid are dropped. Scene settings that differ from the store's
-(gas, onset, P0, actuator, valve) are an error: write to another store.
+(gas, onset, P0, actuator, valve) are an error: write to another store, or start this one
+afresh with ``overwrite=True`` (``--overwrite``).
+
+**What a store may replace.** The store folder must be new, empty or a store of ours (its
+``.zattrs`` say so and it holds nothing metacap-sim does not write); a folder of other files,
+or one that is or holds an input (the family folder, a law file, the actuator), is refused,
+with ``overwrite`` too. A store that cannot be read (``.zgroup``, ``.zattrs`` or
+``.zmetadata`` missing or not JSON, a chunk that does not decode) or a Zarr store of another
+program is refused in one line and replaced only with ``overwrite``. Every chunk is written as
+a file (``write_empty_chunks``), so a chunk file that is missing was lost: its points are
+computed again, with a warning, never reported as NaN values. A journal batch is written under
+a hidden name and renamed when complete; a batch cut short by a kill is skipped.
+
+**Size.** A grid (family grid x axes) of more than ``MAX_POINTS`` points is refused before
+any work unless ``max_points`` (``--max-points``) allows it; a run of ``ANNOUNCE_POINTS``
+points or more prints its point count on stderr, and after its second batch an estimate of
+the time left (the bar shows the rest on a terminal).
 
 **Execution.** Serial in this process by default; ``workers=N`` starts a
 ``dask.distributed.LocalCluster`` of N single-threaded worker processes, ``scheduler=`` uses
@@ -904,7 +920,7 @@ def landscape(family, measures, v0=None, actuator=None, store=None, workers=None
     Returns the dataset; ``attrs["computed"]`` and ``attrs["reused"]`` count the points
     computed now and taken from the store.
     """
-    from .inputs import as_law
+    from .library import as_law
 
     t_start = time.perf_counter()
     measures = check_measures(measures)

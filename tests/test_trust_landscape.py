@@ -311,6 +311,12 @@ def test_a_large_run_prints_its_count_and_an_estimate(fam, run_cli):
     assert json.loads(out)["computed"] == 12000  # stdout stays pure JSON
 
 
+def test_progress_bar_on_request(fam, capsys):
+    landscape(fam, "class", progress=True)
+    err = capsys.readouterr().err
+    assert "landscape:" in err and "/6 [" in err and "computing" not in err  # small: no count
+
+
 def test_max_points_is_in_the_help(run_cli):
     code, out, _ = run_cli("landscape", "--help")
     assert code == 0 and str(MAX_POINTS) in out and "--overwrite" in out

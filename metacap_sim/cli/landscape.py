@@ -11,7 +11,7 @@ import json
 import click
 
 from ..units import P_ATM
-from . import cli
+from .app import cli
 from .options import FIGURE, Quantity, check_outputs
 
 STORE = (".zarr",)
@@ -97,7 +97,7 @@ def landscape(family, measures, coords, v0, gas, n, fluid, onset, p0, actuator, 
     metadata lines are its coordinates) over the coordinates and the --v0 / --inflow axes.
 
     Progress (points done, rate, time left) goes to stderr on a terminal; a run of 10,000
-    points or more also prints its point count and, after the first batch, a time estimate.
+    points or more also prints its point count and, after the second batch, a time estimate.
     A grid over --max-points is refused before any work.
     """
     from ..landscape import MAX_POINTS, check_measures, landscape as run, plot_landscape, to_json
