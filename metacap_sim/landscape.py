@@ -469,8 +469,9 @@ def _check_store(path, overwrite, inputs):
 
 def _clear_leftovers(path):
     """Settle the folders a store swap cut short leaves beside ``path``: ``.old`` (the previous
-    store) comes back when ``path`` is gone; ``.writing`` and a leftover ``.old`` are removed,
-    if they hold nothing but a store of ours."""
+    store of ours) comes back when ``path`` is gone; ``.writing`` and a leftover ``.old`` are
+    removed when they hold a (partial) store, and refused in one line when they hold other
+    files."""
     old, tmp = (path.with_name(path.name + s) for s in (".old", ".writing"))
     if not path.exists() and _store_kind(old)[0] == "ours":
         os.replace(old, path)
