@@ -41,7 +41,7 @@ def cold(args, repeat, env=None):
 
 def vmap_designs():
     from metacap_sim import dynamics as dyn
-    from metacap_sim.scene import load_scene
+    from metacap_sim.network.scene_file import load_scene
 
     scene = load_scene("gripper_90mL")
     v0 = np.linspace(30e-6, 120e-6, N)

@@ -32,7 +32,7 @@ from common import RESULTS, OurRunner, dump, median_time, time_at_error
 
 from metacap_sim import dynamics as dyn
 from metacap_sim.quasistatic import _Context, opening_times, simulate_quasistatic
-from metacap_sim.scene import load_scene
+from metacap_sim.network.scene_file import load_scene
 
 TARGET = 1e-6
 TOLS = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)

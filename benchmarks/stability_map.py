@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 from common import (RESULTS, SCIPY_METHODS, OurRunner, ScipyRunner, dump,  # noqa: E402
                     failure_text, median_time)
 from metacap_sim import dynamics as dyn  # noqa: E402
-from metacap_sim.scene import load_scene  # noqa: E402
+from metacap_sim.network.scene_file import load_scene  # noqa: E402
 
 SCENE, T1 = "gripper_90mL", 5.0
 INERTANCES = [1e-3, 1e-2, 1e-1, 1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6]   # Pa s^2/m^3

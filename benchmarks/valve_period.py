@@ -132,7 +132,7 @@ def dynamic_valve():
     """Hybrid time-domain valve over 10 s, if a valve scene is shipped, against the
     quasi-static period of the same design."""
     from metacap_sim import dynamics as dyn
-    from metacap_sim.scene import load_scene, shipped_scene_names
+    from metacap_sim.network.scene_file import load_scene, shipped_scene_names
 
     names = [n for n in shipped_scene_names() if n.startswith("valve")]
     if not names:

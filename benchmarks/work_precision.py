@@ -21,7 +21,7 @@ from common import (RESULTS, SCIPY_METHODS, TOLERANCES, OurRunner, Reference,  #
                     ScipyRunner, check_against_simulate, dump, errors, failure_text,
                     our_series, time_at_error)
 from metacap_sim import dynamics as dyn  # noqa: E402
-from metacap_sim.scene import load_scene  # noqa: E402
+from metacap_sim.network.scene_file import load_scene  # noqa: E402
 
 MEASURES = {"snap_time_error": "snap-time error |t - t_ref| / t_ref",
             "pressure_error": "pressure error in the snap window, max |dp| / max |P|"}

@@ -15,8 +15,10 @@ from .library import DEFAULT_LAW, get_law, shipped_law_names
 from .loaders import load_law, load_path
 from .network import Edge, Feed, Network, NetworkResult, Node, simulate_network
 from .pvlaw import PVLaw
-from .scene import Actuator, Cap, Chamber, Scene, load_scene, scene_from_dict, shipped_scene_names
-from .path import FoldingPath, snap_on_path
+from .scene import Actuator, Cap, Chamber, Scene
+from .network.scene_file import load_scene, scene_from_dict, shipped_scene_names
+from .path import FoldingPath
+from .path_snap import snap_on_path
 from .simulation import simulate
 from .snap import SnapResult, critical_volume, predict_snap
 from .valve import MassInflow, SupplyInflow, Valve, ValveResult, quasistatic_cycle

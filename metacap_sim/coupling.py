@@ -25,8 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import SceneError
-from .gas import IdealGas
-from .inputs import as_array, as_choice, as_gas, as_law, as_positive
+from .gas import IdealGas, as_gas
+from .inputs import as_array, as_choice, as_positive
+from .library import as_law
 from .numerics import find_root, law_grid
 from .snap import NO_PEAK, ONSETS
 from .units import P_ATM

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import SceneError
+from .errors import InputTypeError, SceneError
 from .inputs import as_instance, as_number, as_positive, show
 from .units import GAMMA_AIR, T_REF
 
@@ -166,3 +166,14 @@ def make_gas(kind="isothermal", n=None, fluid="Air", temperature=T_REF):
     if kind == "polytropic":
         return IdealGas(GAMMA_AIR if n is None else n)
     return RealGasIsotherm(fluid, temperature)
+
+
+def as_gas(obj, where):
+    """A gas model of this module, or the one of that name (``isothermal``, ``polytropic``,
+    ``real``: :func:`make_gas`); InputTypeError naming ``where`` otherwise."""
+    if isinstance(obj, (IdealGas, RealGasIsotherm)):
+        return obj
+    if isinstance(obj, str):
+        return make_gas(obj)
+    raise InputTypeError(f"{where} = {show(obj)}: expected a gas model (IdealGas, "
+                         f"RealGasIsotherm) or its name, got {type(obj).__name__}")

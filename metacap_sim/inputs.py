@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import difflib
 import math
-import os
 
 import numpy as np
 
@@ -83,33 +82,6 @@ def as_choice(value, choices, name):
     close = difflib.get_close_matches(str(value), list(choices), n=1, cutoff=0.5)
     hint = f" (did you mean '{close[0]}'?)" if close else ""
     raise SceneError(f"{name} = {show(value)}{hint}: choose one of {', '.join(choices)}")
-
-
-def as_law(obj, where):
-    """A :class:`~metacap_sim.pvlaw.PVLaw`, or the law of that name or path."""
-    from .pvlaw import PVLaw
-
-    if isinstance(obj, PVLaw):
-        return obj
-    if isinstance(obj, (str, os.PathLike)):
-        from .library import get_law
-
-        return get_law(obj)
-    raise InputTypeError(f"{where} = {show(obj)}: expected a PVLaw or the name or path of a "
-                         f"law, got {type(obj).__name__}")
-
-
-def as_gas(obj, where):
-    """A gas model of :mod:`metacap_sim.gas`, or the one of that name (``isothermal``,
-    ``polytropic``, ``real``)."""
-    from .gas import IdealGas, RealGasIsotherm, make_gas
-
-    if isinstance(obj, (IdealGas, RealGasIsotherm)):
-        return obj
-    if isinstance(obj, str):
-        return make_gas(obj)
-    raise InputTypeError(f"{where} = {show(obj)}: expected a gas model (IdealGas, "
-                         f"RealGasIsotherm) or its name, got {type(obj).__name__}")
 
 
 MAX_POINTS = 1_000_000

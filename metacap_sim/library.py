@@ -6,10 +6,12 @@ They live in the package data ``metacap_sim/data`` (the repository's ``data/`` f
 from __future__ import annotations
 
 import difflib
+import os
 from importlib import resources
 from pathlib import Path
 
-from .errors import PVLawError
+from .errors import InputTypeError, PVLawError
+from .inputs import show
 
 DEFAULT_LAW = "metacap_fig1"
 
@@ -42,3 +44,16 @@ def get_law(name_or_path=DEFAULT_LAW, **options):
     hint = f"did you mean {', '.join(repr(c) for c in close)}? " if close else ""
     raise PVLawError(f"unknown law '{text}': not a shipped law nor a file; {hint}"
                      f"shipped laws: {', '.join(names)}")
+
+
+def as_law(obj, where):
+    """A :class:`~metacap_sim.pvlaw.PVLaw`, or the law of that name or path (:func:`get_law`);
+    InputTypeError naming ``where`` otherwise."""
+    from .pvlaw import PVLaw
+
+    if isinstance(obj, PVLaw):
+        return obj
+    if isinstance(obj, (str, os.PathLike)):
+        return get_law(obj)
+    raise InputTypeError(f"{where} = {show(obj)}: expected a PVLaw or the name or path of a "
+                         f"law, got {type(obj).__name__}")

@@ -3,7 +3,16 @@ its backend is left as the user (or matplotlib) chose it: a library never switch
 
 from __future__ import annotations
 
+import math
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+from .shell_geometry import DEG
+
+if TYPE_CHECKING:
+    from .shell import CapPath
+    from .shell_geometry import CapGeometry
 
 
 def _pyplot():
@@ -107,4 +116,97 @@ def plot_coupling(cap, actuator, result, path):
     ax_a.set_title("actuator")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_geometry(geometry: CapGeometry, filename):
+    """A drawing of the section (ring and radial ribs over the shell) and a top view of the
+    ribs, with the dimensions."""
+    plt = _pyplot()
+    g = geometry
+    R = g.radius * 1e3
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.6))
+    s = 1.0 if g.ribs_outside else -1.0
+
+    def band(p0, p1, lo, hi, **kw):
+        ph = np.linspace(p0, p1, 60)
+        r_lo, r_hi = R + lo * 1e3, R + hi * 1e3
+        xs = np.concatenate([r_lo * np.sin(ph), r_hi * np.sin(ph[::-1])])
+        ys = np.concatenate([r_lo * np.cos(ph), r_hi * np.cos(ph[::-1])])
+        for sign in (1, -1):
+            ax.fill(sign * xs, ys, **kw)
+
+    t = g.thickness
+    band(0, g.angle, -t / 2, t / 2, color="0.6", label=f"shell t = {t * 1e3:.3g} mm")
+    if g.has_ribs:
+        lo, hi = (t / 2, t / 2 + g.rib_thickness) if s > 0 else (-t / 2 - g.rib_thickness, -t / 2)
+        band(g.angle - g.rib_angle, g.angle, lo, hi, color="tab:green", alpha=0.6,
+             label=f"{g.ribs} radial ribs t_r = {g.rib_thickness * 1e3:.3g} mm, "
+                   f"phi_r = {g.rib_angle / DEG:.4g} deg, theta_r = {g.rib_width / DEG:.3g} deg")
+    if g.has_ring:
+        lo, hi = (t / 2, t / 2 + g.ring_thickness) if s > 0 else (-t / 2 - g.ring_thickness,
+                                                                   -t / 2)
+        band(g.ring_start, g.ring_start + g.ring_angle, lo, hi, color="tab:red", alpha=0.8,
+             label=f"ring t_c = {g.ring_thickness * 1e3:.3g} mm, phi_o = "
+                   f"{g.ring_start / DEG:.3g} deg, phi_c = {g.ring_angle / DEG:.3g} deg")
+    zc = R * math.cos(g.angle)
+    a = R * math.sin(g.angle)
+    ax.plot([-a * 1.15, a * 1.15], [zc, zc], "k", lw=2)
+    ax.plot([0, a], [0, zc], "k:", lw=0.8)
+    ax.plot([0, 0], [0, R], "k:", lw=0.8)
+    ax.text(0.05 * a, 0.3 * zc, f"phi = {g.angle / DEG:.4g} deg", fontsize=8)
+    ax.text(0.5 * a, 0.5 * zc, f"R = {R:.3g} mm", fontsize=8)
+    ax.text(-a, zc - 0.08 * R, "clamped edge; chamber on the convex side", fontsize=8)
+    ax.set_aspect("equal")
+    ax.set(title="meridian section (mid-surface radius R)", xlabel="r [mm]", ylabel="z [mm]")
+    ax.legend(fontsize=7, loc="lower center")
+    # top view
+    th = np.linspace(0, 2 * np.pi, 400)
+    ax2.plot(a * np.cos(th), a * np.sin(th), "k")
+    if g.has_ribs:
+        r1 = R * math.sin(g.angle - g.rib_angle)
+        for k in range(g.ribs):
+            c = 2 * np.pi * k / g.ribs
+            tt = np.linspace(c - g.rib_width / 2, c + g.rib_width / 2, 30)
+            xs = np.concatenate([r1 * np.cos(tt), a * np.cos(tt[::-1])])
+            ys = np.concatenate([r1 * np.sin(tt), a * np.sin(tt[::-1])])
+            ax2.fill(xs, ys, color="tab:green", alpha=0.6)
+    if g.has_ring:
+        r_in = R * math.sin(g.ring_start)
+        r_out = R * math.sin(g.ring_start + g.ring_angle)
+        ax2.fill(np.concatenate([r_in * np.cos(th), r_out * np.cos(th[::-1])]),
+                 np.concatenate([r_in * np.sin(th), r_out * np.sin(th[::-1])]),
+                 color="tab:red", alpha=0.8)
+    ax2.set_aspect("equal")
+    ax2.set(title=f"top view (rib area fraction {g.rib_fraction:.3g})", xlabel="x [mm]",
+            ylabel="y [mm]")
+    fig.tight_layout()
+    fig.savefig(filename, dpi=120)
+    plt.close(fig)
+
+
+def plot_path(path: CapPath, filename):
+    """P against dV along the path (peaks, volume folds marked) and a few deformed meridians."""
+    plt = _pyplot()
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.4))
+    ax.plot(path.dv * 1e6, path.p * 1e-3, "-", lw=1.4, label="equilibrium path")
+    idx = path.inflation_indices()
+    ax.plot(path.dv[idx] * 1e6, path.p[idx] * 1e-3, ":", color="k", lw=1,
+            label="volume-controlled inflation")
+    for pts, marker, label in ((path.peaks, "^", "pressure maxima"),
+                               (path.volume_folds, "s", "volume folds")):
+        if pts:
+            ax.plot([v * 1e6 for v, _ in pts], [p * 1e-3 for _, p in pts], marker, ms=6,
+                    label=label)
+    ax.axhline(0, color="0.6", lw=0.8)
+    ax.set(xlabel="dV [mL]", ylabel="P [kPa]", title="cap P-V path")
+    ax.legend(fontsize=8)
+    for k in np.linspace(0, path.dv.size - 1, 7).astype(int):
+        ax2.plot(path.r[k] * 1e3, path.z[k] * 1e3, lw=1,
+                 label=f"dV = {path.dv[k] * 1e6:.3g} mL")
+    ax2.set_aspect("equal")
+    ax2.set(xlabel="r [mm]", ylabel="z [mm]", title="meridian (mid-surface)")
+    ax2.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(filename, dpi=120)
     plt.close(fig)

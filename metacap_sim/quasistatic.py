@@ -138,6 +138,9 @@ def quasistatic_eligible(scene) -> tuple[bool, str]:
                            "it has delivered: use the hybrid model")
         if not hasattr(device, "mass_flow"):
             return False, f"device '{name}' has no mass_flow law"
+        if getattr(device, "species", "air") != "air":
+            return False, (f"source '{name}' feeds {device.species}, and the quasi-static "
+                           "level holds air only: use the hybrid model")
     if len(_peaks(scene.cap.law)) > 1:
         return False, (f"cap law '{scene.cap.law.name}' has "
                        f"{len(_peaks(scene.cap.law))} pressure peaks: the quasi-static "
@@ -793,10 +796,10 @@ def simulate_quasistatic(scene, t1=None, save_at=None, *, points=POINTS, gauss=G
     _require(scene)
     t1 = float(scene.t1 if t1 is None else as_positive(t1, "t1", "s"))
     points, gauss = as_count(points, "points"), as_count(gauss, "gauss")
+    ts = None if save_at is None else as_times(save_at, t1)
     ctx = _Context(scene, scene.parameters())
     path = _Path(ctx, t1, points, gauss)
     ev = path.event_rows()
-    ts = None if save_at is None else as_times(save_at, t1)
     if ts is None:
         t, x, D, kk = path.default_rows()  # the event points are nodes already
     else:

@@ -32,7 +32,9 @@ Vents connect ``from = "chamber"``, ``to = "ambient"``, ``via = "<orifice compon
 An orifice with ``opens_above = "7.7 mL"`` is a gated vent (the valve's aperture): open while
 the cap volume change x exceeds that value, shut otherwise.
 Unknown keys, missing parameters, impossible values and dangling connections raise
-:class:`SceneError` naming the key, its table and the valid choices.
+:class:`SceneError` naming the key, its table and the valid choices. The files are read by
+:mod:`metacap_sim.network.scene_file` (``load_scene``), which builds a network when the file
+needs one; this module holds the components, their schema and the one-chamber builder.
 """
 
 from __future__ import annotations
@@ -41,14 +43,13 @@ import copy
 import dataclasses
 import difflib
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import MetacapError, SceneError
 from .flow import CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply
-from .inputs import as_choice, as_instance, as_law, as_number, as_positive
-from .library import data_dir, get_law, shipped_law_names
+from .inputs import as_choice, as_instance, as_number, as_positive
+from .library import as_law, get_law, shipped_law_names
 from .units import GAMMA_AIR, P_ATM, R_AIR, RHO_ISO8778, T_REF, parse_quantity
 
 GASES = ("isothermal", "polytropic", "energy")
@@ -156,6 +157,8 @@ class Scene:
 
     ``gates`` maps a vent name to the cap volume change x_open [m^3] above which that vent is
     open (a membrane sealing an aperture in the cap); ungated vents are always open.
+    ``model``: ``auto`` (the default, as in scene files: the cheapest level that answers the
+    scene, see :func:`metacap_sim.simulate`), ``quasistatic``, ``hybrid`` or ``inertial``.
     """
 
     chamber: Chamber
@@ -164,7 +167,7 @@ class Scene:
     vents: dict = dataclasses.field(default_factory=dict)
     actuator: Actuator | None = None
     name: str = "scene"
-    model: str = "hybrid"
+    model: str = "auto"  # as in scene files: the cheapest level that answers the scene
     t1: float = 1.0
     p0: float = P_ATM
     description: str = ""
@@ -556,24 +559,11 @@ def read_connections(data, types, where):
     return out
 
 
-def scene_from_dict(data, name="scene", folder=None):
-    """Build a :class:`Scene` from the parsed TOML document ``data``; relative law paths are
-    looked for in ``folder`` (the scene file's), then in the current directory."""
-    for key in data:
-        if key not in TOP_KEYS:
-            raise SceneError(f"scene '{name}': unknown top-level key '{key}'"
-                             f"{_closest(key, TOP_KEYS)}; valid keys: {', '.join(TOP_KEYS)}")
+def chamber_scene_from_dict(data, name, folder, p0, t1, model):
+    """Build the one-chamber :class:`Scene` of the parsed scene file ``data`` (read by
+    :func:`metacap_sim.network.scene_file.scene_from_dict`, which checks the top-level keys and
+    reads ``p0`` [Pa], ``t1`` [s] and ``model``); errors name the component or connection."""
     where = f"scene '{name}'"
-    p0 = _value(data.get("p0", P_ATM), "pressure", "Pa", f"{where} p0")
-    t1 = _value(data.get("t1", 1.0), "time", "s", f"{where} t1")
-    model = data.get("model", "auto")
-    if model not in SCENE_MODELS:
-        raise SceneError(f"{where} model = '{model}'{_closest(model, SCENE_MODELS)}: "
-                         f"choose one of {', '.join(SCENE_MODELS)}")
-    from .network.scene_file import needs_network, network_from_dict
-
-    if needs_network(data):
-        return network_from_dict(data, name, folder, p0, t1, model)
     types, parsed = read_components(data, where, folder)
     for kind in ("chamber", "cap"):
         count = sum(t == kind for t in types.values())
@@ -619,49 +609,3 @@ def scene_from_dict(data, name="scene", folder=None):
     return Scene(chamber=chamber, cap=cap, sources=sources, vents=vents, actuator=actuator,
                  name=str(data.get("name", name)), model=model, t1=t1, p0=p0,
                  description=str(data.get("description", "")), gates=gates)
-
-
-def shipped_scene_names():
-    return sorted(p.stem for p in (data_dir() / "scenes").glob("*.toml"))
-
-
-def _scene_path(name_or_path) -> Path:
-    text = str(name_or_path)
-    shipped = data_dir() / "scenes" / f"{text}.toml"
-    path = shipped if shipped.is_file() else Path(text)
-    if not path.is_file():
-        names = shipped_scene_names()
-        raise SceneError(f"unknown scene '{text}'{_closest(text, names)}: not a shipped scene "
-                         f"nor a file; shipped scenes: {', '.join(names)}")
-    return path
-
-
-def _read_toml(path):
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as err:
-        raise SceneError(f"{path}: cannot read the file ({err})") from None
-    except tomllib.TOMLDecodeError as err:
-        raise SceneError(f"{path}: not valid TOML ({err})") from None
-
-
-def load_scene(name_or_path) -> Scene:
-    """A shipped scene by name (``gripper_90mL``) or a TOML file by path. A relative law path
-    in the file is looked for in the file's folder, then in the current directory."""
-    path = _scene_path(name_or_path)
-    return scene_from_dict(_read_toml(path), name=path.stem, folder=path.parent)
-
-
-def scene_files(name_or_path) -> list[Path]:
-    """The files :func:`load_scene` reads: the TOML file, the law files and the sources' time
-    tables it names."""
-    from .waveform import source_tables
-
-    path = _scene_path(name_or_path)
-    comps = _read_toml(path).get("components")
-    tables = [t for t in (comps.values() if isinstance(comps, dict) else ())
-              if isinstance(t, dict)]
-    laws = [table["law"] for table in tables if isinstance(table.get("law"), str)]
-    located = (Path(_law_location(law, path.parent)[0]) for law in laws)
-    return ([path] + [p for p in located if p.is_file()]
-            + [p for table in tables for p in source_tables(table, path.parent)])

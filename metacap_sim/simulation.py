@@ -17,7 +17,7 @@ the choice and its reason are in ``result.stats["model_choice"]``.
 from __future__ import annotations
 
 from .errors import InputTypeError, SceneError
-from .inputs import MAX_POINTS, NETWORK_POINTS, as_choice, as_positive, as_times, show
+from .inputs import MAX_POINTS, NETWORK_POINTS, as_choice, as_count, as_positive, as_times, show
 from .scene import SCENE_MODELS, Scene
 
 
@@ -76,7 +76,7 @@ def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
     limit = output_limit(scene, level)
     if save_at is not None:
         save_at = as_times(save_at, t_end, limit=limit)
-    if max_steps is not None and as_positive(max_steps, "max_steps", "steps") > MAX_POINTS:
+    if max_steps is not None and as_count(max_steps, "max_steps") > MAX_POINTS:
         raise SceneError(f"max_steps = {max_steps:g}: more than the limit of {MAX_POINTS:,} "
                          "steps")
     if level == "quasistatic":

@@ -32,8 +32,9 @@ import numpy as np
 
 from .content import stability
 from .errors import SceneError
-from .gas import IdealGas
-from .inputs import as_array, as_choice, as_gas, as_law, as_number
+from .gas import IdealGas, as_gas
+from .inputs import as_array, as_choice, as_number
+from .library import as_law
 from .numerics import find_root, law_grid, narrow_bracket
 from .units import P_ATM
 
@@ -167,7 +168,7 @@ def _branch_of(law, gas, p0, features):
     cuts = list(zip(cut_x.tolist(), cut_h.tolist()))
     pieces, start = [], (pk, np.inf)
     for cut in cuts + [(end, np.inf)]:
-        inside = (x > start[0]) & (x < cut[0])
+        inside = slice(np.searchsorted(x, start[0], "right"), np.searchsorted(x, cut[0]))
         pieces.append((np.concatenate(([start[0]], x[inside], [cut[0]])),
                        np.concatenate(([start[1]], h[inside], [cut[1]]))))
         start = cut

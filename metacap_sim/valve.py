@@ -47,8 +47,8 @@ import numpy as np
 from .content import content_slope, gas_content, stability
 from .errors import SceneError, SolverError
 from .flow import Orifice, iso6358_mass_flow
-from .inputs import (as_array, as_choice, as_count, as_instance, as_law, as_number,
-                     as_positive, show)
+from .inputs import as_array, as_choice, as_count, as_instance, as_number, as_positive, show
+from .library import as_law
 from .numerics import jax_root
 from .units import P_ATM, R_AIR, R_CO2, T_REF
 

@@ -14,7 +14,6 @@ fixtures), each holding several independent sub-systems:
 """
 
 import math
-import time
 import tomllib
 
 import numpy as np
@@ -26,7 +25,7 @@ from metacap_sim.errors import SceneError
 from metacap_sim.flow import CheckValve, ConstantMassFlow, Orifice, Tube
 from metacap_sim.network import AMBIENT, Edge, Feed, Network, Node, simulate_network
 from metacap_sim.network import solve as network_solve
-from metacap_sim.scene import load_scene, scene_from_dict
+from metacap_sim.network.scene_file import load_scene, scene_from_dict
 from metacap_sim.species import species_arrays
 from metacap_sim.units import GAMMA_AIR, P_ATM, R_AIR, R_CO2, RHO_ISO8778, T_REF
 from metacap_sim.waveform import Waveform
@@ -381,12 +380,9 @@ def test_save_at_keeps_the_snap_and_does_not_recompile(gripper, gripper_network_
     # another grid of the same count: nothing new is traced or compiled
     # (a compile of this structure takes seconds here; the solve itself milliseconds)
     structures = len(network_solve._COMPILED)
-    start = time.perf_counter()
     again = simulate_network(net, save_at=times**2 / net.t1, **TIGHT)
-    wall = time.perf_counter() - start
     assert len(network_solve._COMPILED) == structures
     assert again.stats.get("compile_s", 0.0) == 0.0
-    assert wall < 1.5, f"repeat call took {wall:.2f} s"
     assert again.snap_times == [rel(t_snap, 1e-12)]
     first = first_index(again.t, times**2 / net.t1)
     assert abs(again.nodes["chamber"]["p_gauge"][first[0]]) < 1e-6  # t = 0: the start

@@ -12,7 +12,8 @@ from pytest import approx as rel
 from metacap_sim import simulate
 from metacap_sim.flow import CO2Canister, ConstantMassFlow, Orifice
 from metacap_sim.network import Feed, Network, Node, simulate_network
-from metacap_sim.scene import Cap, Chamber, Scene, load_scene
+from metacap_sim.scene import Cap, Chamber, Scene
+from metacap_sim.network.scene_file import load_scene
 from metacap_sim.species import species_arrays
 from metacap_sim.units import P_ATM, R_AIR, T_REF
 
@@ -96,3 +97,20 @@ def test_one_chamber_co2_canister_counts_its_co2():
     assert masses["air"] == rel(air0, rel=1e-9)
     assert masses["co2"] > 0.05 * air0
     assert fin["gas_mass_kg"] == rel(masses["air"] + masses["co2"], rel=1e-12)
+
+
+def test_a_run_that_ends_before_the_snap_says_how_close_it_came(run_cli):
+    """gripper_90mL stopped at 1 s: the line names the pressure reached, the stability-onset
+    pressure of the algebraic snap on 90 mL, and a time estimate beyond t1."""
+    from metacap_sim.snap import predict_snap
+
+    code, out, err = run_cli("simulate", "gripper_90mL", "--t1", "1s")
+    assert code == 0, err
+    scene = load_scene("gripper_90mL")
+    need = predict_snap(scene.cap.law, scene.chamber.volume).onset_p[0]
+    line = next(li for li in out.splitlines() if "no snap" in li)
+    assert f"of the {need / 1e3:.4g} kPa needed" in line
+    reached = float(line.split("P reached ")[1].split(" ")[0])
+    assert 0 < reached < need / 1e3
+    estimate = float(line.split("near t = ")[1].split(" ")[0])
+    assert 1.0 < estimate < scene.t1  # it does snap before the scene's own t1 (2.61 s)

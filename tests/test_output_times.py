@@ -15,7 +15,8 @@ from metacap_sim.dynamics import Model, _quintic_hermite, make_run, simulate, sw
 from metacap_sim.errors import InputTypeError, SceneError
 from metacap_sim.flow import CO2Canister, ConstantMassFlow, Orifice
 from metacap_sim.pvlaw import PVLaw
-from metacap_sim.scene import Cap, Chamber, Scene, load_scene
+from metacap_sim.scene import Cap, Chamber, Scene
+from metacap_sim.network.scene_file import load_scene
 from metacap_sim.units import P_ATM, R_AIR, T_REF
 
 RT = R_AIR * T_REF

@@ -16,8 +16,9 @@ from metacap_sim.fit import fit, synthetic_trace
 from metacap_sim.landscape import landscape, plot_landscape
 from metacap_sim.network.results import NetworkResult
 from metacap_sim.plotting import plot_coupling, plot_laws, plot_snap
-from metacap_sim.scene import load_scene
-from metacap_sim.shell import plot_geometry, plot_path, solve_cap
+from metacap_sim.network.scene_file import load_scene
+from metacap_sim.plotting import plot_geometry, plot_path
+from metacap_sim.shell import solve_cap
 from metacap_sim.shell_geometry import CapGeometry, NeoHookean
 
 USER_BACKEND = "svg"  # any backend but Agg, which the library used to switch to

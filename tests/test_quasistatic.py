@@ -15,7 +15,8 @@ from metacap_sim.quasistatic import (
     quasistatic_eligible,
     simulate_quasistatic,
 )
-from metacap_sim.scene import Cap, Chamber, Scene, load_scene
+from metacap_sim.scene import Cap, Chamber, Scene
+from metacap_sim.network.scene_file import load_scene
 from metacap_sim.units import P_ATM, R_AIR, T_REF
 
 
@@ -206,7 +207,7 @@ def test_ineligible_scenes_are_named():
 
 def test_import_does_not_load_jax(tmp_path):
     code = ("import sys; import metacap_sim.quasistatic as q; "
-            "from metacap_sim.scene import load_scene; "
+            "from metacap_sim.network.scene_file import load_scene; "
             "r = q.simulate_quasistatic(load_scene('gripper_90mL')); "
             "q.opening_times(load_scene('gripper_90mL'), 'chamber.volume', [5e-5, 9e-5]); "
             "bad = [m for m in ('jax', 'diffrax', 'equinox', 'optimistix') if m in sys.modules]; "

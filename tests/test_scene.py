@@ -8,7 +8,7 @@ from click.testing import CliRunner
 from metacap_sim.cli import _register, cli
 from metacap_sim.errors import SceneError
 from metacap_sim.library import data_dir
-from metacap_sim.scene import load_scene, scene_from_dict, shipped_scene_names
+from metacap_sim.network.scene_file import load_scene, scene_from_dict, shipped_scene_names
 
 BASE = {
     "name": "t", "t1": "1 s",

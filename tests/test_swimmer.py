@@ -6,7 +6,7 @@ import pytest
 
 from metacap_sim.dynamics import simulate
 from metacap_sim.library import get_law
-from metacap_sim.scene import load_scene
+from metacap_sim.network.scene_file import load_scene
 from metacap_sim.swimmer import (stroke_energies, tethered_stroke_energy, untethered_valve,
                                  valve_stroke_energy)
 from metacap_sim.units import P_ATM, R_CO2, T_REF

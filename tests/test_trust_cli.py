@@ -12,7 +12,7 @@ import pytest
 from metacap_sim import dynamics, library
 from metacap_sim.errors import SceneError
 from metacap_sim.library import data_dir, shipped_law_names
-from metacap_sim.scene import load_scene, shipped_scene_names
+from metacap_sim.network.scene_file import load_scene, shipped_scene_names
 from metacap_sim.units import P_ATM, parse_quantity
 
 LAW_COMMANDS = ["characterize", "plot", "energy", "couple", "valve"]

@@ -14,7 +14,7 @@ from scipy.integrate import quad
 
 from metacap_sim.dynamics import simulate, sweep
 from metacap_sim.flow import Orifice
-from metacap_sim.scene import load_scene
+from metacap_sim.network.scene_file import load_scene
 from metacap_sim.valve import (SupplyInflow, Valve, cycle_from_run, dynamic_cycle, dynamic_runs,
                                quasistatic_cycle, valve_scene)
 

@@ -4,7 +4,7 @@ import json
 
 import click
 
-from . import cli
+from .app import cli
 from .options import FIGURE, check_outputs
 
 
@@ -37,7 +37,7 @@ def fit(scene, data_path, free, bounds, start, model, max_evaluations, toml_path
     """Fit the --free numbers of SCENE (a shipped scene name or a TOML path) to the pressure
     trace --data: least squares on the simulated minus the measured pressure, robust to snaps
     a few samples early or late; estimates with standard errors and correlations."""
-    from ..scene import load_scene, scene_files
+    from ..network.scene_file import load_scene, scene_files
 
     inputs = scene_files(scene) + [data_path]
     check_outputs({"--output": (toml_path, (".toml",)), "--plot": (plot_path, FIGURE)},

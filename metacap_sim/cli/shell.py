@@ -163,11 +163,11 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
         Gent,
         MooneyRivlin,
         NeoHookean,
-        plot_path,
         solve_cap,
         write_path_csv,
     )
-    from ..shell import plot_geometry as draw_geometry
+    from ..plotting import plot_geometry as draw_geometry
+    from ..plotting import plot_path
 
     check_outputs({"--output": (output, TABLE), "--plot": (plot, FIGURE),
                    "--plot-geometry": (plot_geometry, FIGURE)})

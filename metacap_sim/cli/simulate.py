@@ -32,7 +32,7 @@ from .options import FIGURE, TABLE, Quantity, check_outputs, solver_options
 def simulate(scene, t1, model, solver, rtol, atol, max_steps, dt, times, csv_path, plot_path,
              as_json):
     """Simulate SCENE (a shipped scene name such as gripper_90mL, or a TOML path)."""
-    from ..scene import load_scene, scene_files
+    from ..network.scene_file import load_scene, scene_files
 
     check_outputs({"--output": (csv_path, TABLE), "--plot": (plot_path, FIGURE)},
                   scene_files(scene))
@@ -60,7 +60,7 @@ def simulate(scene, t1, model, solver, rtol, atol, max_steps, dt, times, csv_pat
     click.echo(f"scene {result.scene}: {result.model} model ({st['model_choice']}), "
                f"{result.solver}, t1 = {result.t1:g} s; {cost}run {st['run_s'] * 1e3:.1f} ms")
     if hasattr(result, "nodes"):
-        _network_summary(result)
+        _network_summary(result, loaded)
         return
     for ev in result.events:
         if "dv_before_m3" not in ev:  # a gated vent opening or closing
@@ -72,7 +72,7 @@ def simulate(scene, t1, model, solver, rtol, atol, max_steps, dt, times, csv_pat
                    f"cap {ev['dv_before_m3'] * 1e6:.3f} -> {ev['dv_after_m3'] * 1e6:.3f} mL"
                    + extra)
     if not result.events:
-        click.echo("  no snap")
+        click.echo(_no_snap(loaded, result.series["t"], result.series["p_gauge"]))
     fin = result.final()
     click.echo(f"  final: P = {fin['p_gauge_pa'] / 1e3:.3f} kPa, cap {fin['cap_dv_m3'] * 1e6:.3f}"
                f" mL, gas {fin['gas_mass_kg'] * 1e3:.5g} g")
@@ -105,7 +105,30 @@ def _output_times(dt, times, t1, limit):
     return as_times(np.append(grid[grid < t1 * (1 - 1e-12)], t1), t1, "--dt", limit)
 
 
-def _network_summary(result):
+def _no_snap(scene, t, p_gauge):
+    """The line of a one-chamber run that ended before its cap snapped: the gauge pressure
+    reached against the one at which the cap snaps on this chamber (the stability onset of
+    the algebraic snap, :func:`~metacap_sim.snap.predict_snap`), and while the pressure still
+    rises, the time it would take at the final rate dP/dt."""
+    from ..scene import Scene
+    from ..snap import predict_snap
+
+    if not isinstance(scene, Scene):
+        return "  no snap"
+    need = float(predict_snap(scene.cap.law, scene.chamber.volume, p0=scene.p0).onset_p[0])
+    if not need == need:  # NaN: the cap cannot snap on this chamber
+        return (f"  no snap (the cap cannot snap on {scene.chamber.volume * 1e6:.4g} mL: the "
+                "gas content along its law has no maximum)")
+    reached = float(p_gauge[-1])
+    line = f"  no snap: P reached {reached / 1e3:.4g} of the {need / 1e3:.4g} kPa needed"
+    rate = (p_gauge[-1] - p_gauge[-2]) / (t[-1] - t[-2]) if len(t) > 1 and t[-1] > t[-2] else 0
+    if rate > 0:
+        line += (f"; at its final rate ({rate / 1e3:.3g} kPa/s) it would snap near t = "
+                 f"{t[-1] + (need - reached) / rate:.3g} s (try --t1)")
+    return line
+
+
+def _network_summary(result, scene):
     """Events and final state of a network run, one line each."""
     for ev in result.events:
         where = f"{ev['element']} on {ev['node']}"
@@ -116,7 +139,9 @@ def _network_summary(result):
         else:
             click.echo(f"  {ev['kind']} {where} at t = {ev['t_s']:.6g} s")
     if not result.events:
-        click.echo("  no snap")
+        chamber = result.nodes.get("chamber")
+        click.echo(_no_snap(scene, result.t, chamber["p_gauge"]) if chamber is not None
+                   and len(result.nodes) == 1 else "  no snap")
     fin = result.final()
     for name, node in fin["nodes"].items():
         mass = ", ".join(f"{k} {v * 1e3:.5g} g" for k, v in node["mass_kg"].items() if v)

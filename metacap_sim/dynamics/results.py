@@ -6,7 +6,6 @@ jitted, vmapped pass (:func:`_observe_points`, on the finite saved points only),
 
 from __future__ import annotations
 
-import csv
 import itertools
 import operator
 import time
@@ -17,6 +16,7 @@ import numpy as np
 
 from .._jax import jax_module
 from ..errors import SolverError
+from ..result_csv import write_csv
 from .events import _gate_events, _hybrid_event, _inertial_events
 from .model import Model
 
@@ -355,13 +355,3 @@ def _finish(mdl, cfg, runs, name, t1, compile_time, run_time, save_at=None):
                                         series=series, events=events, stats=stats, folds=fold,
                                         device_names=tuple(n for n, _, _ in mdl.devices)))
     return results
-
-
-def write_csv(path, comment, cols):
-    """Write (header, array) columns as CSV after one ``# comment`` line, 12 digits."""
-    with open(path, "w", newline="") as handle:
-        handle.write(f"# {comment}\n")
-        writer = csv.writer(handle)
-        writer.writerow([h for h, _ in cols])
-        for row in zip(*(c for _, c in cols)):
-            writer.writerow([f"{v:.12g}" for v in row])

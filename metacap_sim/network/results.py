@@ -161,7 +161,7 @@ class NetworkResult:
 
     def to_csv(self, path):
         """Write the time series as CSV (units in the headers)."""
-        from ..dynamics.results import write_csv
+        from ..result_csv import write_csv
 
         write_csv(path, f"scene: {self.scene}; model: {self.model}; solver: {self.solver}",
                   self.columns())

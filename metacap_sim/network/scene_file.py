@@ -27,11 +27,22 @@ The same TOML as a one-chamber scene (:mod:`metacap_sim.scene`), with these addi
 A gated orifice (``opens_above``) is gated by the cap named in its ``gate`` key, or by the cap
 of its upstream chamber when that chamber holds exactly one. A file is read as a network when
 it needs one of these features; otherwise it stays a one-chamber :class:`Scene`.
+
+This module is the reader of every scene file (:func:`load_scene`, :func:`scene_from_dict`):
+the components' schema and their builders are :mod:`metacap_sim.scene`'s.
 """
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
+
 from ..errors import SceneError
+from ..library import data_dir
+from ..scene import (EDGE_TYPES, SCENE_MODELS, SOURCE_TYPES, TOP_KEYS, Actuator, Cap, _closest,
+                     _law_location, _orifice, _source, _value, chamber_scene_from_dict,
+                     read_components, read_connections)
+from ..units import P_ATM
 from .description import AMBIENT, Edge, Feed, Network, Node
 
 NETWORK_KEYS = {"chamber": ("species",), "orifice": ("gate",),
@@ -74,8 +85,6 @@ def network_from_dict(data, name, folder, p0, t1, model):
     """Build a :class:`Network` from the parsed scene file ``data`` (see the module
     docstring); errors name the component or connection."""
     from ..flow import CheckValve, Tube
-    from ..scene import (EDGE_TYPES, SOURCE_TYPES, Actuator, Cap, _orifice, _source,
-                         read_components, read_connections)
 
     if model == "quasistatic":
         raise SceneError(f"scene '{name}' model = 'quasistatic': that level runs one chamber; "
@@ -155,3 +164,71 @@ def network_from_dict(data, name, folder, p0, t1, model):
                    name=str(data.get("name", name)),
                    description=str(data.get("description", "")), t1=t1, p0=p0,
                    model=model)
+
+
+def scene_from_dict(data, name="scene", folder=None):
+    """Build a :class:`~metacap_sim.scene.Scene` or a :class:`Network` from the parsed TOML
+    document ``data``; relative law paths are looked for in ``folder`` (the scene file's),
+    then in the current directory."""
+    for key in data:
+        if key not in TOP_KEYS:
+            raise SceneError(f"scene '{name}': unknown top-level key '{key}'"
+                             f"{_closest(key, TOP_KEYS)}; valid keys: {', '.join(TOP_KEYS)}")
+    where = f"scene '{name}'"
+    p0 = _value(data.get("p0", P_ATM), "pressure", "Pa", f"{where} p0")
+    t1 = _value(data.get("t1", 1.0), "time", "s", f"{where} t1")
+    model = data.get("model", "auto")
+    if model not in SCENE_MODELS:
+        raise SceneError(f"{where} model = '{model}'{_closest(model, SCENE_MODELS)}: "
+                         f"choose one of {', '.join(SCENE_MODELS)}")
+    if needs_network(data):
+        return network_from_dict(data, name, folder, p0, t1, model)
+    return chamber_scene_from_dict(data, name, folder, p0, t1, model)
+
+
+def shipped_scene_names():
+    """Names of the shipped scenes, sorted."""
+    return sorted(p.stem for p in (data_dir() / "scenes").glob("*.toml"))
+
+
+def _scene_path(name_or_path) -> Path:
+    text = str(name_or_path)
+    shipped = data_dir() / "scenes" / f"{text}.toml"
+    path = shipped if shipped.is_file() else Path(text)
+    if not path.is_file():
+        names = shipped_scene_names()
+        raise SceneError(f"unknown scene '{text}'{_closest(text, names)}: not a shipped scene "
+                         f"nor a file; shipped scenes: {', '.join(names)}")
+    return path
+
+
+def _read_toml(path):
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as err:
+        raise SceneError(f"{path}: cannot read the file ({err})") from None
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(f"{path}: not valid TOML ({err})") from None
+
+
+def load_scene(name_or_path):
+    """A shipped scene by name (``gripper_90mL``) or a TOML file by path, as a one-chamber
+    :class:`~metacap_sim.scene.Scene` or a :class:`Network`. A relative law path in the file
+    is looked for in the file's folder, then in the current directory."""
+    path = _scene_path(name_or_path)
+    return scene_from_dict(_read_toml(path), name=path.stem, folder=path.parent)
+
+
+def scene_files(name_or_path) -> list[Path]:
+    """The files :func:`load_scene` reads: the TOML file, the law files and the sources' time
+    tables it names."""
+    from ..waveform import source_tables
+
+    path = _scene_path(name_or_path)
+    comps = _read_toml(path).get("components")
+    tables = [t for t in (comps.values() if isinstance(comps, dict) else ())
+              if isinstance(t, dict)]
+    laws = [table["law"] for table in tables if isinstance(table.get("law"), str)]
+    located = (Path(_law_location(law, path.parent)[0]) for law in laws)
+    return ([path] + [p for p in located if p.is_file()]
+            + [p for table in tables for p in source_tables(table, path.parent)])

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from .._jax import jax_module, jax_numpy
+from .._jax import compiling, jax_module, jax_numpy
 from ..errors import SceneError, SolverError
 from ..inputs import NETWORK_POINTS, as_choice, as_count, as_number, as_positive, as_times
 from .description import Network
@@ -117,9 +117,10 @@ class _Traced:
         call = self.calls.get(shapes)
         if call is None:
             start = time.perf_counter()
-            call = self.calls[shapes] = jax.jit(self._program(args, shapes).call)
-            out = call(*args)
-            jax.block_until_ready(out)
+            with compiling(self.name):
+                call = self.calls[shapes] = jax.jit(self._program(args, shapes).call)
+                out = call(*args)
+                jax.block_until_ready(out)
             self.owner.compile_s += time.perf_counter() - start
             return out
         return call(*args)
@@ -131,7 +132,7 @@ class _Traced:
 
         from jax import export
 
-        from .. import __version__
+        from .._version import __version__
         from .._jax import cache_dir
 
         jax = jax_module()
