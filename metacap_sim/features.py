@@ -75,21 +75,23 @@ class LawFeatures:
         }
 
 
-def level_crossings(law, level=0.0, derivative=False):
+def level_crossings(law, level=0.0, derivative=False, turns=None):
     """Volumes where P (or dP/dV) crosses ``level`` with a sign change, and their directions.
 
     Returns (volumes [m^3], directions +1 upward / -1 downward), sorted, interior points only.
+    ``turns``: the law's :func:`ppoly.turns`, when known (levels of P only).
     """
     coeffs = ppoly.derivative(law.coeffs) if derivative else law.coeffs
-    return ppoly.crossings(law.breaks, coeffs, level)
+    return ppoly.crossings(law.breaks, coeffs, level, turns=None if derivative else turns)
 
 
 def law_features(law) -> LawFeatures:
     """Compute the :class:`LawFeatures` of ``law``."""
-    turns, direction = level_crossings(law, derivative=True)
+    extrema = ppoly.turns(law.breaks, law.coeffs)
+    turns, direction = extrema[0], extrema[1]
     peaks = tuple(Point(float(v), float(law.pressure(v))) for v in turns[direction < 0])
     valleys = tuple(Point(float(v), float(law.pressure(v))) for v in turns[direction > 0])
-    zeros, zdir = level_crossings(law, 0.0)
+    zeros, zdir = level_crossings(law, 0.0, turns=extrema)
     everted = barrier = stored = None
     if not peaks:
         law_class = "irregular" if valleys else "monotone"
@@ -108,12 +110,12 @@ def law_features(law) -> LawFeatures:
     return LawFeatures(
         law=law.name, law_class=law_class, peaks=peaks, valleys=valleys,
         zeros=tuple(float(z) for z in zeros), everted_dv=everted, energy_barrier=barrier,
-        stored_energy=stored, loop_energy=_loop_energy(law, peaks, valleys),
+        stored_energy=stored, loop_energy=_loop_energy(law, peaks, valleys, extrema),
         range=(float(law.breaks[0]), float(law.breaks[-1])),
         interpolation=law.interpolation, noise=law.noise)
 
 
-def _loop_energy(law, peaks, valleys):
+def _loop_energy(law, peaks, valleys, extrema):
     """Energy dissipated in one pressure-controlled cycle [J], or None if it has no loop."""
     if not peaks:
         return None
@@ -122,9 +124,9 @@ def _loop_energy(law, peaks, valleys):
     if not later:
         return None
     va = later[0]
-    up, _ = level_crossings(law, pk.p)
+    up, _ = level_crossings(law, pk.p, turns=extrema)
     jump_to = up[up > va.dv]
-    back, _ = level_crossings(law, va.p)
+    back, _ = level_crossings(law, va.p, turns=extrema)
     jump_back = back[back < pk.dv]
     if not jump_to.size or not jump_back.size:
         return None  # a jump would leave the table (e.g. a valley below zero pressure)

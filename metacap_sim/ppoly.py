@@ -36,33 +36,56 @@ def evaluate(breaks, coeffs, x):
     return y
 
 
-def crossings(breaks, coeffs, level=0.0):
+def crossings(breaks, coeffs, level=0.0, turns=None):
     """Interior points where f crosses ``level`` with a change of sign, sorted, and their
     directions (+1 upward, -1 downward). Touching the level without crossing it is not a
     crossing; where f equals the level on a stretch of nodes, the crossing is the first of
-    them; crossings within 1e-9 of the range of either end are left out."""
-    nodes = breaks
+    them; crossings within 1e-9 of the range of either end are left out. ``turns``: the
+    :func:`turns` of f if they are known (several levels of one f)."""
+    roots, direction, _ = _crossings(breaks, coeffs, level, turns)
+    return roots, direction
+
+
+def turns(breaks, coeffs):
+    """The sign changes of f' (the extrema of f): (points, directions of f', pieces)."""
+    return _crossings(breaks, derivative(coeffs), 0.0)
+
+
+def _crossings(breaks, coeffs, level, known_turns=None):
+    """:func:`crossings` with the piece of each root. Nodes: each piece's start and the
+    turns of f inside it (local t = x - b_i), merged in order, so that every node's piece is
+    known without a search."""
+    n = breaks.size - 1
+    piece, t = np.arange(n), np.zeros(n)
     if coeffs.shape[0] > 2:  # split the pieces where f' changes sign: f is monotone between
-        turns, _ = crossings(breaks, derivative(coeffs))
-        nodes = np.union1d(breaks, turns)
+        at, _, piece_of = turns(breaks, coeffs) if known_turns is None else known_turns
+        is_turn = np.zeros(n + at.size, bool)  # merge: piece i's start, then its turns
+        is_turn[np.arange(at.size) + piece_of + 1] = True
+        piece, t = np.empty(n + at.size, int), np.empty(n + at.size)
+        piece[~is_turn], t[~is_turn] = np.arange(n), 0.0
+        piece[is_turn], t[is_turn] = piece_of, at - breaks[piece_of]
+    piece, t = np.append(piece, n - 1), np.append(t, breaks[-1] - breaks[-2])  # the end
     shifted = coeffs.copy()
     shifted[-1] = shifted[-1] - level
-    piece = np.clip(np.searchsorted(breaks, nodes, side="right") - 1, 0, breaks.size - 2)
-    sign = np.sign(_local(shifted[:, piece], nodes - breaks[piece]))
-    nonzero = np.flatnonzero(sign)
-    change = np.flatnonzero(sign[nonzero[:-1]] != sign[nonzero[1:]])
+    sign = np.sign(_local(shifted[:, piece], t))
+    nonzero = np.flatnonzero(sign) if not sign.all() else np.arange(sign.size)
+    signs = sign[nonzero]
+    change = np.flatnonzero(signs[:-1] != signs[1:])
     if not change.size:
-        return np.empty(0), np.empty(0, dtype=int)
+        return np.empty(0), np.empty(0, dtype=int), np.empty(0, dtype=int)
     left, right = nonzero[change], nonzero[change + 1]
     direction = sign[right].astype(int)
-    roots = nodes[left + 1]  # f = level on the nodes between: the first of them
+    root_piece, root_t = piece[left + 1], t[left + 1]  # f = level on the nodes between
     gap = right == left + 1  # a sign change between two adjacent nodes, inside one piece
     i = piece[left[gap]]
-    roots[gap] = breaks[i] + _piece_roots(shifted[:, i], nodes[left[gap]] - breaks[i],
-                                          nodes[right[gap]] - breaks[i])
+    root_piece[gap] = i
+    root_t[gap] = _piece_roots(shifted[:, i], t[left[gap]],
+                               np.where(piece[right[gap]] == i, t[right[gap]],
+                                        breaks[i + 1] - breaks[i]))
+    roots = breaks[root_piece] + root_t
     eps = 1e-9 * (breaks[-1] - breaks[0])
     inside = (roots > breaks[0] + eps) & (roots < breaks[-1] - eps)
-    return roots[inside], direction[inside]
+    return roots[inside], direction[inside], root_piece[inside]
 
 
 def _local(c, t):

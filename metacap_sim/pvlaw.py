@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -208,7 +209,12 @@ class PVLaw:
 
     # ------------------------------------------------------------------ features
     def features(self):
-        """Peaks, valleys, zeros, class and energies of the law; see :mod:`features`."""
+        """Peaks, valleys, zeros, class and energies of the law; see :mod:`features`
+        (computed once: the law is immutable)."""
+        return self._features
+
+    @cached_property
+    def _features(self):
         from .features import law_features
 
         return law_features(self)

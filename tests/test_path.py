@@ -2,7 +2,6 @@
 deflation laws, the strain energy along the path, the snap of a gas chamber on the path, and
 path files (CSV from write_path_csv, Abaqus .rpt)."""
 
-import time
 
 import numpy as np
 import pytest
@@ -12,7 +11,8 @@ from metacap_sim import PVLaw, predict_snap
 from metacap_sim.errors import PVLawError
 from metacap_sim.gas import IdealGas
 from metacap_sim.loaders import load_law, load_path
-from metacap_sim.path import FoldingPath, snap_on_path
+from metacap_sim.path import FoldingPath
+from metacap_sim.path_snap import snap_on_path
 from metacap_sim.units import P_ATM
 
 # ---------------------------------------------------------------- a constructed S-shaped path
@@ -202,11 +202,7 @@ def test_on_a_path_that_never_folds_the_snap_is_predict_snaps(n):
 def thin_cap():
     from metacap_sim.shell import CapGeometry, NeoHookean, solve_cap
 
-    start = time.perf_counter()
-    cap = solve_cap(CapGeometry.plain(), NeoHookean(0.36e6), elements=60)
-    if time.perf_counter() - start > 5.0:
-        pytest.skip("the thin cap's path took more than 5 s on this machine")
-    return cap
+    return solve_cap(CapGeometry.plain(), NeoHookean(0.36e6), elements=60)
 
 
 def test_thin_cap_path_through_a_file(thin_cap, tmp_path):
