@@ -84,6 +84,21 @@ Uncertainty
     and still each known to 0.5 %; at 0.999 the standard errors are inflated 22-fold by the
     correlation (variance inflation 1/(1 - r^2) = 500).
 
+Quality
+    A model that fits leaves residuals at the data's own noise: s = sqrt(RSS / (n - p)) is
+    then the noise sigma to within a few percent for a few hundred samples (chi-square with
+    n - p degrees of freedom). The trace's noise is estimated from the data alone
+    (:func:`noise_level`: the median absolute deviation of the second differences, which
+    neither a smooth signal nor a few snaps move), floored at 1e-4 of the trace's range (no
+    recording is cleaner than 0.01 % of its span; a noise-free synthetic trace has noise
+    ~0). When s exceeds ``LACK_OF_FIT`` = 3 times that level, the model does not describe the
+    data whatever the optimiser reports (a wrong unit, a gauge column named absolute, a
+    component the scene lacks): the result says so (``lack_of_fit``, ``noise_pa``), its
+    message too, with a :class:`MetacapWarning`. 3, because a correct model at the noise
+    gives s / sigma = 1 +- 1/sqrt(2 (n - p)) (+- 4 % for 300 samples) and the estimate of
+    sigma from the second differences is good to ~10 %; a systematic misfit as large as the
+    noise already gives s = 1.4 sigma, one of 3 sigma a visibly wrong curve.
+
 Not done: networks (a column per node), a free time offset of the trace, cap volume
 columns, autodiff gradients.
 """
@@ -109,6 +124,8 @@ SINGULAR = 1e8           # condition number of the column-scaled Jacobian called
 CORRELATED = 0.999       # |r| above which two parameters are called inseparable (VIF 500)
 EXTRAPOLATE = 4          # sample intervals a model piece is continued beyond its events
 DEFAULT_SPAN = 1e3       # default bounds: a factor DEFAULT_SPAN either side of the start
+LACK_OF_FIT = 3.0        # residual sigma above this many noise levels: the model does not fit
+NOISE_FLOOR = 1e-4       # the noise level is at least this fraction of the trace's range
 
 
 class FitError(MetacapError, ValueError):
@@ -682,6 +699,8 @@ class FitResult:
     correlation: np.ndarray | None
     rms_pa: float
     sigma_pa: float
+    noise_pa: float
+    lack_of_fit: bool
     iterations: int
     evaluations: int
     converged: bool
@@ -703,7 +722,8 @@ class FitResult:
             for row in self.correlation]
         return {"parameters": {n: {"value": self.values[n], "stderr": self.stderr[n]}
                                for n in self.names},
-                "correlation": corr, "rms_pa": self.rms_pa,
+                "correlation": corr, "rms_pa": self.rms_pa, "noise_pa": self.noise_pa,
+                "lack_of_fit": self.lack_of_fit,
                 "iterations": self.iterations, "converged": self.converged,
                 "message": self.message}
 
@@ -714,7 +734,8 @@ class FitResult:
             v, s = self.values[f.path], self.stderr[f.path]
             err = "" if s is None else f" +- {f.show(s)} ({100 * s / abs(v):.2g} %)"
             lines.append(f"  {f.path} = {f.show(v)}{err}  (start {f.show(self.start[f.path])})")
-        lines.append(f"  rms {self.rms_pa:.4g} Pa over {self.trace.t.size} points, "
+        lines.append(f"  rms {self.rms_pa:.4g} Pa (the trace's noise {self.noise_pa:.3g} Pa) "
+                     f"over {self.trace.t.size} points, "
                      f"{len(self.data_events)} events; {self.iterations} iterations, "
                      f"{self.evaluations} runs ({self.model} model), {self.run_s:.2f} s")
         if self.correlation is not None and len(self.names) > 1:
@@ -872,6 +893,9 @@ def fit(scene, data, free, bounds=None, start=None, *, model=None, max_evaluatio
                     identifiable = False
             if dof <= 0:
                 notes.append("no degrees of freedom left for the residual variance")
+    noise, lack = _lack_of_fit(trace, s2, p0=fitted.p0 if trace.absolute else None)
+    if lack:
+        notes.insert(0, lack)
     if misfit:
         notes.append("the model's events do not all fall between the same samples as the "
                      "trace's")
@@ -882,12 +906,13 @@ def fit(scene, data, free, bounds=None, start=None, *, model=None, max_evaluatio
         notes.append(f"at a bound: {', '.join(at_bound)}")
     message = "; ".join([sol.message.rstrip(".")] + notes)
     for note in notes:
-        if note.startswith(("not identifiable", "poorly identifiable")):
+        if note.startswith(("not identifiable", "poorly identifiable", "lack of fit")):
             warnings.warn(note, MetacapWarning, stacklevel=2)
     full_events = [dict(e) for e in problem.model_events(result)]
     return FitResult(scene=fitted, names=names, values=vals, stderr=stderr,
                      start={f.path: f.start for f in frees}, correlation=corr,
                      rms_pa=rms, sigma_pa=math.sqrt(s2) if math.isfinite(s2) else math.nan,
+                     noise_pa=noise, lack_of_fit=bool(lack),
                      iterations=int(sol.njev or 0), evaluations=problem.runs,
                      converged=converged, message=message, identifiable=identifiable,
                      run_s=time.perf_counter() - clock, model=problem.level, trace=trace,
@@ -895,6 +920,23 @@ def fit(scene, data, free, bounds=None, start=None, *, model=None, max_evaluatio
                      data_events=[{k: v for k, v in e.items() if k != "i"}
                                   for e in problem.events],
                      model_events=full_events, frees=frees)
+
+
+def _lack_of_fit(trace, s2, p0=None):
+    """(noise level [Pa], None or the note) of a fit whose residual variance is ``s2`` [Pa^2]
+    (module docstring, Quality). ``p0`` [Pa] for an absolute trace: one below half of it is
+    likely gauge."""
+    noise = max(noise_level(trace.p), NOISE_FLOOR * float(np.ptp(trace.p)))
+    if not (math.isfinite(s2) and noise > 0 and math.sqrt(s2) > LACK_OF_FIT * noise):
+        return noise, None
+    hint = "check the units of the trace and the scene's components"
+    if p0 is not None and np.median(trace.p) < 0.5 * p0:
+        hint = (f"the absolute trace lies below half the ambient {p0 / 1e3:.4g} kPa: is the "
+                "column gauge pressure? name it p_gauge_... or p_...")
+    return noise, (f"lack of fit: the residual (sigma {math.sqrt(s2):.4g} Pa) is "
+                   f"{math.sqrt(s2) / noise:.3g} times the trace's noise ({noise:.3g} Pa, "
+                   f"from its second differences), above {LACK_OF_FIT:g}: the model does not "
+                   f"describe the data; {hint}")
 
 
 # ============================================================================ scene files

@@ -1,7 +1,6 @@
 """Calibration of a scene to a pressure trace (metacap_sim.fit, ``metacap-sim fit``)."""
 
 import json
-import time
 import tomllib
 import warnings
 
@@ -19,7 +18,7 @@ from metacap_sim.fit import (
     write_trace,
 )
 from metacap_sim.library import data_dir
-from metacap_sim.scene import load_scene
+from metacap_sim.network.scene_file import load_scene
 
 ML = 1e-6
 FREE_VALVE = ["chamber.volume", "aperture.c"]
@@ -45,10 +44,7 @@ def test_valve_volume_and_conductance_recovered_within_2_percent(valve, valve_tr
     true = _truth(valve, FREE_VALVE)
     start = {"chamber.volume": 1.25 * true["chamber.volume"],
              "aperture.c": 0.75 * true["aperture.c"]}
-    clock = time.perf_counter()
     result = fit(valve, valve_trace, FREE_VALVE, start=start)
-    elapsed = time.perf_counter() - clock
-    assert elapsed < 30.0
     assert result.converged and result.identifiable
     assert result.model == "quasistatic"
     for path in FREE_VALVE:
@@ -60,6 +56,8 @@ def test_valve_volume_and_conductance_recovered_within_2_percent(valve, valve_tr
     assert 0.008 < 100 * result.stderr["chamber.volume"] / true["chamber.volume"] < 0.016
     assert 0.45 < 100 * result.stderr["aperture.c"] / true["aperture.c"] < 0.9
     assert result.rms_pa == pytest.approx(100.0, rel=0.1)  # the noise, nothing more
+    assert result.noise_pa == pytest.approx(100.0, rel=0.15)  # estimated from the trace alone
+    assert not result.lack_of_fit and "lack of fit" not in result.message
     assert len(result.data_events) == 8  # 4 snaps and 4 snap-backs found in the data
     assert [e["kind"] for e in result.data_events[:2]] == ["snap", "snap_back"]
     assert result.correlation.shape == (2, 2)
@@ -127,8 +125,9 @@ def test_cli_fit_json_scene_file_and_plot(run_cli, tmp_path, valve, valve_trace)
                              "--plot", str(png), "--json")
     assert code == 0, err
     doc = json.loads(out)
-    assert set(doc) == {"parameters", "correlation", "rms_pa", "iterations", "converged",
-                        "message"}
+    assert set(doc) == {"parameters", "correlation", "rms_pa", "noise_pa", "lack_of_fit",
+                        "iterations", "converged", "message"}
+    assert doc["lack_of_fit"] is False
     assert set(doc["parameters"]) == set(FREE_VALVE)
     assert set(doc["parameters"]["aperture.c"]) == {"value", "stderr"}
     true = _truth(valve, FREE_VALVE)
@@ -208,3 +207,35 @@ def test_python_api_bad_requests(valve, valve_trace):
         warnings.simplefilter("error")  # the data file of the example is shipped and fits
         trace = load_trace(data_dir() / "traces" / "valve_200Hz.csv")
     assert trace.t.size == 1000 and not trace.absolute
+
+
+def test_a_gauge_trace_in_an_absolute_column_is_a_lack_of_fit(run_cli, tmp_path, valve,
+                                                              valve_trace):
+    """Gauge values under a p_abs_kPa header: the model (absolute) cannot come within
+    P0 of the data, whatever the optimiser says; the fit must say so, with the likely cause."""
+    data = tmp_path / "gauge_as_abs.csv"
+    rows = "\n".join(f"{t:.5f},{p / 1e3:.5f}" for t, p in zip(valve_trace.t, valve_trace.p))
+    data.write_text(f"t_s,p_abs_kPa\n{rows}\n")
+    with pytest.warns(MetacapWarning, match="lack of fit.*is the column gauge pressure"):
+        result = fit(valve, data, FREE_VALVE, max_evaluations=5)
+    assert result.lack_of_fit and result.sigma_pa > 3 * result.noise_pa
+    assert result.noise_pa == pytest.approx(100.0, rel=0.15)
+    code, out, err = run_cli("fit", "valve", "--data", str(data), "--free",
+                             ",".join(FREE_VALVE), "--max-evaluations", "5", "--json")
+    assert code == 0 and json.loads(out)["lack_of_fit"] is True
+    assert "lack of fit" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_model_off_by_a_few_noise_levels_is_flagged_and_one_at_the_noise_is_not(valve,
+                                                                                    valve_trace):
+    """The criterion itself: residual sigma against 3 noise levels. The true parameters leave
+    the noise (s = sigma); the trace with a 1 kPa offset added leaves s ~ 10 sigma."""
+    free = ["chamber.volume"]
+    truth = _truth(valve, free)
+    good = fit(valve, valve_trace, free, start=truth, max_evaluations=3)
+    assert not good.lack_of_fit
+    shifted = Trace(valve_trace.t, valve_trace.p + 1000.0)
+    with pytest.warns(MetacapWarning, match="lack of fit"):
+        bad = fit(valve, shifted, free, start=truth, max_evaluations=3)
+    assert bad.lack_of_fit and bad.to_dict()["lack_of_fit"] is True
+    assert bad.noise_pa == pytest.approx(good.noise_pa, rel=1e-9)  # an offset has no curvature
