@@ -816,6 +816,9 @@ def simulate_quasistatic(scene, t1=None, save_at=None, *, points=POINTS, gauss=G
             t, x, D, kk = t[order], x[order], D[order], kk[order]
     series = _series(path, t, x, D, kk)
     _check_table(ctx, series)
+    at_t1 = None
+    if t[-1] < t1:  # the output times stop short of t1: the state there for ``final``
+        at_t1 = _series(path, np.array([t1]), *path.at_times(np.array([t1])))
     events = path.all_events()
     fold = _folds(path)
     # with the ODE levels' cost keys: the quadrature intervals as its steps, nothing compiled
@@ -828,7 +831,7 @@ def simulate_quasistatic(scene, t1=None, save_at=None, *, points=POINTS, gauss=G
                      cycle_start_s=float(path.cycle[4]))
     return SimulationResult(scene=scene.name, model="quasistatic", solver="quadrature", t1=t1,
                             series=series, events=events, stats=stats, folds=fold,
-                            device_names=ctx.names)
+                            device_names=ctx.names, at_t1=at_t1)
 
 
 def _series(path, t, x, D, kk):

@@ -114,3 +114,46 @@ def test_a_run_that_ends_before_the_snap_says_how_close_it_came(run_cli):
     assert 0 < reached < need / 1e3
     estimate = float(line.split("near t = ")[1].split(" ")[0])
     assert 1.0 < estimate < scene.t1  # it does snap before the scene's own t1 (2.61 s)
+
+
+def test_the_energy_gas_the_polytropic_refusal_names_runs_on_the_hybrid_level():
+    """The refusal of polytropic gas with flows names the energy equation; that remedy runs
+    through metacap_sim.simulate at the hybrid level (the network engine), warming the gas
+    a pump compresses into a chamber without heat transfer."""
+    import dataclasses
+
+    scene = load_scene("gripper_10mL")
+    energy = dataclasses.replace(scene, chamber=dataclasses.replace(scene.chamber, gas="energy"))
+    res = simulate(energy, 0.2, model="hybrid")
+    assert res.model == "hybrid"
+    assert res.final()["temperature_k"] > T_REF + 1.0
+
+
+def test_quadrature_final_is_the_state_at_t1_when_the_times_stop_short():
+    """The quadrature level with output times up to 3 s of 5 s: ``final`` is still the
+    state at t1, equal to that of the run without output times."""
+    scene = load_scene("gripper_90mL")
+    full = simulate(scene)
+    short = simulate(scene, save_at=[1.0, 2.0, 3.0])
+    assert short.model == full.model == "quasistatic"
+    assert short.series["t"][-1] == 3.0
+    for key, value in full.final().items():
+        if isinstance(value, float):
+            assert short.final()[key] == rel(value, rel=1e-12), key
+    assert short.final()["t_s"] == scene.t1
+
+
+def test_json_carries_the_requested_series(run_cli):
+    """``--times ... --json``: the series at those times (plus the snap's two points), every
+    column, and ``final`` at t1."""
+    import json
+
+    code, out, err = run_cli("simulate", "gripper_90mL", "--times", "1s,2s,3s", "--json")
+    assert code == 0, err
+    doc = json.loads(out)
+    series = doc["series"]
+    (t_snap,) = [e["t_s"] for e in doc["events"] if e["kind"] == "snap"]
+    assert series["t_s"] == rel([1.0, 2.0, t_snap, t_snap, 3.0])
+    assert {"p_gauge_pa", "cap_dv_m3", "gas_mass_kg"} <= set(series)
+    assert all(len(v) == 5 for v in series.values())
+    assert doc["final"]["t_s"] == 5.0

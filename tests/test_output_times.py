@@ -222,8 +222,9 @@ def test_polytropic_gas_is_for_closed_chambers(gripper):
         simulate(fed, 1.0)
     message = str(err.value)
     assert "\n" not in message
-    for word in ("'polytropic'", "pump", "closed", "isothermal", "energy", "inertial"):
+    for word in ("'polytropic'", "pump", "closed", "isothermal", "energy", "every model level"):
         assert word in message
+    assert "model='inertial'" not in message  # the energy equation runs at every level
     closed = dataclasses.replace(fed, sources={})
     res = simulate(closed, 0.1)
     assert res.series["p_gauge"] == pytest.approx(0.0, abs=1e-6)

@@ -28,7 +28,9 @@ from .options import FIGURE, TABLE, Quantity, check_outputs, solver_options
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
               help="Write a figure (.png, .pdf, .svg, ...) of pressure and cap volume against "
               "time.")
-@click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units): events and the "
+              "final state at t1; with --dt or --times also 'series', every column at those "
+              "times (and the event points).")
 def simulate(scene, t1, model, solver, rtol, atol, max_steps, dt, times, csv_path, plot_path,
              as_json):
     """Simulate SCENE (a shipped scene name such as gripper_90mL, or a TOML path)."""
@@ -50,7 +52,11 @@ def simulate(scene, t1, model, solver, rtol, atol, max_steps, dt, times, csv_pat
     if plot_path:
         result.plot(plot_path) if hasattr(result, "nodes") else _plot(result, plot_path)
     if as_json:
-        click.echo(json.dumps(result.to_dict(), indent=2))
+        doc = result.to_dict()
+        if save_at is not None:  # the series the user asked for: every column at those times
+            doc["series"] = {head: [float(v) for v in values] for head, values in
+                             result.columns()}
+        click.echo(json.dumps(doc, indent=2))
         return
     st = result.stats
     cost = (f"{st['steps']} steps ({st['rejected_steps']} rejected), "

@@ -58,7 +58,8 @@ class Model:
                              "polytropic law is for a closed mass of gas (the algebraic snap, "
                              "`metacap-sim energy --gas polytropic`) and would give the gas "
                              "flowing in the chamber's compressed temperature; use gas "
-                             "'isothermal', or 'energy' (energy equation, model='inertial')")
+                             "'isothermal', or 'energy' (the energy equation, at every model "
+                             "level of metacap_sim.simulate)")
         modulated = [n for n, d in scene.sources.items() if getattr(d, "waveform", None)]
         if modulated:
             raise SceneError(f"source '{modulated[0]}' has a waveform, which this one-chamber "

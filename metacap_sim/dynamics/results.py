@@ -34,6 +34,7 @@ class SimulationResult:
     stats: dict
     folds: dict = field(default_factory=dict)
     device_names: tuple = ()
+    at_t1: dict | None = None  # the series' keys at t1 (one row), when t1 is not output
 
     COLUMNS = (("t", "t_s"), ("p_gauge", "p_gauge_pa"), ("cap_dv", "cap_dv_m3"),
                ("cap_rate", "cap_rate_m3_s"), ("actuator_dv", "actuator_dv_m3"),
@@ -55,9 +56,10 @@ class SimulationResult:
                   self.columns())
 
     def final(self):
-        """The state at t1 (SI): the one-chamber keys, and the same as a network's (node
-        ``chamber``, elements ``cap`` and ``actuator``; the chamber's gas counted as air)."""
-        s = self.series
+        """The state at t1 (SI), whether or not t1 is one of the output times: the one-chamber
+        keys, and the same as a network's (node ``chamber``, elements ``cap`` and
+        ``actuator``; the chamber's gas counted as air)."""
+        s = self.series if self.at_t1 is None else self.at_t1
         out = {"t_s": float(s["t"][-1]), "p_gauge_pa": float(s["p_gauge"][-1]),
                "cap_dv_m3": float(s["cap_dv"][-1]),
                "actuator_dv_m3": float(s["actuator_dv"][-1]),
@@ -345,7 +347,9 @@ def _finish(mdl, cfg, runs, name, t1, compile_time, run_time, save_at=None):
         if mdl.gates:
             events = sorted(events + _gate_events(series, tuple(mdl.scene.gates)),
                             key=lambda e: e["t_s"])
-        if user_pts is not None:
+        at_t1 = None
+        if user_pts is not None:  # the steps end at t1: keep that state for ``final``
+            at_t1 = {k: v[-1:] for k, v in series.items()}
             series = _series(mdl, prm, user_pts, obs_sets.pop(0))
         stats = {"steps": steps, "rejected_steps": rejected, "compile_s": compile_time,
                  "run_s": run_time, "observe_s": observe_time, "rtol": cfg.rtol,
@@ -353,5 +357,6 @@ def _finish(mdl, cfg, runs, name, t1, compile_time, run_time, save_at=None):
                  "points": int(series["t"].size)}
         results.append(SimulationResult(scene=name, model=cfg.model, solver=cfg.solver, t1=t1,
                                         series=series, events=events, stats=stats, folds=fold,
-                                        device_names=tuple(n for n, _, _ in mdl.devices)))
+                                        device_names=tuple(n for n, _, _ in mdl.devices),
+                                        at_t1=at_t1))
     return results
