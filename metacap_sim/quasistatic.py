@@ -50,7 +50,7 @@ from . import ppoly
 from .content import content_slope, gas_content
 from .errors import SceneError, SolverError
 from .flow import CO2Canister, Orifice, Pump
-from .inputs import as_array, as_count, as_positive, as_times
+from .inputs import MAX_POINTS, as_array, as_count, as_positive, as_times
 from .numerics import find_root, law_grid
 from .units import T_REF
 
@@ -776,6 +776,22 @@ class _Path:
         return sorted((e for e in events if e["t_s"] <= self.t1), key=lambda e: e["t_s"])
 
 
+def _check_rows(path, t1, per_cycle_nodes):
+    """Refuse, before the cycle of a periodic scene is tiled to t1, more than MAX_POINTS
+    output rows (its events, and its nodes when ``per_cycle_nodes``)."""
+    if path.cycle is None:
+        return
+    k0, period, _, _, t_c = path.cycle
+    per = 2 * len(path.events) + (sum(1 if leg.kind == "hold" else leg.t.size
+                                      for leg in path.legs[k0:]) if per_cycle_nodes else 0)
+    rows = (math.ceil((t1 - t_c) / period) + 1) * per
+    if rows > MAX_POINTS:
+        longest = t_c + period * (MAX_POINTS // per - 1)
+        raise SceneError(f"t1 = {t1:g} s repeats the {period:.4g} s cycle to about {rows:,} "
+                         f"output rows, more than the limit of {MAX_POINTS:,}; use t1 <= "
+                         f"{longest:.4g} s")
+
+
 # ============================================================================ public API
 def simulate_quasistatic(scene, t1=None, save_at=None, *, points=POINTS, gauss=GAUSS):
     """Simulate an eligible one-chamber ``scene`` (:func:`quasistatic_eligible`) from 0 to
@@ -799,6 +815,7 @@ def simulate_quasistatic(scene, t1=None, save_at=None, *, points=POINTS, gauss=G
     ts = None if save_at is None else as_times(save_at, t1)
     ctx = _Context(scene, scene.parameters())
     path = _Path(ctx, t1, points, gauss)
+    _check_rows(path, t1, per_cycle_nodes=ts is None)
     ev = path.event_rows()
     if ts is None:
         t, x, D, kk = path.default_rows()  # the event points are nodes already

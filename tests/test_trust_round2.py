@@ -141,6 +141,16 @@ def test_a_waveform_of_a_nanosecond_period_is_refused(tmp_path):
     assert abs(edges.size - 2 * 250_000) <= 2  # a period (rise = 0)
 
 
+@pytest.mark.parametrize("argv, longest", [([], 2160.0), (["--dt", "10"], 8.317e4)])
+def test_a_periodic_scene_tiled_beyond_the_limit_is_refused(argv, longest):
+    """The valve's 1 s cycle repeated to 1e6 s: 4.6 GB and minutes before; now one line with
+    the longest t1 within the limit."""
+    code, out, err = cli("simulate", "valve", "--t1", "1e6s", *argv)
+    assert one_line_error(code, err) and not out
+    assert "repeats the 0.998 s cycle" in err and "1,000,000" in err
+    assert float(err.split("use t1 <= ")[1].split(" s")[0]) == pytest.approx(longest, rel=1e-3)
+
+
 def test_the_python_api_refuses_the_same_grids():
     scene, net = load_scene("gripper_90mL"), load_scene("swimmer_channel")
     with pytest.raises(SceneError, match="2,000,000 output times, more than the limit of "
