@@ -76,9 +76,7 @@ def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
     limit = output_limit(scene, level)
     if save_at is not None:
         save_at = as_times(save_at, t_end, limit=limit)
-    if max_steps is not None and as_count(max_steps, "max_steps") > MAX_POINTS:
-        raise SceneError(f"max_steps = {max_steps:g}: more than the limit of {MAX_POINTS:,} "
-                         "steps")
+    _check_budget(max_steps, level, t_end, limit)
     if level == "quasistatic":
         from .quasistatic import simulate_quasistatic
 
@@ -104,8 +102,75 @@ def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
     return result
 
 
+def sweep(scene, t1, parameter, values, *, model=None, **options):
+    """Run ``scene`` (:class:`~metacap_sim.scene.Scene` or
+    :class:`~metacap_sim.network.Network`) to ``t1`` [s] (None: the scene's) once per value of
+    the number at path ``parameter`` (a key of ``scene.parameters()``, e.g.
+    ``"chamber.volume"``); a list of results, one per value, each as :func:`simulate` gives
+    it for the scene with that value (validated the same way). ``model`` and ``options``
+    (``solver``, ``rtol``, ``atol``, ``max_steps``, ``max_segments``, ``save_at``) as for
+    :func:`simulate`; the level is chosen once, as :func:`simulate` chooses it.
+
+    The level decides how: the quadrature runs each value (NumPy, nothing to compile); the
+    one-chamber engine solves all values in one ``jax.vmap`` (:func:`metacap_sim.dynamics.sweep`);
+    the network engine runs the values one after the other through the program compiled once
+    for the network's structure (the numbers are traced inputs, so no value recompiles)."""
+    from .errors import MetacapError
+    from .inputs import as_array
+    from .network import Network
+
+    unknown = sorted(set(options) - {"solver", "rtol", "atol", "max_steps", "max_segments",
+                                     "save_at"})
+    if unknown:
+        raise InputTypeError(f"sweep: unknown option(s) {', '.join(unknown)}; valid options: "
+                             "model, solver, rtol, atol, max_steps, max_segments, save_at")
+    values = as_array(values, f"sweep {parameter}", "SI units")
+    if values.ndim != 1 or not values.size:
+        raise SceneError(f"sweep {parameter}: got {values.size} value(s) of shape "
+                         f"{values.shape}; pass a 1-D sequence of at least one number")
+    ode = any(options.get(k) is not None for k in ("solver", "rtol", "atol", "max_steps",
+                                                    "max_segments"))
+    level, reason = choose_model(scene, model, ode)
+    if level != "quasistatic" and not _on_network(scene, level):
+        from .dynamics import sweep as sweep_chamber
+
+        results = sweep_chamber(scene, t1, parameter, values, model=level, **options)
+        for result in results:
+            result.stats["model_choice"] = reason
+        return results
+    designs = []
+    for i, value in enumerate(values):
+        try:
+            designs.append(scene.with_parameter(parameter, float(value)))
+        except InputTypeError:
+            raise
+        except MetacapError as err:
+            raise SceneError(f"sweep {parameter}[{i}] = {value:g}: {err}") from None
+    if level != "quasistatic" and not isinstance(scene, Network):
+        designs = [Network.from_scene(d) for d in designs]
+    return [simulate(d, t1, model=level, **options) for d in designs]
+
+
+def _check_budget(max_steps, level, t1, limit):
+    """Refuse a step budget beyond ``limit`` steps (the solver holds every step it may take):
+    ``max_steps``, or without it the inertial level's default for the horizon ``t1``."""
+    engine = " on the network engine" if limit == NETWORK_POINTS else ""
+    if max_steps is not None:
+        if as_count(max_steps, "max_steps") > limit:
+            raise SceneError(f"max_steps = {max_steps:g}: more than the limit of {limit:,} "
+                             f"steps{engine}")
+    elif level == "inertial":
+        from .dynamics import default_max_steps
+
+        budget = default_max_steps(level, t1)
+        if budget > limit:
+            raise SceneError(f"t1 = {t1:g} s: the inertial model's step budget (4096 + 2000 "
+                             f"a second) is {budget:,} steps, more than the limit of {limit:,}"
+                             f"{engine}; use t1 <= {(limit - 4096) / 2000:.4g} s")
+
+
 def output_limit(scene, level):
-    """The most output times a run of ``scene`` at the model ``level`` takes:
+    """The most output times (and steps) a run of ``scene`` at the model ``level`` takes:
     :data:`~metacap_sim.inputs.NETWORK_POINTS` on the network engine, else
     :data:`~metacap_sim.inputs.MAX_POINTS`."""
     return NETWORK_POINTS if level != "quasistatic" and _on_network(scene, level) else MAX_POINTS

@@ -160,6 +160,22 @@ def test_the_python_api_refuses_the_same_grids():
         simulate(net, save_at=np.linspace(0.0, 1.0, NETWORK_POINTS + 1))
     with pytest.raises(SceneError, match="max_steps = 1e\\+07: more than the limit"):
         simulate(scene, model="hybrid", max_steps=1e7)
+    with pytest.raises(SceneError, match="max_steps = 60000: more than the limit of 50,000 "
+                                         "steps on the network engine"):
+        simulate(net, max_steps=60_000)
+
+
+@pytest.mark.parametrize("name, t1, words", [
+    ("gripper_90mL", 1000.0, ["2,004,096 steps", "limit of 1,000,000;", "t1 <= 498 s"]),
+    ("swimmer_channel", 30.0, ["64,096 steps", "50,000 on the network engine", "t1 <= 22.95 s"]),
+])
+def test_the_inertial_default_budget_of_a_long_horizon_is_refused(name, t1, words):
+    """The inertial level budgets 4096 + 2000 steps a second and holds them all: a horizon
+    of 1000 s would allocate 2e6 steps (1e6 s: 2e9, out of memory)."""
+    with pytest.raises(SceneError) as err:
+        simulate(load_scene(name), t1, model="inertial")
+    for word in words:
+        assert word in str(err.value)
 
 
 # ------------------------------------------------------------ one check of output times
