@@ -5,7 +5,7 @@ Importing the package is light: JAX, diffrax and CoolProp load only on the paths
 
 from ._version import __version__
 from .coupling import CouplingResult, couple, couple_sweep
-from .dynamics import SimulationResult, sweep
+from .dynamics import SimulationResult
 from .errors import MetacapError, PVLawError, SceneError, SolverError
 from .features import LawFeatures, law_features
 from .flow import (CheckValve, CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply, Tube,
@@ -19,7 +19,7 @@ from .scene import Actuator, Cap, Chamber, Scene
 from .network.scene_file import load_scene, scene_from_dict, shipped_scene_names
 from .path import FoldingPath
 from .path_snap import snap_on_path
-from .simulation import simulate
+from .simulation import simulate, sweep
 from .snap import SnapResult, critical_volume, predict_snap
 from .valve import MassInflow, SupplyInflow, Valve, ValveResult, quasistatic_cycle
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pytest import approx as rel
 
-from metacap_sim import simulate
+from metacap_sim import simulate, sweep
 from metacap_sim.flow import CO2Canister, ConstantMassFlow, Orifice
 from metacap_sim.network import Feed, Network, Node, simulate_network
 from metacap_sim.scene import Cap, Chamber, Scene
@@ -21,14 +21,18 @@ TIGHT = {"rtol": 1e-10, "atol": 1e-12}
 Q_CO2, V_BOX, T1 = 1e-4, 100e-6, 1.0  # 0.1 g/s of CO2 into 100 mL of air for 1 s
 
 
+def co2_fill():
+    """A rigid adiabatic box of air fed CO2 at T_REF."""
+    return Network(nodes=(Node("box", V_BOX, gas="adiabatic"),),
+                   sources=(Feed("co2", "box", ConstantMassFlow(Q_CO2, species="co2",
+                                                                temperature=T_REF)),),
+                   name="co2_fill", t1=T1)
+
+
 @pytest.fixture(scope="module")
 def co2_into_adiabatic_air():
-    net = Network(nodes=(Node("box", V_BOX, gas="adiabatic"),),
-                  sources=(Feed("co2", "box", ConstantMassFlow(Q_CO2, species="co2",
-                                                               temperature=T_REF)),),
-                  name="co2_fill", t1=T1)
     times = np.linspace(0.0, T1, 11)
-    return times, simulate_network(net, save_at=times, **TIGHT)
+    return times, simulate_network(co2_fill(), save_at=times, **TIGHT)
 
 
 def test_co2_into_adiabatic_air_follows_the_ideal_mixture_energy(co2_into_adiabatic_air):
@@ -56,11 +60,7 @@ def test_co2_into_adiabatic_air_follows_the_ideal_mixture_energy(co2_into_adiaba
 def test_final_is_the_state_at_t1_when_the_times_stop_short(co2_into_adiabatic_air):
     """Output times up to 0.5 s of a 1 s run: ``final`` is still the state at t1."""
     _, full = co2_into_adiabatic_air
-    net = Network(nodes=(Node("box", V_BOX, gas="adiabatic"),),
-                  sources=(Feed("co2", "box", ConstantMassFlow(Q_CO2, species="co2",
-                                                               temperature=T_REF)),),
-                  name="co2_fill", t1=T1)
-    short = simulate_network(net, save_at=np.linspace(0.0, 0.5, 6), **TIGHT)
+    short = simulate_network(co2_fill(), save_at=np.linspace(0.0, 0.5, 6), **TIGHT)
     assert short.t[-1] == rel(0.5)
     fin, ref = short.final(), full.final()
     assert fin["t_s"] == T1
@@ -157,3 +157,38 @@ def test_json_carries_the_requested_series(run_cli):
     assert {"p_gauge_pa", "cap_dv_m3", "gas_mass_kg"} <= set(series)
     assert all(len(v) == 5 for v in series.values())
     assert doc["final"]["t_s"] == 5.0
+
+
+def test_sweep_of_a_network_gives_simulate_value_by_value(co2_into_adiabatic_air):
+    """``sweep`` takes networks: each value's result is that of ``simulate`` on the network
+    with that value, and the physics of each holds (energy balance of the box at t1)."""
+    net = co2_fill()
+    volumes = [50e-6, 100e-6, 200e-6]
+    runs = sweep(net, None, "box.volume", volumes, **TIGHT)
+    assert len(runs) == 3
+    r, _, cp, _ = species_arrays()
+    for volume, run in zip(volumes, runs):
+        one = simulate(net.with_parameter("box.volume", volume), **TIGHT)
+        assert run.events == one.events
+        assert run.final()["p_gauge_pa"] == rel(one.final()["p_gauge_pa"], rel=1e-12)
+        m_air = P_ATM * volume / (R_AIR * T_REF)
+        u = m_air * (cp[0] - r[0]) * T_REF + cp[1] * T_REF * Q_CO2 * T1
+        temperature = u / (m_air * (cp[0] - r[0]) + Q_CO2 * T1 * (cp[1] - r[1]))
+        p = (m_air * r[0] + Q_CO2 * T1 * r[1]) * temperature / volume
+        assert run.final()["p_gauge_pa"] + P_ATM == rel(p, rel=1e-8)
+
+
+def test_sweep_follows_the_levels_to_the_quadrature():
+    """An eligible scene sweeps on the quadrature level (model ``auto``), with each value's
+    snap time that of ``simulate`` and of the vectorised ``opening_times``."""
+    from metacap_sim.quasistatic import opening_times
+
+    scene = load_scene("gripper_90mL")
+    volumes = [60e-6, 90e-6, 120e-6]
+    runs = sweep(scene, None, "chamber.volume", volumes)
+    expected = opening_times(scene, "chamber.volume", volumes)
+    for volume, run, t_open in zip(volumes, runs, expected):
+        assert run.model == "quasistatic"
+        one = simulate(scene.with_parameter("chamber.volume", volume))
+        assert run.snap_times == one.snap_times
+        assert run.snap_times[0] == rel(t_open, rel=1e-6)
