@@ -104,7 +104,9 @@ class PVLaw:
         span = dv[-1] - dv[0]
         if abs(dv[0]) > 1e-9 * span:
             raise PVLawError(f"{at(0)}: the table starts at dV = {dv[0]:.6g} m^3; it must start "
-                             "at 0 (the undeformed state), or pass dv_offset='first'")
+                             "at 0 (the undeformed state), or pass dv_offset='first' "
+                             "(command line: --dv-offset first; scene files: "
+                             "dv_offset = \"first\")")
         dv[0] = 0.0
         tol = 1e-4 * np.max(np.abs(p)) if p0_tol is None else p0_tol
         if shift_pressure:

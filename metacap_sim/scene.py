@@ -50,7 +50,7 @@ from .errors import MetacapError, SceneError
 from .flow import CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply
 from .inputs import as_choice, as_instance, as_number, as_positive
 from .library import as_law, get_law, shipped_law_names
-from .units import GAMMA_AIR, P_ATM, R_AIR, RHO_ISO8778, T_REF, parse_quantity
+from .units import GAMMA_AIR, P_ATM, R_AIR, RHO_ISO8778, T_REF, parse_dv_offset, parse_quantity
 
 GASES = ("isothermal", "polytropic", "energy")
 MODELS = ("hybrid", "inertial")  # the JAX engine's levels (metacap_sim.dynamics)
@@ -361,8 +361,8 @@ def _closest(word, choices):
 # ============================================================================ TOML
 # Parameter schema of each component type: key -> (kind, default unit, default value); a
 # default of REQUIRED means the key must be given. Kinds are those of units.parse_quantity,
-# plus "text", "law" and "number" (a bare float). A law is loaded with the table's
-# "interpolation" (None: the loader's default).
+# plus "text", "law", "number" (a bare float) and "dv_offset" ("first" or a volume). A law is
+# loaded with the table's "interpolation" and "dv_offset" (None: the loader's defaults).
 REQUIRED = object()
 _ORIFICE = {"conductance": ("conductance", "dm3/(s*bar)", REQUIRED),
             "b": ("number", "", 0.5), "m": ("number", "", 0.5)}
@@ -374,11 +374,13 @@ SCHEMA = {
                 "heat_transfer": ("heat_transfer", "W/K", 0.0), "pressure": ("pressure", "kPa", 0.0),
                 "species": ("text", "", "air")},
     "cap": {"law": ("law", "", REQUIRED), "interpolation": ("text", "", None),
+            "dv_offset": ("dv_offset", "mL", None),
             "inertance": ("inertance", "Pa*s2/m3", None),
             "damping": ("damping", "Pa*s/m3", None), "damping_ratio": ("number", "", 1.0),
             "density": ("density", "kg/m3", 1150.0), "thickness": ("length", "mm", 2.25e-3),
             "radius": ("length", "mm", 30e-3)},
-    "actuator": {"law": ("law", "", REQUIRED), "interpolation": ("text", "", None)},
+    "actuator": {"law": ("law", "", REQUIRED), "interpolation": ("text", "", None),
+                 "dv_offset": ("dv_offset", "mL", None)},
     "pump": {"free_flow": ("mass_flow", "L/min", REQUIRED),
              "stall_pressure": ("pressure", "kPa", REQUIRED),
              "temperature": ("temperature", "K", T_REF), **_MODULATION},
@@ -394,8 +396,19 @@ SCHEMA = {
                 "opens_above": ("volume", "mL", None), "gate": ("text", "", None)},
     "tube": {"length": ("length", "mm", REQUIRED), "diameter": ("length", "mm", REQUIRED)},
     "check_valve": {"cracking_pressure": ("pressure", "kPa", REQUIRED), **_ORIFICE},
+    # a syringe pump: a chamber whose plunger sweeps ``rate`` (an actual volume per time, not a
+    # standard-volume mass flow) until ``stroke`` (None: 99 % of ``volume``) has been swept
+    "syringe_pump": {"volume": ("volume", "mL", REQUIRED),
+                     "rate": ("volume_rate", "mL/min", REQUIRED),
+                     "stroke": ("volume", "mL", None), "gas": ("text", "", "isothermal"),
+                     "pressure": ("pressure", "kPa", 0.0),
+                     "temperature": ("temperature", "K", T_REF),
+                     "wall_temperature": ("temperature", "K", T_REF),
+                     "heat_transfer": ("heat_transfer", "W/K", 0.0),
+                     "species": ("text", "", "air")},
 }
 EDGE_TYPES = ("orifice", "tube", "check_valve")
+NODE_TYPES = ("chamber", "syringe_pump")  # the stateful volumes of a network
 SOURCE_TYPES = ("pump", "mass_flow", "supply", "co2_canister")
 TOP_KEYS = ("name", "description", "model", "t1", "p0", "components", "connections")
 CONNECTION_KEYS = ("from", "to", "via")
@@ -408,6 +421,8 @@ def _value(text, kind, unit, where):
         return text
     if kind == "raw":
         return text
+    if kind == "dv_offset":
+        return parse_dv_offset(text, where)
     if kind == "number":
         try:
             return float(text)
@@ -427,11 +442,13 @@ def _law_location(text, folder):
     return str(next((p for p in tried if p.exists()), text)), tried
 
 
-def _law(text, interpolation, folder, where):
-    """The law named by a scene (see :func:`_law_location`); a missing file is reported with
-    the paths tried."""
+def _law(text, interpolation, folder, where, dv_offset=None):
+    """The law named by a scene (see :func:`_law_location`), read with its ``interpolation``
+    and ``dv_offset`` when given; a missing file is reported with the paths tried."""
     location, tried = _law_location(str(text), folder)
     options = {} if interpolation is None else {"interpolation": interpolation}
+    if dv_offset is not None:
+        options["dv_offset"] = dv_offset
     try:
         return get_law(location, **options)
     except MetacapError as err:
@@ -460,7 +477,8 @@ def _read_table(table, ctype, cname, folder):
         else:
             values[key] = default
     if "law" in values:
-        values["law"] = _law(values["law"], values.pop("interpolation"), folder, f"{where} law")
+        values["law"] = _law(values["law"], values.pop("interpolation"), folder, f"{where} law",
+                             values.pop("dv_offset"))
     return values
 
 

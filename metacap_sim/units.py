@@ -34,6 +34,12 @@ _UNITS = {
                   "kg/min": 1.0 / 60, "m3/s": RHO_ISO8778, "L/s": 1e-3 * RHO_ISO8778,
                   "L/min": 1e-3 / 60 * RHO_ISO8778, "mL/min": 1e-6 / 60 * RHO_ISO8778,
                   "slpm": 1e-3 / 60 * RHO_ISO8778, "sccm": 1e-6 / 60 * RHO_ISO8778},
+    # volume displacement rates (a syringe pump's plunger): actual volumes per time, not the
+    # standard volumes of a mass flow
+    "volume_rate": {"m3/s": 1.0, "L/s": 1e-3, "L/min": 1e-3 / 60, "mL/s": 1e-6,
+                    "mL/min": 1e-6 / 60, "mL/h": 1e-6 / 3600, "cm3/s": 1e-6,
+                    "cm3/min": 1e-6 / 60, "uL/s": 1e-9, "uL/min": 1e-9 / 60,
+                    "uL/h": 1e-9 / 3600},
     "conductance": {"m3/(s*Pa)": 1.0, "dm3/(s*bar)": 1e-8, "L/(s*bar)": 1e-8},
     "temperature": {"K": 1.0},
     "inertance": {"Pa*s2/m3": 1.0, "kg/m4": 1.0},
@@ -104,3 +110,11 @@ def parse_list(text: str, kind: str, default_unit: str, name: str) -> list[float
     if not items:
         raise SceneError(f"{name}: expected a comma-separated list of values, got '{text}'")
     return [parse_quantity(item, kind, default_unit, name) for item in items]
+
+
+def parse_dv_offset(text, name="dv_offset"):
+    """A law's volume offset as written at the edges: ``"first"`` (subtract the table's
+    first dV, for an FE run that does not start at 0) or a volume (a bare number in mL) [m^3]."""
+    if isinstance(text, str) and text.strip().lower() == "first":
+        return "first"
+    return parse_quantity(text, "volume", "mL", name)

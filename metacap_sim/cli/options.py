@@ -11,7 +11,7 @@ import click
 from ..errors import MetacapError
 from ..inputs import MAX_POINTS
 from ..pvlaw import INTERPOLATIONS
-from ..units import parse_list, parse_quantity
+from ..units import parse_dv_offset, parse_list, parse_quantity
 from .progress import working
 
 FIGURE = (".png", ".pdf", ".svg", ".jpg", ".jpeg")  # formats of --plot (by matplotlib)
@@ -43,11 +43,13 @@ BIG_TABLE_BYTES = 10_000_000  # about 2 s of reading, interpolating and features
 
 def law_options(command):
     """Give ``command`` the options of every command that reads laws (``--interpolation``,
-    ``--volume-unit``, ``--pressure-unit``) and pass it ``read_law(name_or_path) -> PVLaw``
-    in their place."""
+    ``--volume-unit``, ``--pressure-unit``, ``--dv-offset``) and pass it
+    ``read_law(name_or_path) -> PVLaw`` in their place."""
 
     @functools.wraps(command)
-    def wrapper(*args, interpolation, volume_unit, pressure_unit, **kwargs):
+    def wrapper(*args, interpolation, volume_unit, pressure_unit, dv_offset, **kwargs):
+        offset = None if dv_offset is None else parse_dv_offset(dv_offset, "--dv-offset")
+
         def read_law(name):
             from ..library import get_law
 
@@ -60,7 +62,7 @@ def law_options(command):
             busy = (working(f"reading {path.name}", expected_s=size / BIG_TABLE_BYTES)
                     if size >= BIG_TABLE_BYTES else contextlib.nullcontext())
             with busy:
-                return get_law(name, interpolation=interpolation, **units)
+                return get_law(name, interpolation=interpolation, dv_offset=offset, **units)
 
         return command(*args, read_law=read_law, **kwargs)
 
@@ -70,7 +72,10 @@ def law_options(command):
             click.option("--volume-unit", default=None,
                          help="Volume unit of an .rpt report's first column (e.g. mL)."),
             click.option("--pressure-unit", default=None,
-                         help="Pressure unit of an .rpt report's second column (e.g. kPa)."))):
+                         help="Pressure unit of an .rpt report's second column (e.g. kPa)."),
+            click.option("--dv-offset", default=None,
+                         help="Shift the tables' volumes: 'first' (an FE run that does not "
+                              "start at dV = 0) or a volume (bare number in mL)."))):
         wrapper = option(wrapper)
     return wrapper
 
