@@ -225,11 +225,12 @@ def test_co2_canister_delivers_its_content_and_the_chamber_counts_it_by_its_gas_
         "chamber": {"type": "chamber", "volume": "100 mL", "gas": "isothermal"},
         "cap": {"type": "cap", "law": "thick_cap"}},
         "connections": [{"from": "can", "to": "chamber"}, {"from": "cap", "to": "chamber"}]}
-    res = simulate(scene_from_dict(doc), 20.0)
-    s = res.series
-    assert s["delivered"][-1, 0] == pytest.approx(0.05e-3, rel=1e-6)
-    m_air0 = P_ATM * s["volume"][0] / (R_AIR * T_REF)
-    p_end = P_ATM + s["p_gauge"][-1]
-    assert p_end * s["volume"][-1] == pytest.approx(
+    res = simulate(scene_from_dict(doc), 20.0)  # the network engine: a mass per species
+    chamber = res.nodes["chamber"]
+    assert res.flows["can"]["delivered"][-1] == pytest.approx(0.05e-3, rel=1e-6)
+    m_air0 = P_ATM * chamber["volume"][0] / (R_AIR * T_REF)
+    assert chamber["mass"][-1] == pytest.approx([m_air0, 0.05e-3], rel=1e-6)
+    p_end = P_ATM + chamber["p_gauge"][-1]
+    assert p_end * chamber["volume"][-1] == pytest.approx(
         (m_air0 * R_AIR + 0.05e-3 * R_CO2) * T_REF, rel=1e-6)
     assert R_CO2 * 0.05e-3 * T_REF / 100e-6 == pytest.approx(27.69e3, rel=1e-3)
