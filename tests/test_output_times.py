@@ -119,10 +119,11 @@ def test_sweep_lanes_share_the_output_times(gripper):
 
 
 @pytest.mark.parametrize("times, words", [
-    ([0.0, np.nan], ["save_at[1]", "finite", "[0, 1] s"]),
+    ([0.0, np.nan], ["save_at[1] = nan", "[0, 1] s"]),
     ([0.0, 1.5], ["save_at[1] = 1.5", "[0, 1] s"]),
     ([-0.1, 0.5], ["save_at[0] = -0.1"]),
-    ([0.0, 0.6, 0.5], ["save_at[2] = 0.5", "< save_at[1]", "non-decreasing"]),
+    ([0.0, 0.6, 0.5], ["save_at[2] = 0.5", "not after save_at[1]", "strictly increasing"]),
+    ([0.5, 0.5], ["save_at[1] = 0.5", "not after save_at[0]"]),
     ([], ["save_at", "at least one"]),
     ([[0.0, 0.5]], ["save_at", "1-D"]),
 ])

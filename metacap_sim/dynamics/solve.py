@@ -25,7 +25,7 @@ import numpy as np
 
 from .._jax import compiling, jax_module, jax_numpy
 from ..errors import InputTypeError, MetacapError, SceneError, SolverError
-from ..inputs import as_array, as_choice, as_count, as_number, as_positive, show
+from ..inputs import as_array, as_choice, as_count, as_number, as_positive, as_times, show
 from ..scene import MODELS, Scene
 from .model import DEFAULT_SOLVER, DEFAULT_TOL, SOLVERS, Model, make_solver
 from .results import RawRun, SimulationResult, _as_arrays, _finish
@@ -84,23 +84,9 @@ def _config(scene, t1, model, solver, rtol, atol, max_steps, max_segments):
 
 
 def _save_times(save_at, t1):
-    """The output times ``save_at`` [s] as a float array (None stays None), checked: one
-    dimension, at least one time, finite, non-decreasing, inside [0, t1]."""
-    if save_at is None:
-        return None
-    ts = as_array(save_at, "save_at", "s")
-    where = f"must be finite, non-decreasing times in [0, {t1:g}] s (0 to t1)"
-    if ts.ndim != 1 or not ts.size:
-        raise SceneError(f"save_at: got {ts.size} time(s) of shape {ts.shape}; {where}, "
-                         "as a 1-D sequence of at least one")
-    bad = np.flatnonzero(~np.isfinite(ts) | (ts < 0) | (ts > t1))
-    if bad.size:
-        raise SceneError(f"save_at[{bad[0]}] = {ts[bad[0]]:g} s: {where}")
-    bad = np.flatnonzero(np.diff(ts) < 0)
-    if bad.size:
-        raise SceneError(f"save_at[{bad[0] + 1}] = {ts[bad[0] + 1]:g} s < save_at[{bad[0]}] "
-                         f"= {ts[bad[0]]:g} s: {where}")
-    return ts
+    """The output times ``save_at`` [s] checked by the one check of every level
+    (:func:`~metacap_sim.inputs.as_times`); None stays None."""
+    return None if save_at is None else as_times(save_at, t1)
 
 
 def _padded(save_at, t1):
