@@ -35,7 +35,8 @@ separate figures):
    at 800 intervals x 8 Gauss points.
 
 Run:  python benchmarks/network_speed.py     (~2-3 minutes on the 2-core machine)
-Writes results/network_speed.json and results/network_speed.png.
+Writes results/network_speed.json and results/network_speed.png; ``--plot-only`` redraws
+the figure from the JSON.
 """
 
 from __future__ import annotations
@@ -514,17 +515,17 @@ def gripper():
     return res
 
 
-def plot(out):
-    import matplotlib
-
-    matplotlib.use("Agg")
+def plot(out, path=None):
+    """Draw ``out`` (as main() builds it, or read back from network_speed.json) into ``path``
+    (default results/network_speed.png): the two work-precision panels stacked, with one key
+    below them, sized for the docs' page width (text of 10.5 pt or more)."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(14, 4.8), sharey=True)
+    fig, axes = plt.subplots(2, 1, figsize=(9, 11), sharey=True, layout="constrained")
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, key, label in zip(axes, ("snap_time_error", "pressure_error"),
                               ("relative error of the first snap time",
-                               "fin-pressure error at the fixed times (rel. to max |P|)")):
+                               "fin-pressure error at the fixed times (relative to max |P|)")):
         c = iter(colours)
         for solver, rows in out["engine"]["runs"].items():
             pts = [(max(r[key], 1e-16), r["seconds"]) for r in rows if key in r]
@@ -532,28 +533,30 @@ def plot(out):
                 ax.loglog(*zip(*pts), "o-", color=next(c), label=f"network engine {solver}")
         for method, rows in out["scipy_textbook"]["runs"].items():
             colour = next(c)
-            for suffix, style, extra in (("", "^--", "vs engine ref."),
-                                         ("_own", "v:", "vs own ref.")):
+            for suffix, style, extra in (("", "^--", "error vs engine ref."),
+                                         ("_own", "v:", "error vs own ref.")):
                 pts = [(max(r[key + suffix], 1e-16), r["seconds"]) for r in rows
                        if key + suffix in r]
                 if pts:
                     ax.loglog(*zip(*pts), style, color=colour, mfc="none",
                               alpha=1.0 if not suffix else 0.6,
-                              label=f"solve_ivp {method} (textbook), {extra}")
+                              label=f"scipy {method}, {extra}")
         floor = out["reference"]["cross_check"].get(key)
         if floor:
-            ax.axvline(floor, color="tab:red", ls="-.", lw=0.8,
-                       label="engine ref. vs textbook ref.")
-        ax.axvline(out["target_error"], color="grey", ls=":")
-        ax.set_xlabel(label)
+            ax.axvline(floor, color="tab:red", ls="-.", lw=0.9,
+                       label="gap between the two references")
+        ax.axvline(out["target_error"], color="grey", ls=":", lw=1.2,
+                   label=f"target error {out['target_error']:g}")
+        ax.set_xlabel(label, fontsize=11.5)
+        ax.set_ylabel("warm wall time per run [s]", fontsize=11.5)
+        ax.tick_params(labelsize=10.5)
         ax.grid(True, which="major", alpha=0.3)
-    axes[0].set_ylabel("warm wall time per run [s]")
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="center right", fontsize=7)
-    fig.suptitle(f"{out['scene']}: work-precision (engine reference: dopri8 rtol 1e-12; "
-                 "own reference: scipy DOP853 rtol 1e-12 on the textbook ODE)", fontsize=9)
-    fig.tight_layout(rect=(0, 0, 0.77, 1))
-    fig.savefig(RESULTS / "network_speed.png", dpi=120)
+    fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=10.5)
+    fig.suptitle(f"{out['scene']}: work-precision of the network engine and of scipy's "
+                 "solve_ivp on the textbook ODE\n(engine reference: dopri8 rtol 1e-12; own "
+                 "reference: scipy DOP853 rtol 1e-12)", fontsize=11.5)
+    fig.savefig(RESULTS / "network_speed.png" if path is None else path, dpi=120)
     plt.close(fig)
 
 
@@ -612,4 +615,7 @@ def summary(out):
 
 
 if __name__ == "__main__":
-    main()
+    if "--plot-only" in sys.argv:  # redraw from results/network_speed.json (no runs)
+        plot(json.loads((RESULTS / "network_speed.json").read_text()))
+    else:
+        main()

@@ -13,7 +13,8 @@ Each cell is one run, classified as
 Stiffness ratio: |lambda_max| t1, the largest eigenvalue modulus of the Jacobian at t = 0 times
 the horizon (jax.jacfwd of the model's vector field).
 
-Run:  python benchmarks/stability_map.py   (results/stability_map.json, stability_map.png)
+Run:  python benchmarks/stability_map.py   (results/stability_map.json, stability_map.png);
+``--plot-only`` redraws the figure from the JSON.
 """
 
 from __future__ import annotations
@@ -154,10 +155,10 @@ def boundaries(cells):
     return out
 
 
-def plot(out):
-    import matplotlib
-
-    matplotlib.use("Agg")
+def plot(out, path=None):
+    """Draw ``out`` (as returned by main(), or read back from stability_map.json) into
+    ``path`` (default results/stability_map.png): one panel per method, sized for the docs'
+    page width (two panels a row, text of 10 pt or more)."""
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
@@ -165,9 +166,10 @@ def plot(out):
     for c in out["cells"]:
         if c["method"] not in methods:
             methods.append(c["method"])
-    ncol = 4
-    nrow = int(np.ceil(len(methods) / ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(15, 3.1 * nrow), squeeze=False)
+    ncol = 2
+    nrow = int(np.ceil((len(methods) + 1) / ncol))  # a last slot for the colour key
+    fig, axes = plt.subplots(nrow, ncol, figsize=(9.5, 1.95 * nrow + 0.9), squeeze=False,
+                             sharex=True, sharey=True, layout="constrained")
     Ms, tols = sorted(out["inertances"]), out["tolerances"]
     for ax, method in zip(axes.ravel(), methods):
         for c in out["cells"]:
@@ -177,26 +179,41 @@ def plot(out):
             ax.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1, color=COLORS[c["status"]]))
             if "seconds" in c:
                 ax.text(i, j, f"{c['seconds'] * 1e3:.0f}", ha="center", va="center",
-                        fontsize=6, color="w" if c["status"] == "wrong_branch" else "k")
+                        fontsize=10, color="w" if c["status"] == "wrong_branch" else "k")
         ax.set_xlim(-0.5, len(Ms) - 0.5)
         ax.set_ylim(-0.5, len(tols) - 0.5)
-        ax.set_xticks(range(len(Ms)), [f"{m:.0e}" for m in Ms], fontsize=6, rotation=60)
-        ax.set_yticks(range(len(tols)), [f"{t:.0e}" for t in tols], fontsize=7)
+        ax.set_xticks(range(len(Ms)), [f"{m:.0e}" for m in Ms], fontsize=10, rotation=50)
+        ax.set_yticks(range(len(tols)), [f"{t:.0e}" for t in tols], fontsize=10)
         fam = "scipy " if method in SCIPY_METHODS else ""
-        ax.set_title(f"{fam}{method}", fontsize=9)
-    for ax in axes.ravel()[len(methods):]:
+        ax.set_title(f"{fam}{method}", fontsize=11.5)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("rtol", fontsize=11)
+    spare = axes.ravel()[len(methods):]
+    for ax in spare:
         ax.axis("off")
-    st = out["stiffness_ratio_by_M"]
-    fig.suptitle("inertial gripper_90mL: status per inertance M [Pa s^2/m^3] (x) and rtol (y); "
-                 "numbers = solve ms. Stiffness |lambda| t1: "
-                 + ", ".join(f"M={m:g}:{st[m]:.1e}" for m in (Ms[0], Ms[len(Ms) // 2], Ms[-1])),
-                 fontsize=9)
-    fig.legend(handles=[Patch(color=COLORS[s], label=s) for s in STATUSES], loc="lower right",
-               ncol=4, fontsize=8)
-    fig.tight_layout(rect=(0, 0.04, 1, 0.96))
-    fig.savefig(RESULTS / "stability_map.png", dpi=110)
+    for ax in axes.ravel()[len(methods) - ncol:len(methods)]:  # the lowest panel of a column
+        ax.xaxis.set_tick_params(labelbottom=True)
+        ax.set_xlabel("inertance M [Pa s^2/m^3]", fontsize=11)
+    key = {"ok": "ok, faster than hybrid", "slower": "ok, slower than hybrid",
+           "wrong_branch": "wrong snaps or branch",
+           "skipped": "skipped (out of steps\nat a larger M)"}
+    spare[0].legend(handles=[Patch(color=COLORS[s], label=key.get(s, s.replace("_", " ")))
+                             for s in STATUSES], loc="center", ncol=2, fontsize=10.5,
+                    title="status of each run", title_fontsize=11, frameon=False)
+    st = {float(m): v for m, v in out["stiffness_ratio_by_M"].items()}  # JSON keys: text
+    fig.suptitle(f"inertial {out['scene']}: status per inertance M and rtol; numbers in the "
+                 "cells: solve time [ms]\nstiffness ratio |lambda_max| t1: "
+                 + ", ".join(f"{st[m]:.1e} at M = {m:g}" for m in (Ms[0], Ms[len(Ms) // 2],
+                                                                     Ms[-1])),
+                 fontsize=11.5)
+    fig.savefig(RESULTS / "stability_map.png" if path is None else path, dpi=110)
     plt.close(fig)
 
 
 if __name__ == "__main__":
-    main()
+    if "--plot-only" in sys.argv:  # redraw from results/stability_map.json (no runs)
+        import json
+
+        plot(json.loads((RESULTS / "stability_map.json").read_text()))
+    else:
+        main()

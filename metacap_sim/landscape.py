@@ -1094,6 +1094,9 @@ def plot_landscape(ds, path, measures=None):
     shaded and its boundary dashed (the paper's Fig. 1f/1g/4e); with one, lines against the
     coordinate (or, for a measure with an axis, against the axis, one line per law, as
     Fig. 3f)."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     from .plotting import _pyplot
 
     plt = _pyplot()
@@ -1138,9 +1141,14 @@ def plot_landscape(ds, path, measures=None):
             if np.nanmax(np.nan_to_num(mz, nan=0.0)) > 0 and x.size > 1 and y.size > 1:
                 ax.contourf(x, y, np.ma.masked_invalid(mz), levels=[0.5, 1.5], colors="0.55",
                             alpha=0.45)
+                key = [Patch(color="0.55", alpha=0.45, label="shaded: monostable laws")]
                 if np.nanmin(np.nan_to_num(mz, nan=1.0)) < 1:
                     ax.contour(x, y, np.nan_to_num(mz, nan=0.0), levels=[0.5], colors="k",
                                linestyles="--", linewidths=1.2)
+                    key.append(Line2D([], [], color="k", ls="--", lw=1.2,
+                                      label="mono-/bistable boundary"))
+                ax.legend(handles=key, fontsize=8, loc="upper center",
+                          bbox_to_anchor=(0.5, -0.17))  # below the map, hiding none of it
             ax.set(xlabel=xl, ylabel=yl, title=title)
         else:
             d0 = fam_dims[0]

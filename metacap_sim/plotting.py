@@ -52,6 +52,9 @@ def plot_snap(law, result, gas, path):
     """Two panels: the paper's Fig. 3d view (the law, the gas curve from the onset for each V0,
     the landings, the released air energy shaded) and its Fig. 3f view (dE, dE_air, dE_cap
     against V0 over a range spanning the requested volumes)."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     from .snap import predict_snap
 
     plt = _pyplot()
@@ -72,7 +75,14 @@ def plot_snap(law, result, gas, path):
     ax.axhline(0.0, color="0.6", lw=0.8)
     ax.set(xlabel="cap volume change dV [mL]", ylabel="gauge pressure [kPa]",
            title=f"snap on a closed chamber ({result.gas}, onset {result.onset})")
-    ax.legend(fontsize=8)
+    handles, _ = ax.get_legend_handles_labels()
+    if np.any(result.snaps):  # one entry each for the shaded areas and the points, in grey
+        handles += [Patch(color="0.5", alpha=0.3,
+                          label="shaded: dE_air, the energy the gas releases\n"
+                                "(integral of its gauge pressure, onset to landing)"),
+                    Line2D([], [], ls="", marker="o", color="0.4",
+                           label="onset and landing of the snap")]
+    ax.legend(handles=handles, fontsize=8)
     lo = min(5e-6, float(result.v0.min()))
     hi = max(200e-6, float(result.v0.max()))
     sweep = predict_snap(law, np.geomspace(lo, hi, 120), gas=gas, onset=result.onset, p0=p0,
@@ -133,8 +143,8 @@ def plot_geometry(geometry: CapGeometry, filename):
         r_lo, r_hi = R + lo * 1e3, R + hi * 1e3
         xs = np.concatenate([r_lo * np.sin(ph), r_hi * np.sin(ph[::-1])])
         ys = np.concatenate([r_lo * np.cos(ph), r_hi * np.cos(ph[::-1])])
-        for sign in (1, -1):
-            ax.fill(sign * xs, ys, **kw)
+        ax.fill(xs, ys, **kw)  # the right half carries the legend entry, the left none
+        ax.fill(-xs, ys, **{k: v for k, v in kw.items() if k != "label"})
 
     t = g.thickness
     band(0, g.angle, -t / 2, t / 2, color="0.6", label=f"shell t = {t * 1e3:.3g} mm")
@@ -155,11 +165,12 @@ def plot_geometry(geometry: CapGeometry, filename):
     ax.plot([0, a], [0, zc], "k:", lw=0.8)
     ax.plot([0, 0], [0, R], "k:", lw=0.8)
     ax.text(0.05 * a, 0.3 * zc, f"phi = {g.angle / DEG:.4g} deg", fontsize=8)
-    ax.text(0.5 * a, 0.5 * zc, f"R = {R:.3g} mm", fontsize=8)
+    ax.text(0.55 * a, 0.5 * zc, f"R = {R:.3g} mm", fontsize=8, va="top")  # right of its line
     ax.text(-a, zc - 0.08 * R, "clamped edge; chamber on the convex side", fontsize=8)
     ax.set_aspect("equal")
     ax.set(title="meridian section (mid-surface radius R)", xlabel="r [mm]", ylabel="z [mm]")
-    ax.legend(fontsize=7, loc="lower center")
+    # below the section, clear of its dimension texts
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14))
     # top view
     th = np.linspace(0, 2 * np.pi, 400)
     ax2.plot(a * np.cos(th), a * np.sin(th), "k")

@@ -158,10 +158,8 @@ def _network_summary(result, scene):
 
 
 def _plot(result, path):
-    """Pressure and cap volume against time, with a zoom on the first snap."""
-    import matplotlib
-
-    matplotlib.use("Agg")
+    """Pressure and cap volume against time, with a zoom on the first snap (matplotlib's
+    backend left as it is)."""
     import matplotlib.pyplot as plt
 
     s = result.series
@@ -186,11 +184,16 @@ def _plot(result, path):
             for ax in axes[:, col]:
                 if lo <= ev["t_s"] <= hi:
                     ax.axvline(ev["t_s"], color="0.6", lw=0.8, ls="--")
+    if result.events:  # one legend entry for the dashed event lines
+        kinds = ", ".join(dict.fromkeys(str(ev.get("kind", "event")) for ev in result.events))
+        axes[0, 0].plot([], [], color="0.6", lw=0.8, ls="--", label=f"events ({kinds})")
+        axes[0, 0].legend(fontsize=9)
     axes[0, 0].set_ylabel("gauge pressure [kPa]")
-    axes[1, 0].set_ylabel("volume change [mL]")
+    axes[1, 0].set_ylabel("volume change [mL]" if s["actuator_dv"].any()
+                          else "cap volume change [mL]")
     axes[0, 0].set_title(f"{result.scene} ({result.model})")
     if zoom:
-        axes[0, 1].set_title("around the first snap")
+        axes[0, 1].set_title("around the first snap (dots: the saved points)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

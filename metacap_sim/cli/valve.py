@@ -164,21 +164,29 @@ def _plot(the_valve, source, result, limits, path):
         sweep = quasistatic_cycle(the_valve, MassInflow(grid) if mass_mode
                                   else SupplyInflow(grid, source.inlet))
         scale = 1e6 if mass_mode else 1e-3
-        ax_f.plot(grid * scale, sweep.frequency, "k")
+        ax_f.plot(grid * scale, sweep.frequency, "k", label="quasi-static model")
         given = source.rate if mass_mode else source.pressure
-        ax_f.plot(given * scale, result.frequency, "o")
+        asked = "requested " + ("inflows" if mass_mode else "supplies")
+        # the quasi-static points lie on the line: they are the requested values, no model
+        ax_f.plot(given * scale, result.frequency, "o",
+                  label=asked if result.model == "quasistatic" else
+                  f"{asked}, {result.model} model (mean over the cycles after start-up)")
+        ax_f.legend(fontsize=8)
     ax_f.set(xlabel="inflow [mg/s]" if mass_mode else "supply pressure [kPa]",
              ylabel="frequency [Hz]",
-             title=f"valve frequency (line: quasi-static, points: {result.model})")
+             title="valve frequency over the oscillation range")
     live = np.flatnonzero(result.oscillates)
     if live.size:
         i = live[live.size // 2]
         one = MassInflow(source.rate[i]) if mass_mode else source.take([i])
         t, p, _ = cycle_trace(the_valve, one)
+        at = (f"{source.rate[i] * 1e6:.3g} mg/s" if mass_mode
+              else f"{source.pressure[i] * 1e-3:.3g} kPa")
+        title = f"two quasi-static cycles at {at} (f = {1.0 / t[-1]:.3g} Hz)"
         t = np.concatenate((t, t[1:] + t[-1]))  # two cycles
         p = np.concatenate((p, p[1:]))
         ax_p.plot(t, p * 1e-3, "k")
-        ax_p.set(title=f"two cycles at f = {result.frequency[i]:.3g} Hz")
+        ax_p.set(title=title)
     ax_p.set(xlabel="time [s]", ylabel="chamber gauge pressure [kPa]")
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -179,13 +179,15 @@ class NetworkResult:
             top.plot(self.t, n["p_gauge"] / 1e3, label=name)
         for name, e in self.elements.items():
             bottom.plot(self.t, e["dv"] * 1e6, label=name)
-        for ev in self.events:
-            for ax in (top, bottom):
-                ax.axvline(ev["t_s"], color="0.7", lw=0.7, ls="--")
+        kinds = ", ".join(dict.fromkeys(str(ev.get("kind", "event")) for ev in self.events))
+        for k, ev in enumerate(self.events):
+            for ax in (top, bottom):  # one legend entry for all the event lines
+                ax.axvline(ev["t_s"], color="0.6", lw=0.8, ls="--",
+                           label=f"events ({kinds})" if k == 0 and ax is top else None)
         top.set_ylabel("gauge pressure [kPa]")
         bottom.set_ylabel("volume change [mL]")
         bottom.set_xlabel("time [s]")
-        top.legend(), bottom.legend()
+        top.legend(fontsize=9), bottom.legend(fontsize=9)
         top.set_title(f"{self.scene} ({self.model})")
         fig.tight_layout()
         fig.savefig(path, dpi=120)
