@@ -42,7 +42,7 @@ def plot_laws(laws, path):
              title="P-V laws (^ peak, v valley, o everted state)")
     ax_e.set(xlabel="volume change dV [mL]", ylabel="strain energy E [mJ]",
              title="E(dV) = integral of P dV")
-    ax_p.legend(fontsize=8)
+    ax_p.legend(fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -82,7 +82,7 @@ def plot_snap(law, result, gas, path):
                                 "(integral of its gauge pressure, onset to landing)"),
                     Line2D([], [], ls="", marker="o", color="0.4",
                            label="onset and landing of the snap")]
-    ax.legend(handles=handles, fontsize=8)
+    ax.legend(handles=handles, fontsize=9, loc="best")
     lo = min(5e-6, float(result.v0.min()))
     hi = max(200e-6, float(result.v0.max()))
     sweep = predict_snap(law, np.geomspace(lo, hi, 120), gas=gas, onset=result.onset, p0=p0,
@@ -96,7 +96,7 @@ def plot_snap(law, result, gas, path):
     ax_e.axhline(0.0, color="0.6", lw=0.8)
     ax_e.set(xscale="log", xlabel="chamber volume V0 [mL]", ylabel="energy released [mJ]",
              title="energy release against chamber volume")
-    ax_e.legend(fontsize=8)
+    ax_e.legend(fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -121,7 +121,7 @@ def plot_coupling(cap, actuator, result, path):
         ys = np.linspace(min(result.act_dv), max(result.act_dv), 200)
         ax_a.fill_between(ys * 1e6, 0.0, actuator.pressure(ys) * 1e-3, color="C0", alpha=0.25,
                           label=f"actuator release {result.de_actuator * 1e3:.1f} mJ")
-        ax_a.legend(fontsize=8)
+        ax_a.legend(fontsize=9)
     ax_c.set_title(f"cap ({result.fluid})")
     ax_a.set_title("actuator")
     fig.tight_layout()
@@ -164,13 +164,13 @@ def plot_geometry(geometry: CapGeometry, filename):
     ax.plot([-a * 1.15, a * 1.15], [zc, zc], "k", lw=2)
     ax.plot([0, a], [0, zc], "k:", lw=0.8)
     ax.plot([0, 0], [0, R], "k:", lw=0.8)
-    ax.text(0.05 * a, 0.3 * zc, f"phi = {g.angle / DEG:.4g} deg", fontsize=8)
-    ax.text(0.55 * a, 0.5 * zc, f"R = {R:.3g} mm", fontsize=8, va="top")  # right of its line
-    ax.text(-a, zc - 0.08 * R, "clamped edge; chamber on the convex side", fontsize=8)
+    ax.text(0.05 * a, 0.3 * zc, f"phi = {g.angle / DEG:.4g} deg", fontsize=9)
+    ax.text(0.55 * a, 0.5 * zc, f"R = {R:.3g} mm", fontsize=9, va="top")  # right of its line
+    ax.text(-a, zc - 0.08 * R, "clamped edge; chamber on the convex side", fontsize=9)
     ax.set_aspect("equal")
     ax.set(title="meridian section (mid-surface radius R)", xlabel="r [mm]", ylabel="z [mm]")
     # below the section, clear of its dimension texts
-    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14))
+    ax.legend(fontsize=9, loc="upper center", bbox_to_anchor=(0.5, -0.14))
     # top view
     th = np.linspace(0, 2 * np.pi, 400)
     ax2.plot(a * np.cos(th), a * np.sin(th), "k")
@@ -211,13 +211,13 @@ def plot_path(path: CapPath, filename):
                     label=label)
     ax.axhline(0, color="0.6", lw=0.8)
     ax.set(xlabel="dV [mL]", ylabel="P [kPa]", title="cap P-V path")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=9)
     for k in np.linspace(0, path.dv.size - 1, 7).astype(int):
         ax2.plot(path.r[k] * 1e3, path.z[k] * 1e3, lw=1,
                  label=f"dV = {path.dv[k] * 1e6:.3g} mL")
     ax2.set_aspect("equal")
     ax2.set(xlabel="r [mm]", ylabel="z [mm]", title="meridian (mid-surface)")
-    ax2.legend(fontsize=7)
+    ax2.legend(fontsize=8.5)
     fig.tight_layout()
     fig.savefig(filename, dpi=120)
     plt.close(fig)

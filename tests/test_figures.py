@@ -91,6 +91,20 @@ def test_snap_legend_explains_the_shaded_release_and_the_points(saved, tmp_path)
     assert sum("V0 =" in lab for lab in labels) == 2  # one gas curve per chamber volume
 
 
+def test_law_and_coupling_figures_list_each_entry_once(saved, tmp_path):
+    from metacap_sim import couple
+    from metacap_sim.plotting import plot_coupling, plot_laws
+
+    cap, actuator = get_law("swimmer_cap"), get_law("bending_actuator")
+    plot_laws([get_law("metacap_fig1"), cap, get_law("valve_cap")], tmp_path / "laws.png")
+    plot_coupling(cap, actuator, couple(cap, actuator), tmp_path / "couple.png")
+    laws, coupling = saved
+    for fig in saved:
+        assert_no_duplicate_entries(fig)
+    assert len(all_labels(laws)) == 3
+    assert any(lab.startswith("actuator release") for lab in all_labels(coupling))
+
+
 # ------------------------------------------------------------------------------ landscape
 
 def test_landscape_map_explains_its_shading(saved, tmp_path):
