@@ -72,11 +72,12 @@ with mkdocs_gen_files.open("reference/scene.md", "w") as page:
                + ". A connection takes " + ", ".join(f"`{k}`" for k in
                                                       scene_module.CONNECTION_KEYS) + ".\n\n")
     for ctype, schema in scene_module.SCHEMA.items():
-        page.write(f"## `{ctype}`\n\n| key | kind | default unit | default |\n"
-                   "| --- | --- | --- | --- |\n")
+        page.write(f"## `{ctype}`\n\n| key | meaning | kind | default unit | default |\n"
+                   "| --- | --- | --- | --- | --- |\n")
         for key, (kind, unit, default) in schema.items():
             network = " *network*" if key in NETWORK_KEYS.get(ctype, ()) else ""
-            page.write(f"| `{key}`{network} | {kind} | {unit or '-'} | "
+            meaning = scene_module.MEANINGS[ctype][key].replace("|", "\\|")
+            page.write(f"| `{key}`{network} | {meaning} | {kind} | {unit or '-'} | "
                        f"{_default(kind, unit, default)} |\n")
         page.write("\n")
 

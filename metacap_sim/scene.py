@@ -407,6 +407,104 @@ SCHEMA = {
                      "heat_transfer": ("heat_transfer", "W/K", 0.0),
                      "species": ("text", "", "air")},
 }
+_ISO6358 = {
+    "conductance": "sonic conductance C of ISO 6358 (1 dm3/(s*bar) = 1e-8 m^3/(s Pa)): the "
+                   "choked flow is q = C p1 rho0 sqrt(T0/T1)",
+    "b": "critical pressure ratio of ISO 6358; 0.5, the standard's usual value for valves "
+         "(an ideal nozzle has 0.528)",
+    "m": "subsonic index of ISO 6358; 0.5, the 1989 form",
+}
+_SOURCE_GAS = {
+    "temperature": "temperature of the gas the source delivers; 293.15 K, the reference",
+    "waveform": "modulation in time, e.g. { shape = \"square\", period = \"2 s\", duty = "
+                "0.3 } (square, sine, ramp, step); none: constant",
+    "table": "a CSV time table of the modulation (units in its header), read beside the "
+             "scene; none: constant",
+}
+_CHAMBER_GAS = {
+    "temperature": "initial gas temperature; 293.15 K, the reference",
+    "wall_temperature": "wall temperature the gas exchanges heat with (gas 'energy'); 293.15 K",
+    "heat_transfer": "wall heat transfer hA of the energy equation; 0: adiabatic walls",
+    "pressure": "initial gauge pressure; 0: the chamber starts at ambient (it must stay below "
+                "the cap's first peak)",
+    "species": "the gas the chamber starts with: air or co2 (a network node)",
+}
+MEANINGS = {
+    "chamber": {"volume": "rigid gas volume V0 (the cap's and actuators' volume changes add "
+                          "to it)",
+                "gas": "gas law: isothermal (the default: slow filling, p V = m R T), "
+                       "polytropic (a closed chamber, index n), energy (energy equation with "
+                       "wall heat transfer), adiabatic (a network node, no heat transfer)",
+                "n": "polytropic index of gas 'polytropic'; 1.4, air's adiabatic value",
+                **_CHAMBER_GAS},
+    "cap": {"law": "the cap's P-V law: a shipped name (metacap-sim curves) or a table file "
+                   "(CSV with units in its header, or an Abaqus .rpt)",
+            "interpolation": "interpolant of the table: auto (exact through a clean table, a "
+                             "smoothing spline through a noisy one), cubic, pchip, smoothing; "
+                             "none: the file's own choice or auto",
+            "dv_offset": "'first' (subtract the table's first dV: an FE run that does not "
+                         "start at 0) or a volume to subtract; none: the table starts at 0",
+            "inertance": "inertance M of the inertial model, M x'' + c x' = P_gas - P(x); "
+                         "none: 4 rho t / (3 pi a^2) from density, thickness and radius",
+            "damping": "damping c of the inertial model; none: from damping_ratio",
+            "damping_ratio": "damping ratio zeta, c = 2 zeta sqrt(k0 M) with the stiffness k0 "
+                             "of cap and gas at the start; 1: critical damping",
+            "density": "elastomer density for the default inertance; 1150 kg/m3, the paper's "
+                       "silicone",
+            "thickness": "cap thickness for the default inertance; 2.25 mm, the paper's "
+                         "metacap (0.075 R)",
+            "radius": "cap base radius a for the default inertance; 30 mm, the paper's "
+                      "metacap"},
+    "actuator": {"law": "the actuator's P-V law (monotone: no pressure peak), on the "
+                        "chamber's gas",
+                 "interpolation": "interpolant of the table, as for a cap",
+                 "dv_offset": "'first' or a volume to subtract from the table's dV, as for "
+                              "a cap"},
+    "pump": {"free_flow": "flow at zero gauge pressure: a mass flow (g/s) or a standard volume "
+                          "flow (L/min, slpm: volumes at the ISO 8778 reference, 1.185 kg/m^3, "
+                          "not the chamber's gas)",
+             "stall_pressure": "gauge pressure at which the pump's flow falls to zero "
+                               "(linear curve between the two)",
+             **_SOURCE_GAS},
+    "mass_flow": {"rate": "constant mass flow: g/s, or a standard volume flow (mL/min, sccm "
+                          "at ISO 8778, 1.185 kg/m^3: 60 mL/min is 1.185 mg/s whatever the "
+                          "chamber's pressure)",
+                  **_SOURCE_GAS},
+    "supply": {"pressure": "regulated gauge pressure upstream of the inlet orifice",
+               **_ISO6358, **_SOURCE_GAS},
+    "co2_canister": {"mass": "CO2 content of the canister; the flow stops when it is used up",
+                     "pressure": "regulator set gauge pressure (capped at the canister's "
+                                 "saturation pressure, CoolProp)",
+                     **_ISO6358, **_SOURCE_GAS},
+    "orifice": {**_ISO6358,
+                "conductance": "sonic conductance C of ISO 6358 (1 dm3/(s*bar) = 1e-8 "
+                               "m^3/(s Pa)); or give diameter and cd",
+                "diameter": "a round aperture's diameter (with cd: C and b of an ideal "
+                            "nozzle)",
+                "cd": "discharge coefficient of the round aperture",
+                "laminar_ratio": "pressure ratio above which the law turns into a straight "
+                                 "line to zero flow at equal pressures (smooth for the "
+                                 "solvers); 0.999; none: the pure ISO 6358 law",
+                "opens_above": "a gated vent: open while the cap's volume change exceeds "
+                               "this (a membrane over an aperture in the cap)",
+                "gate": "the cap that gates it (a network; default: the cap of its upstream "
+                        "chamber)"},
+    "tube": {"length": "tube length (isothermal compressible flow, Poiseuille to Blasius)",
+             "diameter": "inner diameter of the tube (round, smooth wall)"},
+    "check_valve": {"cracking_pressure": "pressure difference above which it opens (flow one "
+                                         "way only, from 'from' to 'to')",
+                    **_ISO6358},
+    "syringe_pump": {"volume": "gas volume of the syringe at the start",
+                     "rate": "plunger displacement rate: an actual volume per time (not a "
+                             "standard volume)",
+                     "stroke": "volume the plunger sweeps before it stops; none: 99 % of "
+                               "the volume",
+                     "gas": "gas law of the syringe's gas (as for a chamber)",
+                     **_CHAMBER_GAS},
+}
+"""What each key of :data:`SCHEMA` means, its unit's sense and why its default is what it is
+(the scene-file reference is generated from both)."""
+
 EDGE_TYPES = ("orifice", "tube", "check_valve")
 NODE_TYPES = ("chamber", "syringe_pump")  # the stateful volumes of a network
 SOURCE_TYPES = ("pump", "mass_flow", "supply", "co2_canister")

@@ -49,3 +49,15 @@ def test_a_scene_file_takes_dv_offset(tmp_path, shifted):
                                                     'law = "metacap_fig1"\ndv_offset = "x"'))
     with pytest.raises(SceneError, match="dv_offset"):
         load_scene(tmp_path / "bad.toml")
+
+
+def test_every_scene_key_says_what_it_means():
+    """The scene-file reference is generated from SCHEMA and MEANINGS: every key of every
+    component type has a meaning, and no meaning names a key the reader does not take."""
+    from metacap_sim.scene import MEANINGS, SCHEMA
+
+    assert set(MEANINGS) == set(SCHEMA)
+    for ctype, schema in SCHEMA.items():
+        assert set(MEANINGS[ctype]) == set(schema), ctype
+        assert all(len(text) > 15 for text in MEANINGS[ctype].values()), ctype
+    assert "standard volume" in MEANINGS["mass_flow"]["rate"]
