@@ -16,6 +16,7 @@ nav:
       - Your own P–V data: guide/data.md
       - Model levels and which to use: guide/models.md
       - Scenes and networks: guide/scenes.md
+      - Model your own device: guide/own_device.md
       - Geometry and design landscapes: guide/design.md
       - Calibration to a measured trace: guide/calibration.md
       - Speed against accuracy: guide/speed.md

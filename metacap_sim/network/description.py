@@ -5,7 +5,9 @@ Nodes are stateful volumes, edges stateless flow laws (as in Cantera's reactor n
 
 - :class:`Node`: a rigid chamber of volume V0 [m^3] with its gas model (``isothermal``,
   ``adiabatic`` or ``energy``), its initial gauge pressure [Pa], temperature [K] and gas
-  (``air`` or ``co2``), and the caps and actuators sitting on it (none: a rigid node).
+  (``air`` or ``co2``), and the caps and actuators sitting on it (none: a rigid node). A
+  node with a displacement ``rate`` is a syringe pump: its volume shrinks at that rate until
+  its ``stroke`` ends.
 - :class:`Edge`: a flow device (:class:`~metacap_sim.flow.Orifice`,
   :class:`~metacap_sim.flow.Tube`, :class:`~metacap_sim.flow.CheckValve`) from node ``a`` to
   node ``b`` (either may be ``"ambient"``), optionally gated by a cap: open while that cap's
@@ -30,6 +32,7 @@ from ..units import P_ATM, T_REF
 AMBIENT = "ambient"
 NODE_GASES = ("isothermal", "adiabatic", "energy")
 NETWORK_MODELS = ("hybrid", "inertial")
+SYRINGE_STROKE = 0.99  # a syringe's default stroke, as a fraction of its volume
 
 
 @dataclass(frozen=True)
@@ -38,7 +41,16 @@ class Node:
     ``adiabatic`` (energy equation, no heat transfer) or ``energy`` (with wall heat transfer
     ``heat_transfer`` = hA [W/K] to a wall at ``wall_temperature`` [K]); initial gauge
     ``pressure`` [Pa], ``temperature`` [K] and ``species`` (``air`` or ``co2``); ``caps`` and
-    ``actuators``: tuples of (name, Cap) and (name, Actuator) on its gas."""
+    ``actuators``: tuples of (name, Cap) and (name, Actuator) on its gas.
+
+    A syringe pump is a node with a ``rate``: its plunger displaces Q = ``rate`` [m^3/s] of
+    the gas it holds (``volume`` at t = 0) until it has travelled ``stroke`` [m^3] (None: the
+    whole volume less 1 %, following ``volume``), so that
+
+        V(t) = V0 - Q min(t, t_end),      t_end = stroke / Q      [m^3, s].
+
+    Q is an actual volume per time (the plunger's swept volume), not a standard-volume mass
+    flow. A syringe holds no cap or actuator; it drives a chamber through an :class:`Edge`."""
 
     name: str
     volume: float
@@ -50,6 +62,8 @@ class Node:
     wall_temperature: float = T_REF
     caps: tuple = ()
     actuators: tuple = ()
+    rate: float | None = None
+    stroke: float | None = None
 
     def __post_init__(self):
         where = f"[components.{self.name}]"
@@ -81,6 +95,36 @@ class Node:
             if self.pressure >= limit:
                 raise SceneError(f"{where} pressure = {self.pressure / 1e3:.6g} kPa: must lie "
                                  f"below the cap's first peak ({limit / 1e3:.6g} kPa)")
+        self._check_syringe(where)
+
+    def _check_syringe(self, where):
+        """A syringe's rate Q >= 0 [m^3/s] and stroke in (0, V0) [m^3], no cap or actuator."""
+        if self.rate is None:
+            if self.stroke is not None:
+                raise SceneError(f"{where} stroke: only a syringe pump has a stroke (give its "
+                                 "rate too)")
+            return
+        object.__setattr__(self, "rate", as_number(self.rate, f"{where} rate", "m^3/s"))
+        if not self.rate >= 0:
+            raise SceneError(f"{where} rate = {self.rate:g} m^3/s ({self.rate * 6e7:.6g} "
+                             "mL/min): the plunger's displacement rate must be >= 0 (it "
+                             "pushes)")
+        if self.stroke is not None:
+            object.__setattr__(self, "stroke", as_number(self.stroke, f"{where} stroke",
+                                                         "m^3"))
+            if not 0 < self.stroke < self.volume:
+                raise SceneError(f"{where} stroke = {self.stroke * 1e6:.6g} mL: must lie "
+                                 f"between 0 and the syringe's volume ({self.volume * 1e6:.6g} "
+                                 "mL), both excluded")
+        if self.caps or self.actuators:
+            held = (self.caps + self.actuators)[0][0]
+            raise SceneError(f"{where}: a syringe pump holds no cap or actuator ('{held}' is "
+                             "on it); put it on a chamber joined to the syringe by an edge")
+
+    @property
+    def syringe_stroke(self):
+        """The stroke [m^3] of a syringe node (the given one, else 99 % of its volume)."""
+        return SYRINGE_STROKE * self.volume if self.stroke is None else self.stroke
 
     @property
     def cap(self):
@@ -246,7 +290,8 @@ class Network:
             return (law.name, law.coeffs.tobytes(), law.breaks.tobytes())
 
         return (tuple((n.name, n.gas, n.species, tuple(law_key(c.law) for _, c in n.caps),
-                       tuple(law_key(a.law) for _, a in n.actuators)) for n in self.nodes),
+                       tuple(law_key(a.law) for _, a in n.actuators), n.rate is None,
+                       n.stroke is None) for n in self.nodes),
                 tuple((e.name, e.a, e.b, type(e.device).__name__, e.gate is not None,
                        _static(e.device)) for e in self.edges),
                 tuple((s.name, s.node, type(s.device).__name__, _static(s.device))

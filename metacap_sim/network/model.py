@@ -19,7 +19,8 @@ read from C by a table of the branch in the variable
 
 in which x(w) is smooth through the fold (x_a - x ~ w): a Hermite table with the exact slopes
 dx/dw = -+2 w C_ref / C'(x) and, at the fold, -+sqrt(2 C_ref / |C''(x_fold)|). A node without
-a cap has p from C directly (rigid) or from a monotone table of C(P) (actuators).
+a cap has p from C directly (rigid: p = C / V0^n; a syringe: p = C / V(t)^n with its
+plunger's V(t)) or from a monotone table of C(P) (actuators).
 
 Rates (q > 0 into the node, species fluxes F = q y_up with the mass fractions y_up of the
 side the gas leaves; ambient is air at P0 and 293.15 K):
@@ -47,7 +48,7 @@ from ..content import gas_content
 from ..errors import SceneError
 from ..numerics import jax_root, law_grid
 from ..units import T_REF
-from .description import with_numbers
+from .description import SYRINGE_STROKE, with_numbers
 from .tables import HermiteTable, actuator_inverse, hermite
 
 BRANCH_POINTS = 4096  # knots of each branch table (uniform in x)
@@ -113,6 +114,18 @@ class NetworkModel:
         volume = prm[f"{self.names[j]}.volume"] + x + self.actuator_volume(j, p_gauge, xp)
         p = prm["p0"] + p_gauge
         return p, volume, gas_content(p, volume, self.exponent(j))
+
+    def syringe(self, j, prm, t, xp):
+        """(V [m^3], dV/dt [m^3/s]) of the syringe node j at time t [s]: the plunger sweeps
+        Q = rate until the stroke ends at t_end = stroke / Q,
+
+            V(t) = V0 - Q min(t, t_end),     dV/dt = -Q (t < t_end), 0 after."""
+        name = self.names[j]
+        rate = prm[f"{name}.rate"]
+        stroke = prm.get(f"{name}.stroke", SYRINGE_STROKE * prm[f"{name}.volume"])
+        pushing = rate * t < stroke
+        volume = prm[f"{name}.volume"] - xp.where(pushing, rate * t, stroke)
+        return volume, xp.where(pushing, -rate, 0.0 * rate)
 
     def pressure_curve(self, j, prm, p_gauge, xp):
         """(V [m^3], C) of a node without a cap at gauge pressure ``p_gauge``."""
@@ -279,7 +292,8 @@ class NetworkModel:
                 pj, vj, _ = self.cap_state(j, prm, xk, jnp)
                 x.append(xk)
             else:
-                v0 = prm[f"{node.name}.volume"]
+                v0 = (self.syringe(j, prm, t, jnp)[0] if node.rate is not None
+                      else prm[f"{node.name}.volume"])
                 rigid = c / v0 ** n
                 if node.actuators:
                     pg = hermite(ref["table"], c, jnp)
@@ -374,6 +388,8 @@ class NetworkModel:
                         * (prm[f"{node.name}.wall_temperature"] - ob["temperature"][j]))
                 k = self.cap_of_node.get(j)
                 volume_rate = rates[k] if rates is not None and k is not None else None
+                if node.rate is not None:
+                    volume_rate = self.syringe(j, prm, t, jnp)[1]
                 rate = self.content_rate(j, ob["p"][j], ob["volume"][j], ob["masses"][j],
                                          dm[j], heat[j] + wall, volume_rate, r, cv)
             dc.append(rate / ref["c0"])
@@ -397,10 +413,10 @@ class NetworkModel:
                   = V^(n-1) (g (H + Q) + p V (dg/dt) / g + (n - 1 - g) p dV/dt),
 
         with dg/dt / g = sum dm_i R_i / sum m_i R_i - sum dm_i cv_i / sum m_i cv_i.
-        ``volume_rate`` dV/dt [m^3/s] is known for an inertial cap and 0 for a rigid node;
-        on a node whose volume follows its pressure (a quasi-static cap or an actuator;
-        None) the work term's coefficient takes the start gas's n - 1 for the mixture's g
-        (exact while the node holds its start gas, as C's branch tables assume)."""
+        ``volume_rate`` dV/dt [m^3/s] is known for an inertial cap and a syringe (its
+        plunger, see :meth:`syringe`), and 0 for a rigid node; on a node whose volume follows
+        its pressure (a quasi-static cap or an actuator; None) the work term's coefficient
+        takes the start gas's n - 1 for the mixture's g (exact while the node holds its start gas, as C's branch tables assume)."""
         n = self.exponent(j)
         g = (masses @ r) / (masses @ cv)
         composition = (mass_rates @ r) / (masses @ r) - (mass_rates @ cv) / (masses @ cv)

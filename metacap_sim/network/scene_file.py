@@ -18,6 +18,17 @@ The same TOML as a one-chamber scene (:mod:`metacap_sim.scene`), with these addi
     to = "body"
     via = "channel"
 
+    [components.syringe]         # a syringe pump: a chamber whose plunger sweeps its gas
+    type = "syringe_pump"
+    volume = "60 mL"             # the gas in the syringe at t = 0
+    rate = "60 mL/min"           # the plunger's swept volume per time (not a standard flow)
+    stroke = "50 mL"             # optional; default: 99 % of the volume
+
+    [[connections]]              # it drives a chamber through an edge, like a chamber
+    from = "syringe"
+    to = "body"
+    via = "channel"
+
     [components.pump]            # a source may be modulated in time
     type = "pump"
     free_flow = "1.5 L/min"
@@ -39,7 +50,8 @@ from pathlib import Path
 
 from ..errors import SceneError
 from ..library import data_dir
-from ..scene import (EDGE_TYPES, SCENE_MODELS, SOURCE_TYPES, TOP_KEYS, Actuator, Cap, _closest,
+from ..scene import (EDGE_TYPES, NODE_TYPES, SCENE_MODELS, SCHEMA, SOURCE_TYPES, TOP_KEYS,
+                     Actuator, Cap, _closest,
                      _law_location, _orifice, _source, _value, chamber_scene_from_dict,
                      read_components, read_connections)
 from ..units import P_ATM
@@ -47,20 +59,22 @@ from .description import AMBIENT, Edge, Feed, Network, Node
 
 NETWORK_KEYS = {"chamber": ("species",), "orifice": ("gate",),
                 **{t: ("waveform", "table") for t in ("pump", "mass_flow", "supply",
-                                                      "co2_canister")}}
+                                                      "co2_canister")},
+                "syringe_pump": tuple(SCHEMA["syringe_pump"])}
 
 
 def needs_network(data):
     """True when the parsed scene file ``data`` uses a network feature: several chambers
-    or one without a cap, a tube or check valve, an edge between chambers or from ambient, a chamber
-    gas or species only nodes have, a gate key or a source waveform."""
+    or one without a cap, a tube or check valve, an edge between chambers or from ambient, a
+    chamber gas or species only nodes have, a gate key, a source waveform or a syringe pump."""
     comps = data.get("components")
     if not isinstance(comps, dict):
         return False
     types = {n: t.get("type") for n, t in comps.items()
              if isinstance(t, dict) and isinstance(t.get("type"), str)}
     chambers = [n for n, t in types.items() if t == "chamber"]
-    if len(chambers) > 1 or any(t in ("tube", "check_valve") for t in types.values()):
+    if len(chambers) > 1 or any(t in ("tube", "check_valve", "syringe_pump")
+                                for t in types.values()):
         return True
     for name, table in comps.items():
         if name not in types:
@@ -90,32 +104,33 @@ def network_from_dict(data, name, folder, p0, t1, model):
         raise SceneError(f"scene '{name}' model = 'quasistatic': that level runs one chamber; "
                          "a network takes model = 'auto', 'hybrid' or 'inertial'")
     types, parsed = read_components(data, f"scene '{name}'", folder)
-    chambers = [n for n, t in types.items() if t == "chamber"]
+    chambers = [n for n, t in types.items() if t in NODE_TYPES]
     if not chambers:
-        raise SceneError(f"scene '{name}': needs at least one component of type 'chamber'")
+        raise SceneError(f"scene '{name}': needs at least one component of type 'chamber' "
+                         "or 'syringe_pump'")
     held = {c: {"caps": [], "actuators": []} for c in chambers}
     edges, feeds, used = [], [], set()
     for cw, src, dst, via in read_connections(data, types, f"scene '{name}'"):
         ksrc, kdst = types.get(src, AMBIENT), types.get(dst, AMBIENT)
-        if via is None and kdst == "chamber" and ksrc in ("cap", "actuator"):
+        if via is None and kdst in NODE_TYPES and ksrc in ("cap", "actuator"):
             if src in used:
                 raise SceneError(f"{cw}: '{src}' is already attached to a chamber")
             held[dst]["caps" if ksrc == "cap" else "actuators"].append(src)
-        elif via is None and kdst == "chamber" and ksrc in SOURCE_TYPES:
+        elif via is None and kdst in NODE_TYPES and ksrc in SOURCE_TYPES:
             if src in used:
                 raise SceneError(f"{cw}: source '{src}' already feeds a chamber")
             feeds.append(Feed(src, dst, _source(ksrc, parsed[src], p0, f"[components.{src}]",
                                                 folder)))
         elif (via is not None and types.get(via) in EDGE_TYPES and src != dst
-              and ksrc in ("chamber", AMBIENT) and kdst in ("chamber", AMBIENT)):
+              and ksrc in NODE_TYPES + (AMBIENT,) and kdst in NODE_TYPES + (AMBIENT,)):
             if via in used:
                 raise SceneError(f"{cw}: device '{via}' is already used by another connection")
             edges.append((via, src, dst))
         else:
             raise SceneError(f"{cw}: cannot connect '{src}' ({ksrc}) to '{dst}' ({kdst})"
                              f"{f' via {via!r}' if via else ''}; allowed: source -> chamber, "
-                             "cap/actuator -> chamber, chamber/ambient -> chamber/ambient via "
-                             "an orifice, tube or check_valve")
+                             "cap/actuator -> chamber, chamber/syringe_pump/ambient -> "
+                             "chamber/syringe_pump/ambient via an orifice, tube or check_valve")
         used.update({src, dst} | ({via} if via else set()))
     for cname in types:
         if cname not in used:
@@ -124,13 +139,14 @@ def network_from_dict(data, name, folder, p0, t1, model):
     nodes = []
     for c in chambers:
         v = parsed[c]
+        syringe = {"rate": v["rate"], "stroke": v["stroke"]} if "rate" in v else {}
         nodes.append(Node(c, v["volume"], gas=v["gas"], pressure=v["pressure"],
                           temperature=v["temperature"], species=v["species"],
                           heat_transfer=v["heat_transfer"],
                           wall_temperature=v["wall_temperature"],
                           caps=tuple((n, Cap(**parsed[n])) for n in held[c]["caps"]),
                           actuators=tuple((n, Actuator(parsed[n]["law"]))
-                                          for n in held[c]["actuators"])))
+                                          for n in held[c]["actuators"]), **syringe))
     cap_of = {c: held[c]["caps"] for c in chambers}
     built = []
     for via, src, dst in edges:

@@ -3,8 +3,8 @@
 The hybrid network model (:mod:`metacap_sim.network.model`) runs as segments: each one a
 ``diffrax.diffeqsolve`` from the last event to t1, stopped by the first event: a cap reaching
 its stability limit (it snaps: its branch changes, the contents stay) or a gate switching.
-Between events the vector field is smooth; waveform edges are passed to the step-size
-controller as jump times, so no step straddles a discontinuity.
+Between events the vector field is smooth; waveform edges and syringe stroke ends are passed
+to the step-size controller as jump times, so no step straddles a discontinuity.
 
 Compiled once per network structure, solver, budgets and number of output times: the
 parameters, tolerances, times and branch/gate states are traced arguments, so a repeat call
@@ -209,9 +209,11 @@ def output_times(save_at, t1):
 
 
 def jump_times(net, t1):
-    """Discontinuity times of the sources' waveforms in (0, t1] [s], sorted."""
+    """Discontinuity times in (0, t1] [s], sorted: the sources' waveform edges and the
+    syringes' stroke ends t_end = stroke / rate (where dV/dt jumps from -rate to 0)."""
     jumps = [np.asarray(f.device.waveform.jump_times(t1), float) for f in net.sources
              if getattr(f.device, "waveform", None) is not None]
+    jumps += [np.array([n.syringe_stroke / n.rate]) for n in net.nodes if n.rate]
     jumps = np.unique(np.concatenate(jumps)) if jumps else np.zeros(0)
     return jumps[(jumps > 0) & (jumps <= t1)]
 
