@@ -24,7 +24,7 @@ import metacap_sim
 PACKAGE = Path(metacap_sim.__file__).resolve().parent
 LAYERS = {
     "base": ["errors", "units", "inputs", "numerics", "_jax", "_version", "ppoly", "content",
-             "species", "result_csv", "data"],
+             "species", "result_table", "data"],
     "laws": ["interpolation", "features", "pvlaw", "loaders", "library", "path", "family",
              "shell_geometry", "shell", "cap_solid", "cap_modes"],
     "physics": ["gas", "flow", "waveform", "chamber"],

@@ -192,3 +192,21 @@ def test_sweep_follows_the_levels_to_the_quadrature():
         one = simulate(scene.with_parameter("chamber.volume", volume))
         assert run.snap_times == one.snap_times
         assert run.snap_times[0] == rel(t_open, rel=1e-6)
+
+
+def test_results_of_every_level_share_one_table(tmp_path):
+    """The quadrature and the network results give the same table three ways: ``columns()``,
+    the CSV and ``to_xarray()`` (t_s as the coordinate of the saved points)."""
+    res = simulate(load_scene("gripper_90mL"), save_at=[1.0, 2.0, 3.0])
+    ds = res.to_xarray()
+    cols = dict(res.columns())
+    assert list(ds.data_vars) == [h for h, _ in res.columns()][1:]
+    assert ds["t_s"].values == rel(cols["t_s"])
+    assert ds["p_gauge_pa"].values == rel(cols["p_gauge_pa"])
+    res.to_csv(tmp_path / "g.csv")
+    table = np.loadtxt(tmp_path / "g.csv", delimiter=",", skiprows=2)
+    assert table[:, 1] == rel(cols["p_gauge_pa"], rel=1e-11)
+    net = simulate_network(co2_fill(), save_at=[0.0, 0.5, 1.0], **TIGHT)
+    nds = net.to_xarray()
+    assert nds.attrs["model"] == "hybrid"
+    assert nds["box.mass_co2_kg"].values == rel([0.0, 0.5 * Q_CO2, Q_CO2], abs=1e-15)

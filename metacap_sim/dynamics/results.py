@@ -16,7 +16,7 @@ import numpy as np
 
 from .._jax import jax_module
 from ..errors import SolverError
-from ..result_csv import write_csv
+from ..result_table import to_xarray, write_csv
 from .events import _gate_events, _hybrid_event, _inertial_events
 from .model import Model
 
@@ -54,6 +54,11 @@ class SimulationResult:
         """Write the time series as CSV; each header names its unit (SI)."""
         write_csv(path, f"scene: {self.scene}; model: {self.model}; solver: {self.solver}",
                   self.columns())
+
+    def to_xarray(self):
+        """The time series as an ``xarray.Dataset`` (the CSV's columns, SI)."""
+        return to_xarray(self.columns(), {"scene": self.scene, "model": self.model,
+                                          "solver": self.solver, "t1_s": self.t1})
 
     def final(self):
         """The state at t1 (SI), whether or not t1 is one of the output times: the one-chamber

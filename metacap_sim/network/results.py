@@ -161,10 +161,17 @@ class NetworkResult:
 
     def to_csv(self, path):
         """Write the time series as CSV (units in the headers)."""
-        from ..result_csv import write_csv
+        from ..result_table import write_csv
 
         write_csv(path, f"scene: {self.scene}; model: {self.model}; solver: {self.solver}",
                   self.columns())
+
+    def to_xarray(self):
+        """The time series as an ``xarray.Dataset`` (the CSV's columns, SI)."""
+        from ..result_table import to_xarray
+
+        return to_xarray(self.columns(), {"scene": self.scene, "model": self.model,
+                                          "solver": self.solver, "t1_s": self.t1})
 
     @property
     def snap_times(self):
