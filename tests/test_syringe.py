@@ -171,6 +171,13 @@ def _guide_python():
     return blocks
 
 
+def test_guide_shows_the_scene_file():
+    shown = re.search(r"`data/scenes/own_device.toml`:\n\n```toml\n(.*?)```",
+                      GUIDE.read_text(encoding="utf-8"), re.S)
+    text = (ROOT / "data" / "scenes" / "own_device.toml").read_text(encoding="utf-8")
+    assert shown and text.endswith(shown.group(1))  # the file: its header comment, then this
+
+
 def test_guide_python_builds_the_scene_file(device, device_run, tmp_path, monkeypatch):
     """The guide's hand-built Network is the scene file's network (same numbers, same
     structure: so the same compiled program, and its run repeats the scene's)."""
@@ -185,6 +192,9 @@ def test_guide_python_builds_the_scene_file(device, device_run, tmp_path, monkey
     assert [e["t_s"] for e in res.events] == pytest.approx(
         [e["t_s"] for e in device_run.events], rel=1e-9)
     assert (tmp_path / "own_device_snap.png").is_file()
+    faster = m.simulate(net.with_parameter("syringe.rate", 3 * ML))  # as the guide says
+    assert faster.stats["compile_s"] == 0.0
+    assert faster.events[0]["t_s"] < 40 / 3 < device_run.events[0]["t_s"]
 
 
 # ------------------------------------------------------------------ refusals
