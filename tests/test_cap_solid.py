@@ -95,7 +95,7 @@ def test_cap_command_runs_the_solid_level(run_cli):
 
 def test_cap_command_reports_the_nonaxisymmetric_onset(run_cli):
     code, out, _ = run_cli("cap", "--plain", "--model", "solid", "--elements", "8", "--modes",
-                           "3", "--dv-max", "2.5mL", "--json")
+                           "3", "--dv-max", "1.9mL", "--json")  # just past the onset
     assert code == 0
     onset = json.loads(out)["nonaxisymmetric_onset"]
     assert onset["mode"] == 2 and 1.5e-6 < onset["dv_m3"] < 1.8e-6

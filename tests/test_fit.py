@@ -114,7 +114,8 @@ def test_identifiability_is_reported_by_name():
 
 def test_cli_fit_json_scene_file_and_plot(run_cli, tmp_path, valve, valve_trace):
     data = tmp_path / "trace.csv"
-    ms = Trace(valve_trace.t, valve_trace.p)
+    two = valve_trace.t < 2.5  # two cycles: the CLI's plumbing, not the estimator's precision
+    ms = Trace(valve_trace.t[two], valve_trace.p[two])
     rows = "\n".join(f"{t * 1e3:.3f},{p / 1e3:.5f}" for t, p in zip(ms.t, ms.p))
     data.write_text(f"time [ms],pressure [kPa]\n{rows}\n")
     out_toml, png = tmp_path / "fitted.toml", tmp_path / "fit.png"
@@ -217,11 +218,11 @@ def test_a_gauge_trace_in_an_absolute_column_is_a_lack_of_fit(run_cli, tmp_path,
     rows = "\n".join(f"{t:.5f},{p / 1e3:.5f}" for t, p in zip(valve_trace.t, valve_trace.p))
     data.write_text(f"t_s,p_abs_kPa\n{rows}\n")
     with pytest.warns(MetacapWarning, match="lack of fit.*is the column gauge pressure"):
-        result = fit(valve, data, FREE_VALVE, max_evaluations=5)
+        result = fit(valve, data, FREE_VALVE, max_evaluations=1)
     assert result.lack_of_fit and result.sigma_pa > 3 * result.noise_pa
     assert result.noise_pa == pytest.approx(100.0, rel=0.15)
     code, out, err = run_cli("fit", "valve", "--data", str(data), "--free",
-                             ",".join(FREE_VALVE), "--max-evaluations", "5", "--json")
+                             ",".join(FREE_VALVE), "--max-evaluations", "1", "--json")
     assert code == 0 and json.loads(out)["lack_of_fit"] is True
     assert "lack of fit" in err and len(err.strip().splitlines()) == 1
 

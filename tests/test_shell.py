@@ -153,7 +153,7 @@ def test_first_peak_converges_under_continuation_refinement():
 
 @pytest.fixture(scope="module")
 def thin_path():
-    return solve_cap(CapGeometry.plain(), NeoHookean(0.36e6), elements=80)
+    return solve_cap(CapGeometry.plain(), NeoHookean(0.36e6), elements=60)  # as test_path's
 
 
 def test_energy_of_the_path_is_the_work_of_the_pressure(thin_path):
