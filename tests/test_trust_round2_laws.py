@@ -69,6 +69,8 @@ def test_the_cli_snaps_on_a_five_row_table_and_says_the_noise_is_unknown(run_cli
     assert code == 0, err
     row = json.loads(out)["results"][0]
     assert row["snaps"] and row["onset_p_pa"] == pytest.approx(15e3, rel=0.01)
+    code, out, err = run_cli("couple", str(five_csv), "bending_actuator")
+    assert code == 0 and "no snap" not in out and "P =   15.004 kPa" in out, err
 
 
 def test_pchip_puts_the_peak_of_a_short_table_on_its_row():
@@ -164,7 +166,7 @@ def _table(fig1, rows=60):
 ])
 def test_wrong_python_arguments_raise_one_line_metacap_errors(fig1, call, kind, words):
     dv, p = _table(fig1)
-    with pytest.raises(kind, match=None) as err:
+    with pytest.raises(kind) as err:
         call(fig1, dv, p)
     assert isinstance(err.value, MetacapError)
     assert words in str(err.value) and "\n" not in str(err.value)
