@@ -112,8 +112,8 @@ def _check_vacuum(law, features, p0):
 
 def _h(law, gas, p0, dv):
     """h(dV) = -dV - K/P' where P' < 0, +inf elsewhere [m^3]: g < 0  <=>  V0 > h."""
-    slope = law.stiffness(dv)
-    k = gas.bulk_modulus(p0 + law.pressure(dv))
+    p, slope = law.pressure_and_stiffness(dv)
+    k = gas.bulk_modulus(p0 + p)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(slope < 0, -dv - k / np.where(slope < 0, slope, -1.0), np.inf)
 
@@ -166,12 +166,12 @@ def _branch_of(law, gas, p0, features):
         better = sign * res.f_x < sign * cut_h  # False where a bracket was not valid (NaN)
         cut_x, cut_h = np.where(better, res.x, cut_x), np.where(better, sign * res.f_x, cut_h)
     cuts = list(zip(cut_x.tolist(), cut_h.tolist()))
-    pieces, start = [], (pk, np.inf)
-    for cut in cuts + [(end, np.inf)]:
-        inside = slice(np.searchsorted(x, start[0], "right"), np.searchsorted(x, cut[0]))
-        pieces.append((np.concatenate(([start[0]], x[inside], [cut[0]])),
-                       np.concatenate(([start[1]], h[inside], [cut[1]]))))
-        start = cut
+    starts, stops = [(pk, np.inf)] + cuts, cuts + [(end, np.inf)]
+    first = np.searchsorted(x, [a for a, _ in starts], "right")  # x strictly inside each
+    last = np.searchsorted(x, [b for b, _ in stops])
+    pieces = [(np.concatenate(([a[0]], x[i:j], [b[0]])),
+               np.concatenate(([a[1]], h[i:j], [b[1]])))
+              for a, b, i, j in zip(starts, stops, first, last)]
     x_star, v0_star = min(cuts + [(x[np.argmin(h)], np.min(h))], key=lambda c: c[1])
     simple = (len(features.peaks) == 1 and len(features.valleys) <= 1
               and all(v.dv > pk for v in features.valleys))
@@ -196,12 +196,13 @@ def _stability_roots(law, gas, p0, v0, br):
     """Roots of h(dV) = V0 on each monotone piece of h [m^3], shape (V0, pieces), NaN where a
     piece has none: the volumes where the closed chamber gains or loses stability."""
     roots = np.full((v0.size, len(br.pieces)), np.nan)
-    for col, (x, h) in enumerate(br.pieces):
+    ends = np.array([(h[0], h[-1]) for _, h in br.pieces]).reshape(-1, 2)
+    lo_h, hi_h = ends.min(axis=1), ends.max(axis=1)
+    hits = (v0[:, None] > lo_h) & (v0[:, None] < hi_h)  # (V0, pieces): a root inside
+    for col in np.flatnonzero(hits.any(axis=0)):
+        x, h = br.pieces[col]
         rising = h[-1] > h[0]
-        lo_h, hi_h = (h[0], h[-1]) if rising else (h[-1], h[0])
-        rows = np.flatnonzero((v0 > lo_h) & (v0 < hi_h))
-        if not rows.size:
-            continue
+        rows = np.flatnonzero(hits[:, col])
         v = v0[rows]
         key = h if rising else -h
         j = np.clip(np.searchsorted(key, v if rising else -v), 1, x.size - 1)
