@@ -107,9 +107,10 @@ def as_times(values, t1, name="save_at", limit=MAX_POINTS):
     bad = np.flatnonzero(~np.isfinite(ts) | (ts < 0) | (ts > t1 * (1 + 1e-12)))
     if bad.size:
         raise SceneError(f"{name}[{bad[0]}] = {ts[bad[0]]:g} s: {rule}")
+    ts = np.minimum(ts, t1)
     bad = np.flatnonzero(np.diff(ts) <= 0)
     if bad.size:
         i = bad[0] + 1
         raise SceneError(f"{name}[{i}] = {ts[i]:g} s is not after {name}[{i - 1}] = "
                          f"{ts[i - 1]:g} s: {rule}")
-    return np.minimum(ts, t1)
+    return ts

@@ -46,9 +46,9 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import MetacapError, SceneError
+from .errors import InputTypeError, MetacapError, SceneError
 from .flow import CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply
-from .inputs import as_choice, as_instance, as_number, as_positive
+from .inputs import as_array, as_choice, as_instance, as_number, as_positive
 from .library import as_law, get_law, shipped_law_names
 from .units import GAMMA_AIR, P_ATM, R_AIR, RHO_ISO8778, T_REF, parse_dv_offset, parse_quantity
 
@@ -60,7 +60,8 @@ SCENE_MODELS = ("auto", "quasistatic") + MODELS  # what a scene may ask for
 @dataclass(frozen=True)
 class Chamber:
     """Rigid chamber of volume ``volume`` [m^3], starting at the gauge pressure ``pressure``
-    [Pa] (default 0: ambient) and ``temperature`` [K]. ``gas``: ``isothermal``, ``polytropic`` (index ``n``) or ``energy`` (energy equation
+    [Pa] (default 0: ambient) and ``temperature`` [K]. ``gas``: ``isothermal``,
+    ``polytropic`` (index ``n``) or ``energy`` (energy equation
     with wall heat transfer ``heat_transfer`` = hA [W/K] to a wall at ``wall_temperature``)."""
 
     volume: float
@@ -301,6 +302,26 @@ class Scene:
                 self.chamber.gas,
                 tuple((n, k, type(d).__name__, _static(d)) for n, k, d in self.devices()),
                 tuple(sorted(self.gates)))
+
+
+def designs_of(scene, parameter, values):
+    """(values, designs) of a sweep: ``values`` as a 1-D float array of at least one number,
+    and ``scene`` (a Scene or a Network) with the number at path ``parameter`` set to each,
+    through ``with_parameter`` (so validated like a single scene); SceneError naming
+    ``parameter[i]`` for a value the scene refuses, InputTypeError for a wrong type."""
+    values = as_array(values, f"sweep {parameter}", "SI units")
+    if values.ndim != 1 or not values.size:
+        raise SceneError(f"sweep {parameter}: got {values.size} value(s) of shape "
+                         f"{values.shape}; pass a 1-D sequence of at least one number")
+    designs = []
+    for i, value in enumerate(values):
+        try:
+            designs.append(scene.with_parameter(parameter, float(value)))
+        except InputTypeError:
+            raise
+        except MetacapError as err:
+            raise SceneError(f"sweep {parameter}[{i}] = {value:g}: {err}") from None
+    return values, designs
 
 
 def _with_ambient(device, p0):

@@ -76,7 +76,8 @@ def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
     limit = output_limit(scene, level)
     if save_at is not None:
         save_at = as_times(save_at, t_end, limit=limit)
-    _check_budget(max_steps, level, t_end, limit)
+    if level != "quasistatic":
+        _check_budget(max_steps, level, t_end, limit)
     if level == "quasistatic":
         from .quasistatic import simulate_quasistatic
 
@@ -115,37 +116,27 @@ def sweep(scene, t1, parameter, values, *, model=None, **options):
     one-chamber engine solves all values in one ``jax.vmap`` (:func:`metacap_sim.dynamics.sweep`);
     the network engine runs the values one after the other through the program compiled once
     for the network's structure (the numbers are traced inputs, so no value recompiles)."""
-    from .errors import MetacapError
-    from .inputs import as_array
     from .network import Network
+    from .scene import designs_of
 
     unknown = sorted(set(options) - {"solver", "rtol", "atol", "max_steps", "max_segments",
                                      "save_at"})
     if unknown:
         raise InputTypeError(f"sweep: unknown option(s) {', '.join(unknown)}; valid options: "
                              "model, solver, rtol, atol, max_steps, max_segments, save_at")
-    values = as_array(values, f"sweep {parameter}", "SI units")
-    if values.ndim != 1 or not values.size:
-        raise SceneError(f"sweep {parameter}: got {values.size} value(s) of shape "
-                         f"{values.shape}; pass a 1-D sequence of at least one number")
     ode = any(options.get(k) is not None for k in ("solver", "rtol", "atol", "max_steps",
                                                     "max_segments"))
     level, reason = choose_model(scene, model, ode)
     if level != "quasistatic" and not _on_network(scene, level):
         from .dynamics import sweep as sweep_chamber
 
+        t_end = scene.t1 if t1 is None else as_positive(t1, "t1", "s")
+        _check_budget(options.get("max_steps"), level, t_end, output_limit(scene, level))
         results = sweep_chamber(scene, t1, parameter, values, model=level, **options)
         for result in results:
             result.stats["model_choice"] = reason
         return results
-    designs = []
-    for i, value in enumerate(values):
-        try:
-            designs.append(scene.with_parameter(parameter, float(value)))
-        except InputTypeError:
-            raise
-        except MetacapError as err:
-            raise SceneError(f"sweep {parameter}[{i}] = {value:g}: {err}") from None
+    _, designs = designs_of(scene, parameter, values)
     if level != "quasistatic" and not isinstance(scene, Network):
         designs = [Network.from_scene(d) for d in designs]
     return [simulate(d, t1, model=level, **options) for d in designs]

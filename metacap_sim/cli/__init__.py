@@ -63,4 +63,6 @@ def main(argv=None):
             fail(str(err))
         except OSError as err:  # an output file that cannot be written
             fail(f"{err.filename or 'output'}: {err.strerror or err}")
+        finally:  # the library is silent again for a caller that goes on in this process
+            set_compile_notice(None)
     sys.exit(code or 0)

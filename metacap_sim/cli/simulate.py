@@ -102,9 +102,10 @@ def _output_times(dt, times, t1, limit):
     if not 0 < dt <= t1:
         raise click.BadParameter(f"{dt:g} s: must be in (0, t1 = {t1:g} s]", param_hint="--dt")
     steps = math.floor(t1 / dt * (1 + 1e-12))
+    count = steps + 1 + (steps * dt < t1 * (1 - 1e-12))  # the grid, and t1 when off it
     engine = " on the network engine" if limit == NETWORK_POINTS else ""
-    if steps + 1 > limit:
-        raise click.BadParameter(f"{dt:g} s: {steps + 1:,} output times from 0 to t1 = "
+    if count > limit:
+        raise click.BadParameter(f"{dt:g} s: {count:,} output times from 0 to t1 = "
                                  f"{t1:g} s, more than the limit of {limit:,}{engine}; "
                                  f"use --dt >= {t1 / (limit - 1):.3g} s", param_hint="--dt")
     grid = dt * np.arange(steps + 1)
@@ -112,15 +113,16 @@ def _output_times(dt, times, t1, limit):
 
 
 def _no_snap(scene, t, p_gauge):
-    """The line of a one-chamber run that ended before its cap snapped: the gauge pressure
-    reached against the one at which the cap snaps on this chamber (the stability onset of
-    the algebraic snap, :func:`~metacap_sim.snap.predict_snap`), and while the pressure still
-    rises, the time it would take at the final rate dP/dt."""
+    """The line of a one-chamber run that ended before its cap snapped: for a cap alone on an
+    isothermal chamber, the gauge pressure reached against the one at which the cap snaps on
+    it (the stability onset of the algebraic snap, :func:`~metacap_sim.snap.predict_snap`),
+    and while the pressure still rises, the time it would take at the final rate dP/dt."""
     from ..scene import Scene
     from ..snap import predict_snap
 
-    if not isinstance(scene, Scene):
-        return "  no snap"
+    if not isinstance(scene, Scene) or scene.actuator is not None \
+            or scene.chamber.gas != "isothermal":
+        return "  no snap"  # the bare cap's isothermal onset would not be this scene's
     need = float(predict_snap(scene.cap.law, scene.chamber.volume, p0=scene.p0).onset_p[0])
     if not need == need:  # NaN: the cap cannot snap on this chamber
         return (f"  no snap (the cap cannot snap on {scene.chamber.volume * 1e6:.4g} mL: the "

@@ -11,6 +11,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jax import jax_module, jax_numpy
+from ..scene import MODELS
 from .model import Model
 
 
@@ -34,7 +35,8 @@ class FlatProblem:
         jax, jnp = jax_module(), jax_numpy()
         from jax.flatten_util import ravel_pytree
 
-        model = scene.model if model is None else model
+        if model is None:  # the scene's level, hybrid for auto or quasistatic (as simulate)
+            model = scene.model if scene.model in MODELS else "hybrid"
         mdl = self.mdl = Model(scene, model)
         self.model = model
         prm = mdl.derived(scene.with_parameters(params).parameters())

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._jax import compiling, jax_module, jax_numpy
-from ..errors import InputTypeError, MetacapError, SceneError, SolverError
-from ..inputs import as_array, as_choice, as_count, as_number, as_positive, as_times, show
-from ..scene import MODELS, Scene
+from ..errors import InputTypeError, SceneError, SolverError
+from ..inputs import as_choice, as_count, as_number, as_positive, as_times, show
+from ..scene import MODELS, Scene, designs_of
 from .model import DEFAULT_SOLVER, DEFAULT_TOL, SOLVERS, Model, make_solver
 from .results import RawRun, SimulationResult, _as_arrays, _finish
 
@@ -354,15 +354,7 @@ def sweep(scene, t1, parameter, values, **options) -> list[SimulationResult]:
                            opts["atol"], opts["max_steps"], opts["max_segments"])
     prm = scene.parameters()
     key = scene.parameter_key(parameter)
-    values = as_array(values, f"sweep {parameter}", "SI units")
-    if values.ndim != 1 or not values.size:
-        raise SceneError(f"sweep {parameter}: got {values.size} value(s) of shape "
-                         f"{values.shape}; pass a 1-D sequence of at least one number")
-    for i, value in enumerate(values):
-        try:
-            scene.with_parameter(parameter, value)
-        except MetacapError as err:
-            raise SceneError(f"sweep {parameter}[{i}] = {value:g}: {err}") from None
+    values, _ = designs_of(scene, parameter, values)
     save_at = _save_times(opts["save_at"], t1)
     values = values[:, None]
     run = _runner(mdl, cfg, (key,))

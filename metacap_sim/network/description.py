@@ -215,7 +215,8 @@ class Network:
                 object.__setattr__(edge, "gate", (cap, x_open))
         for feed in self.sources:
             as_instance(feed, (Feed,), "[network] sources")
-            as_instance(feed.device, (Pump, ConstantMassFlow, RegulatedSupply), f"[components.{feed.name}]")
+            as_instance(feed.device, (Pump, ConstantMassFlow, RegulatedSupply),
+                        f"[components.{feed.name}]")
             if feed.node not in names:
                 raise SceneError(f"[components.{feed.name}]: no chamber '{feed.node}'; "
                                  f"chambers: {', '.join(names)}")

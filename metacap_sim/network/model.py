@@ -34,8 +34,9 @@ side the gas leaves; ambient is air at P0 and 293.15 K):
 
 (the second from dU/dt = H + Q - p dV/dt with the internal energy of the mixture's species,
 U = sum_i m_i cv_i T; n is the start gas's gamma and serves only as the content's coordinate:
-see :meth:`NetworkModel.content_rate` for a node whose mixture changes). Every linear invariant (total mass
-of each species over nodes, sources and ambient) is kept exactly by the Runge-Kutta steps.
+see :meth:`NetworkModel.content_rate` for a node whose mixture changes). Every linear
+invariant (total mass of each species over nodes, sources and ambient) is kept exactly by the
+Runge-Kutta steps.
 """
 
 from __future__ import annotations
@@ -416,7 +417,8 @@ class NetworkModel:
         ``volume_rate`` dV/dt [m^3/s] is known for an inertial cap and a syringe (its
         plunger, see :meth:`syringe`), and 0 for a rigid node; on a node whose volume follows
         its pressure (a quasi-static cap or an actuator; None) the work term's coefficient
-        takes the start gas's n - 1 for the mixture's g (exact while the node holds its start gas, as C's branch tables assume)."""
+        takes the start gas's n - 1 for the mixture's g (exact while the node holds its start
+        gas, as C's branch tables assume)."""
         n = self.exponent(j)
         g = (masses @ r) / (masses @ cv)
         composition = (mass_rates @ r) / (masses @ r) - (mass_rates @ cv) / (masses @ cv)

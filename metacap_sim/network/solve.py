@@ -204,7 +204,8 @@ def _compiled(mdl, solver, max_steps, dense, n_jumps):
 
 
 def output_times(save_at, t1):
-    """``save_at`` checked by the one check of every level (:func:`..inputs.as_times`)."""
+    """``save_at`` checked by the one check of every level
+    (:func:`~metacap_sim.inputs.as_times`)."""
     return as_times(save_at, t1, limit=NETWORK_POINTS)
 
 
@@ -224,9 +225,10 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
     """Simulate the network ``net`` (:class:`~metacap_sim.network.Network`) from 0 to ``t1``
     [s]. ``model``: ``hybrid`` (caps quasi-static on their laws, snapping at their stability
     limits) or ``inertial`` (each cap with its inertance and damping, for snap durations and
-    overshoot; see :class:`~metacap_sim.scene.Cap`); ``save_at``: output times [s] (dense output; the event points are always added);
-    ``params``: overrides by path (``{"chamber.volume": 50e-6}``). Raises SolverError when a
-    solve fails or a cap leaves its table."""
+    overshoot; see :class:`~metacap_sim.scene.Cap`); ``save_at``: output times [s] (dense
+    output; the event points are always added); ``params``: overrides by path
+    (``{"chamber.volume": 50e-6}``). Raises SolverError when a solve fails or a cap leaves its
+    table."""
     if not isinstance(net, Network):
         raise SceneError(f"network: expected a Network, got {type(net).__name__}")
     net = net.with_parameters(params)
