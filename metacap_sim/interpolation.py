@@ -78,15 +78,21 @@ def table_noise(dv, p) -> float | None:
         return None
     while dv.size >= 2 * MIN_NOISE_ROWS and np.mean(np.diff(p) == 0) > TIES:
         dv, p = dv[::2], p[::2]
-    i = np.arange(2, dv.size - 2)
-    xs = np.stack([dv[i - 2], dv[i - 1], dv[i + 1], dv[i + 2]])
-    weights = np.ones_like(xs)
+    n = dv.size
+    around = [slice(k, n - 4 + k) for k in (0, 1, 3, 4)]  # two neighbours on either side
+    x, y = dv[2:-2], p[2:-2]
+    d = [dv[s] - x for s in around]  # the neighbours' offsets, never zero
+    every = d[0] * d[1] * d[2] * d[3]
+    # Lagrange weight of neighbour a at x: prod_(b != a) (x - x_b) / (x_a - x_b)
+    weights = []
     for a in range(4):
+        den = np.ones_like(x)
         for b in range(4):
-            if a != b:
-                weights[a] *= (dv[i] - xs[b]) / (xs[a] - xs[b])
-    neighbours = np.stack([p[i - 2], p[i - 1], p[i + 1], p[i + 2]])
-    r = (p[i] - np.sum(weights * neighbours, axis=0)) / np.sqrt(1 + np.sum(weights**2, axis=0))
+            if b != a:
+                den *= d[a] - d[b]
+        weights.append(-every / (d[a] * den))
+    predicted = sum(w * p[s] for w, s in zip(weights, around))
+    r = (y - predicted) / np.sqrt(1 + sum(w * w for w in weights))
     return float(np.quantile(np.abs(r), 0.9) / 1.645)
 
 
