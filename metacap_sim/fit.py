@@ -787,7 +787,7 @@ class FitResult:
 
     def write_scene(self, path, source):
         """Write :meth:`scene_text` to ``path`` (never the source itself)."""
-        from .scene import scene_files
+        from .network.scene_file import scene_files
 
         src = scene_files(source)[0]
         path = Path(path)
@@ -963,7 +963,7 @@ def fitted_scene_text(source, scene, frees, destination=None, note=""):
     import tomllib
 
     from .library import shipped_law_names
-    from .scene import scene_files, scene_from_dict
+    from .network.scene_file import scene_files, scene_from_dict
 
     src = scene_files(source)[0]
     text = src.read_text(encoding="utf-8")
