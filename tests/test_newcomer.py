@@ -61,3 +61,51 @@ def test_every_scene_key_says_what_it_means():
         assert set(MEANINGS[ctype]) == set(schema), ctype
         assert all(len(text) > 15 for text in MEANINGS[ctype].values()), ctype
     assert "standard volume" in MEANINGS["mass_flow"]["rate"]
+
+
+TWO_CHAMBERS = """
+name = "two_chambers"
+t1 = "0.5 s"
+[components.a]
+type = "chamber"
+volume = "10 mL"
+pressure = "20 kPa"
+[components.b]
+type = "chamber"
+volume = "5 mL"
+[components.pipe]
+type = "tube"
+length = "100 mm"
+diameter = "0.5 mm"
+[[connections]]
+from = "a"
+to = "b"
+via = "pipe"
+"""
+
+
+def test_a_cli_run_with_output_times_keeps_its_program_on_disk(tmp_path):
+    """``--times`` on a network: the solve with output times is kept on disk (jax.export),
+    so the next process loads it instead of tracing and compiling again (it used to hold a
+    host callback, which cannot be serialised): a fresh cache folder holds a segment program
+    after one run, and a second run with other times of the same count uses it."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    scene = tmp_path / "two.toml"
+    scene.write_text(TWO_CHAMBERS)
+    cli = str(Path(sys.executable).parent / "metacap-sim")
+    env = {**os.environ, "METACAP_SIM_CACHE_DIR": str(tmp_path / "cache")}
+    env.pop("EQX_ON_ERROR", None)
+    runs = []
+    for times in ("0.1,0.2,0.3", "0.15,0.25,0.35"):
+        proc = subprocess.run([cli, "simulate", str(scene), "--times", times, "--json"],
+                              capture_output=True, text=True, env=env)
+        assert proc.returncode == 0, proc.stderr
+        runs.append(json.loads(proc.stdout))
+    assert list((tmp_path / "cache" / "export").glob("segment-*.bin"))
+    assert runs[1]["series"]["t_s"] == pytest.approx([0.15, 0.25, 0.35])
+    assert runs[0]["final"] == runs[1]["final"]  # the state at t1 does not depend on them

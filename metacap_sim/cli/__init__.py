@@ -6,6 +6,7 @@ and exit status 2; every warning is one line on stderr too (stdout stays pure JS
 input.
 """
 
+import os
 import sys
 import warnings
 
@@ -43,6 +44,12 @@ def show_warning(message, category, filename, lineno, file=None, line=None):
 
 def main(argv=None):
     """Entry point of the console script."""
+    # In equinox's default error mode diffrax checks output times (--dt, --times) through a
+    # host callback, and a program with one cannot be kept on disk (jax.export), so every
+    # such run traced and compiled again (10 s of swimmer_channel's 16). The command checks
+    # its times itself (inputs.as_times) and reads failures from the solver's result codes,
+    # so its process takes the mode without callbacks; set before equinox is imported.
+    os.environ.setdefault("EQX_ON_ERROR", "nan")
     from .._jax import set_compile_notice
     from .progress import working
 
