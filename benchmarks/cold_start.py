@@ -25,7 +25,10 @@ from common import dump  # noqa: E402
 CLI = str(Path(sys.executable).parent / "metacap-sim")
 REPEATS = 5
 VOLUMES = ",".join(f"{v:.4g}" for v in [5 + 2 * i for i in range(100)])
-COMMANDS = {
+COMMANDS = {  # the first three are this machine's floor: Python, numpy, JAX with diffrax
+    "python -c pass": [sys.executable, "-c", "pass"],
+    "import numpy": [sys.executable, "-c", "import numpy"],
+    "import jax, diffrax": [sys.executable, "-c", "import jax, diffrax"],
     "import metacap_sim": [sys.executable, "-c", "import metacap_sim"],
     "simulate gripper_90mL --json (quasistatic)": [CLI, "simulate", "gripper_90mL", "--json"],
     "energy --v0 <100 volumes> --json": [CLI, "energy", "--v0", VOLUMES, "--json"],
