@@ -662,7 +662,6 @@ def _dataset(grid, config, measures, computed, reused, elapsed):
     for d, vals in grid.axes.items():
         coords[d] = (d, vals, {"units": AXES[d][0], "long_name": AXES[d][1]})
     data = {}
-    n_axes = len(axis_dims)
     for m in measures:
         if m == "class":
             continue

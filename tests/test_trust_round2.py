@@ -18,7 +18,7 @@ from metacap_sim.errors import InputTypeError, MetacapError, SceneError
 from metacap_sim.gas import make_gas
 from metacap_sim.inputs import MAX_POINTS, NETWORK_POINTS
 from metacap_sim.quasistatic import simulate_quasistatic
-from metacap_sim.network.scene_file import load_scene, scene_files
+from metacap_sim.network.scene_file import load_scene
 from metacap_sim.shell_geometry import CapGeometry, Gent, MooneyRivlin, NeoHookean
 from metacap_sim.simulation import simulate
 from metacap_sim.waveform import TableWaveform, Waveform
