@@ -41,6 +41,34 @@ COMMANDS = {  # the first three are this machine's floor: Python, numpy, JAX wit
 }
 
 
+LANDSCAPE_LAWS, LANDSCAPE_V0 = 10, 1000  # 10,000 (law, V0) snap points
+
+
+def family(folder):
+    """A family of LANDSCAPE_LAWS laws: the shipped metacap law with its pressures scaled by
+    1 + 0.05 k, each file with its coordinate line ``# t_c: k mm``."""
+    from metacap_sim.library import data_dir
+
+    rows = (data_dir() / "pv_curves" / "metacap_fig1.csv").read_text().splitlines()
+    table = [r for r in rows if not r.startswith("#")]
+    folder.mkdir()
+    for k in range(LANDSCAPE_LAWS):
+        scaled = [table[0]] + [f"{a},{float(b) * (1 + 0.05 * k)!r}"
+                               for a, b in (r.split(",") for r in table[1:])]
+        (folder / f"cap_{k}.csv").write_text(f"# t_c: {k + 1} mm\n" + "\n".join(scaled) + "\n")
+    return folder
+
+
+def landscape_commands(folder):
+    """The README's landscape figures: serial and on a 2-worker local cluster (its start-up
+    included), each writing a new store (--overwrite)."""
+    base = [CLI, "landscape", str(family(folder / "caps")), "--measure", "de_total_j",
+            "--v0", f"10mL:200mL:{LANDSCAPE_V0}", "--overwrite"]
+    return {"landscape 10,000 points, serial": base + ["-o", str(folder / "serial.zarr")],
+            "landscape 10,000 points, --workers 2": base + ["-o", str(folder / "two.zarr"),
+                                                            "--workers", "2"]}
+
+
 def wall(args):
     """Seconds of one fresh process running ``args`` (it must exit 0)."""
     start = time.perf_counter()
@@ -55,7 +83,10 @@ def main(log=print):
     out = {"conditions": {"cpus": os.cpu_count(), "load_before": os.getloadavg(),
                           "python": platform.python_version(), "repeats": REPEATS},
            "commands": {}}
-    for name, args in COMMANDS.items():
+    import tempfile
+
+    folder = Path(tempfile.mkdtemp())
+    for name, args in {**COMMANDS, **landscape_commands(folder)}.items():
         first = wall(args)  # fills the caches for this command
         runs = [wall(args) for _ in range(REPEATS)]
         out["commands"][name] = {"first_s": first, "median_s": statistics.median(runs),
