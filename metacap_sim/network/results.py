@@ -39,26 +39,10 @@ class NetworkResult:
         inertial snaps are found on them); ``end``: the piece of the one state at t1."""
         start = time.perf_counter()
         ts, ys, ob = _observed(fns, prm, tab, pieces + [end])
-        n = ts.size - 1
-        at_t1 = {k: v[n] for k, v in ob.items()}
-        ts, ys, ob = ts[:n], {k: v[:n] for k, v in ys.items()}, {k: v[:n] for k, v in ob.items()}
         p0 = prm["p0"]
         nodes = {node.name: {"p_gauge": ob["p"][:, j] - p0, "temperature": ob["temperature"][:, j],
                              "volume": ob["volume"][:, j], "mass": ob["masses"][:, j, :]}
                  for j, node in enumerate(net.nodes)}
-        final = {"t_s": float(t1),
-                 "nodes": {node.name: {"p_gauge_pa": float(at_t1["p"][j] - p0),
-                                       "temperature_k": float(at_t1["temperature"][j]),
-                                       "mass_kg": {s: float(at_t1["masses"][j, i])
-                                                   for i, s in enumerate(mdl.species)}}
-                           for j, node in enumerate(net.nodes)},
-                 "elements": {name: {"dv_m3": float(at_t1["x"][k])}
-                              for k, (_, name, _) in enumerate(mdl.caps)}}
-        for j, node in enumerate(net.nodes):
-            for name, _ in node.actuators:
-                pg = float(at_t1["p"][j] - p0)
-                final["elements"][name] = {
-                    "dv_m3": float(hermite(mdl.act_tables[name], pg, np)) if pg > 0 else 0.0}
         elements, element_nodes = {}, {}
         for k, (j, name, _) in enumerate(mdl.caps):
             elements[name] = {"dv": ob["x"][:, k], "kind": "cap"}
@@ -70,6 +54,20 @@ class NetworkResult:
                 elements[name] = {"dv": np.where(pg > 0, hermite(table, pg, np), 0.0),
                                  "kind": "actuator"}
                 element_nodes[name] = node.name
+        # the last row is the state at t1 (``final``); the series are the rows before it
+        final = {"t_s": float(t1),
+                 "nodes": {name: {"p_gauge_pa": float(n["p_gauge"][-1]),
+                                  "temperature_k": float(n["temperature"][-1]),
+                                  "mass_kg": {s: float(n["mass"][-1, i])
+                                              for i, s in enumerate(mdl.species)}}
+                           for name, n in nodes.items()},
+                 "elements": {name: {"dv_m3": float(e["dv"][-1])}
+                              for name, e in elements.items()}}
+        n = ts.size - 1
+        ts, ys, ob = ts[:n], {k: v[:n] for k, v in ys.items()}, {k: v[:n] for k, v in ob.items()}
+        nodes = {name: {k: v[:n] for k, v in node.items()} for name, node in nodes.items()}
+        for e in elements.values():
+            e["dv"] = e["dv"][:n]
         flows = {}
         for e, edge in enumerate(net.edges):
             flows[edge.name] = {"q": ob["q_edges"][:, e]}
