@@ -288,9 +288,9 @@ def waveform_from_toml(value, where, folder="."):
 
 def _table_candidates(text, folder):
     """The paths a scene's ``table = "..."`` may name: as is when absolute, else against
-    ``folder``, then the current directory."""
+    ``folder`` (None: a scene built from a dict, which has none), then the current directory."""
     path = Path(text)
-    return [path] if path.is_absolute() else [Path(folder) / path, path]
+    return [path] if path.is_absolute() or folder is None else [Path(folder) / path, path]
 
 
 def _table_path(text, folder, where):

@@ -92,6 +92,22 @@ def test_the_documented_table_form_loads_beside_the_scene(fed_scene, tmp_path_fa
     assert np.array_equal(wave.values, [0.0, 1.0, 1.0])
 
 
+def test_a_scene_dict_reads_its_table_from_the_current_directory(tmp_path, monkeypatch):
+    """``scene_from_dict`` has no scene folder: a relative ``table`` is read from the current
+    directory, and a missing one is one SceneError (the property test found a TypeError)."""
+    import tomllib
+
+    from metacap_sim.network.scene_file import scene_from_dict
+
+    doc = tomllib.loads(SCENE.format(source='table = "flow.csv"'))
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SceneError, match="no such file"):
+        scene_from_dict(doc)
+    (tmp_path / "flow.csv").write_text(FLOW)
+    (feed,) = scene_from_dict(doc).sources
+    assert np.array_equal(feed.device.waveform.values, [0.0, 1.0, 1.0])
+
+
 @pytest.mark.parametrize("source, words", [
     ('table = "missing.csv"', ["[components.pump] table 'missing.csv'", "no such file",
                                "tried"]),
