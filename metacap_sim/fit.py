@@ -2,9 +2,10 @@
 
 The experimenter has a chamber pressure recording and a scene whose numbers they half know
 (the chamber's dead volume, an orifice's conductance, a pump's free flow). :func:`fit`
-identifies the ``free`` numbers, by their paths (those of :meth:`Scene.parameter_key` /
-:meth:`Scene.with_parameter`: ``chamber.volume``, ``aperture.c``, ``supply.orifice.c``,
-``pump.free_flow``, ...), from the trace, with their uncertainty.
+identifies the ``free`` numbers, by their paths (the keys of :meth:`Scene.parameters`, the
+scene file's own keys: ``chamber.volume``, ``aperture.conductance``,
+``supply.orifice.conductance``, ``pump.free_flow``, ...), from the trace, with their
+uncertainty.
 
 Data
     :func:`load_trace`: CSV with ``#`` comment lines and a header whose names carry the units,
@@ -139,9 +140,9 @@ class FitError(MetacapError, ValueError):
 _FIELDS = {
     "volume": ("volume", "m3", "mL", 1e-6, None),
     "opens_above": ("volume", "m3", "mL", 1e-6, None),
-    "c": ("conductance", "m3/(s*Pa)", "dm3/(s*bar)", 1e-8, "conductance"),
+    "conductance": ("conductance", "m3/(s*Pa)", "dm3/(s*bar)", 1e-8, None),
     "free_flow": ("standard_flow", "m3/s", "L/min", 1e-3 / 60, None),
-    "q": ("mass_flow", "kg/s", "g/s", 1e-3, "rate"),
+    "rate": ("mass_flow", "kg/s", "g/s", 1e-3, None),
     "pressure": ("pressure", "Pa", "kPa", 1e3, None),
     "stall_pressure": ("pressure", "Pa", "kPa", 1e3, None),
     "temperature": ("temperature", "K", "K", 1.0, None),
@@ -196,7 +197,7 @@ def _field_of(path):
 
 def parse_parameter_value(path, text, where="value"):
     """The SI value of the quantity ``text`` (a number in SI, or a number with a unit of the
-    parameter's kind: ``120 mL`` for ``*.volume``, ``0.8 dm3/(s*bar)`` for ``*.c``,
+    parameter's kind: ``120 mL`` for ``*.volume``, ``0.8 dm3/(s*bar)`` for ``*.conductance``,
     ``1.2 L/min`` for ``*.free_flow``) for the parameter ``path``."""
     kind, si, *_ = _FIELDS.get(_field_of(path), ("dimensionless", "", "", 1.0, None))
     if isinstance(text, (int, float)) and not isinstance(text, bool):

@@ -53,10 +53,11 @@ def _xp(*values):
 
 @dataclass(frozen=True)
 class Orifice:
-    """ISO 6358 flow device with sonic conductance ``c`` [m^3/(s Pa)], critical ratio ``b``,
-    subsonic index ``m`` and the laminar blend ratio (None: off)."""
+    """ISO 6358 flow device with sonic conductance ``conductance`` C [m^3/(s Pa)], critical
+    ratio ``b``, subsonic index ``m`` and the laminar blend ratio (None: off). The field names
+    are the scene file's keys (``[components.<name>] conductance = ...``)."""
 
-    c: float
+    conductance: float
     b: float = 0.5
     m: float = 0.5
     laminar_ratio: float | None = 0.999
@@ -83,7 +84,7 @@ class Orifice:
         psi = math.sqrt(gamma) * (2.0 / (gamma + 1.0)) ** ((gamma + 1.0) / (2.0 * (gamma - 1.0)))
         c = area * psi / (RHO_ISO8778 * math.sqrt(gas_constant * T_REF))
         kw.setdefault("b", (2.0 / (gamma + 1.0)) ** (gamma / (gamma - 1.0)))
-        return cls(c=c, **kw)
+        return cls(conductance=c, **kw)
 
     def mass_flow(self, p_up, p_down, temperature=T_REF, temperature_down=None):
         """Mass flow [kg/s] from the side at ``p_up`` to the side at ``p_down`` (absolute Pa;
@@ -93,7 +94,7 @@ class Orifice:
         if temperature_down is not None:
             temperature = _xp(p_up, p_down, temperature).where(p_up >= p_down, temperature,
                                                                temperature_down)
-        return iso6358_mass_flow(p_up, p_down, self.c, self.b, self.m, temperature,
+        return iso6358_mass_flow(p_up, p_down, self.conductance, self.b, self.m, temperature,
                                  self.laminar_ratio)
 
     def edge_flow(self, p_a, p_b, gas_a, gas_b):
@@ -102,7 +103,7 @@ class Orifice:
         the side the flow leaves. Equals :meth:`mass_flow` for air."""
         xp = _xp(p_a, p_b, *gas_a, *gas_b)
         up = _upstream(xp, p_a >= p_b, gas_a, gas_b)
-        q = iso6358_mass_flow(p_a, p_b, self.c, self.b, self.m, up.temperature,
+        q = iso6358_mass_flow(p_a, p_b, self.conductance, self.b, self.m, up.temperature,
                               self.laminar_ratio)
         return q * gas_factor(up.gas_constant, up.gamma)
 
@@ -209,7 +210,7 @@ _TUBE_BLEND = 8.0  # k of Tube's blend of laminar and turbulent flow
 
 @dataclass(frozen=True)
 class CheckValve:
-    """A check valve: flow only from node a to node b, through an ISO 6358 conductance ``c``
+    """A check valve: flow only from node a to node b, through an ISO 6358 conductance ``conductance``
     (``b``, ``m``, ``laminar_ratio`` as for :class:`Orifice`) once the pressure difference
     exceeds the ``cracking_pressure`` P_c [Pa]:
 
@@ -220,7 +221,7 @@ class CheckValve:
     """
 
     cracking_pressure: float
-    c: float
+    conductance: float
     b: float = 0.5
     m: float = 0.5
     laminar_ratio: float | None = 0.999
@@ -234,7 +235,7 @@ class CheckValve:
         """Mass flow [kg/s] from node a to node b (absolute Pa), >= 0; see the class."""
         xp = _xp(p_a, p_b, *gas_a, self.cracking_pressure)
         p_up = xp.maximum(p_a - self.cracking_pressure, p_b)
-        q = iso6358_mass_flow(p_up, p_b, self.c, self.b, self.m, gas_a.temperature,
+        q = iso6358_mass_flow(p_up, p_b, self.conductance, self.b, self.m, gas_a.temperature,
                               self.laminar_ratio)
         return q * gas_factor(gas_a.gas_constant, gas_a.gamma)
 
@@ -265,9 +266,9 @@ def _check(obj, key, name, ok, rule):
 
 
 def _check_iso6358(obj, kind, laminar_name):
-    """The checks of an ISO 6358 device's fields c > 0, 0 <= b < 1, 0 < m <= 1 and
+    """The checks of an ISO 6358 device's fields conductance > 0, 0 <= b < 1, 0 < m <= 1 and
     b < laminar_ratio < 1 (or None); messages name the device ``kind``."""
-    _check(obj, "c", f"{kind} conductance C", lambda v: v > 0,
+    _check(obj, "conductance", f"{kind} conductance", lambda v: v > 0,
            "must be > 0 m^3/(s Pa) (1 dm3/(s*bar) = 1e-8)")
     _check(obj, "b", f"{kind} critical ratio b", lambda v: 0.0 <= v < 1.0, "must be in [0, 1)")
     _check(obj, "m", f"{kind} subsonic index m", lambda v: 0.0 < v <= 1.0, "must be in (0, 1]")
@@ -296,16 +297,16 @@ def _check_gas(obj, kind, table_kinds=("factor",)):
 
 @dataclass(frozen=True)
 class ConstantMassFlow:
-    """Constant mass flow:  q = q_m  [kg/s]."""
+    """Constant mass flow:  q = q_m  [kg/s], the field ``rate`` (the scene file's key)."""
 
-    q: float
+    rate: float
     temperature: float = T_REF
     gas_constant: float | None = None
     waveform: object = None
     species: str = "air"
 
     def __post_init__(self):
-        _check(self, "q", "mass flow", lambda v: True, "must be a finite number in kg/s")
+        _check(self, "rate", "mass_flow rate", lambda v: True, "must be a finite number in kg/s")
         _check_gas(self, "mass flow", ("factor", "mass_flow"))
 
     @classmethod
@@ -317,13 +318,13 @@ class ConstantMassFlow:
 
     def mass_flow(self, p, temperature, delivered):
         """q_m [kg/s], whatever the pressures."""
-        return self.q + 0.0 * p
+        return self.rate + 0.0 * p
 
     def flow_at(self, t, p, temperature, delivered):
         """q_m w(t), or the table's mass flow at ``t`` [kg/s]."""
         if self.waveform is None:
             return self.mass_flow(p, temperature, delivered)
-        return _modulated(self.waveform, self.q, t) + 0.0 * p
+        return _modulated(self.waveform, self.rate, t) + 0.0 * p
 
 
 def _modulated(waveform, nominal, t):
@@ -425,7 +426,7 @@ class RegulatedSupply:
         p_up = p_up + 0.0 * p
         t_up = xp.where(p_up >= p, self.temperature, temperature)
         o = self.orifice
-        q = iso6358_mass_flow(p_up, p, o.c, o.b, o.m, t_up, o.laminar_ratio)
+        q = iso6358_mass_flow(p_up, p, o.conductance, o.b, o.m, t_up, o.laminar_ratio)
         own = pure(self.species)  # the inflow is the source's gas (gas_factor: 1 for air)
         return xp.where(p_up >= p, q * gas_factor(own.gas_constant, own.gamma), q)
 

@@ -614,7 +614,7 @@ def _orifice(v, where):
         if aperture:
             return Orifice.from_aperture(v["diameter"], 0.7 if v["cd"] is None else v["cd"],
                                          laminar_ratio=v.get("laminar_ratio", 0.999))
-        return Orifice(c=v["conductance"], b=v["b"], m=v["m"],
+        return Orifice(conductance=v["conductance"], b=v["b"], m=v["m"],
                        laminar_ratio=v.get("laminar_ratio", 0.999))
     except SceneError as err:
         raise SceneError(f"{where}: {err}") from None
@@ -639,7 +639,7 @@ def _source(ctype, v, p0, where, folder=None):
                         stall_pressure=v["stall_pressure"], p0=p0, temperature=v["temperature"],
                         **extra)
         if ctype == "mass_flow":
-            return ConstantMassFlow(q=v["rate"], temperature=v["temperature"], **extra)
+            return ConstantMassFlow(rate=v["rate"], temperature=v["temperature"], **extra)
         if ctype == "supply":
             return RegulatedSupply(pressure=v["pressure"], orifice=_orifice(v, where), p0=p0,
                                    temperature=v["temperature"], **extra)

@@ -246,8 +246,9 @@ class Valve:
         """Mass flow out of the open aperture q_out = s ISO6358(p -> P0) [kg/s], p absolute
         [Pa]; ``c`` overrides the conductance [m^3/(s Pa)] (for the JAX version)."""
         o = self.orifice
-        return self.flow_scale * iso6358_mass_flow(p, self.p0, o.c if c is None else c, o.b,
-                                                   o.m, self.temperature, o.laminar_ratio)
+        c = o.conductance if c is None else c
+        return self.flow_scale * iso6358_mass_flow(p, self.p0, c, o.b, o.m, self.temperature,
+                                                   o.laminar_ratio)
 
     @cached_property
     def thresholds(self) -> Thresholds:
@@ -652,12 +653,12 @@ def orifice_for_frequency(valve: Valve, inflow: float, frequency: float):
     from scipy.optimize import brentq
 
     def with_c(c):
-        return replace(valve, orifice=replace(valve.orifice, c=c))
+        return replace(valve, orifice=replace(valve.orifice, conductance=c))
 
     q_max = valve.inflow_range()
     if q_max is None:
         raise SceneError(valve.thresholds.reason)
-    c_min = valve.orifice.c * inflow / q_max[1]  # q_out is proportional to C
+    c_min = valve.orifice.conductance * inflow / q_max[1]  # q_out is proportional to C
     th = valve.thresholds
     f_top = inflow / (th.mass["open_onset"] - th.mass["charge_start"])
     if not (0 < frequency < f_top):
@@ -694,7 +695,8 @@ def valve_scene(valve: Valve, inflow, *, inertance=None, damping_ratio=1.0, name
     s, r = valve.flow_scale, valve.gas_constant
     if isinstance(inflow, SupplyInflow):
         feed = RegulatedSupply(pressure=float(inflow.pressure[0]), p0=valve.p0,
-                               orifice=replace(inflow.inlet, c=inflow.inlet.c * s),
+                               orifice=replace(inflow.inlet,
+                                               conductance=inflow.inlet.conductance * s),
                                temperature=valve.temperature, gas_constant=r)
     else:
         rate = inflow.rate[0] if isinstance(inflow, MassInflow) else inflow
@@ -704,7 +706,8 @@ def valve_scene(valve: Valve, inflow, *, inertance=None, damping_ratio=1.0, name
                                  wall_temperature=valve.temperature, gas_constant=r),
                  cap=Cap(valve.law, inertance=inertance, damping_ratio=damping_ratio),
                  sources={"feed": feed},
-                 vents={"aperture": replace(valve.orifice, c=valve.orifice.c * s)},
+                 vents={"aperture": replace(valve.orifice,
+                                            conductance=valve.orifice.conductance * s)},
                  actuator=Actuator(valve.actuator) if valve.actuator is not None else None,
                  gates={"aperture": valve.open_dv}, name=name, p0=valve.p0)
 
@@ -779,7 +782,7 @@ def dynamic_runs(valve: Valve, inflow, *, model="hybrid", cycles=4, skip=1,
     scene = valve_scene(valve, inflow.take(idx[:1]), inertance=inertance,
                         damping_ratio=damping_ratio)
     options = {"max_steps": DYNAMIC_MAX_STEPS, **options}
-    done = sweep(scene, t1, "feed.q" if mass_flow else "feed.pressure", values, model=model,
+    done = sweep(scene, t1, "feed.rate" if mass_flow else "feed.pressure", values, model=model,
                  max_segments=segments, **options)
     for i, run in zip(idx, done):
         runs[i] = run

@@ -21,7 +21,7 @@ from metacap_sim.library import data_dir
 from metacap_sim.network.scene_file import load_scene
 
 ML = 1e-6
-FREE_VALVE = ["chamber.volume", "aperture.c"]
+FREE_VALVE = ["chamber.volume", "aperture.conductance"]
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def _truth(scene, paths):
 def test_valve_volume_and_conductance_recovered_within_2_percent(valve, valve_trace):
     true = _truth(valve, FREE_VALVE)
     start = {"chamber.volume": 1.25 * true["chamber.volume"],
-             "aperture.c": 0.75 * true["aperture.c"]}
+             "aperture.conductance": 0.75 * true["aperture.conductance"]}
     result = fit(valve, valve_trace, FREE_VALVE, start=start)
     assert result.converged and result.identifiable
     assert result.model == "quasistatic"
@@ -54,7 +54,7 @@ def test_valve_volume_and_conductance_recovered_within_2_percent(valve, valve_tr
         assert abs(err * true[path]) < 4 * result.stderr[path]
     # the scatter of the estimates over 24 noise draws is 0.011 % and 0.64 % (fit.py)
     assert 0.008 < 100 * result.stderr["chamber.volume"] / true["chamber.volume"] < 0.016
-    assert 0.45 < 100 * result.stderr["aperture.c"] / true["aperture.c"] < 0.9
+    assert 0.45 < 100 * result.stderr["aperture.conductance"] / true["aperture.conductance"] < 0.9
     assert result.rms_pa == pytest.approx(100.0, rel=0.1)  # the noise, nothing more
     assert result.noise_pa == pytest.approx(100.0, rel=0.15)  # estimated from the trace alone
     assert not result.lack_of_fit and "lack of fit" not in result.message
@@ -93,7 +93,7 @@ def test_trace_headers_and_units(tmp_path):
     with pytest.raises(FitError, match="a.csv line 1: .*unknown pressure unit 'mpa'"):
         load_trace(f)
     assert parse_parameter_value("chamber.volume", "90 mL") == pytest.approx(90 * ML)
-    assert parse_parameter_value("aperture.c", "1 dm3/(s*bar)") == pytest.approx(1e-8)
+    assert parse_parameter_value("aperture.conductance", "1 dm3/(s*bar)") == pytest.approx(1e-8)
     assert parse_parameter_value("pump.free_flow", "1.5 L/min") == pytest.approx(2.5e-5)
     assert parse_parameter_value("pump.free_flow", 2.5e-5) == 2.5e-5  # bare numbers: SI
     assert parse_parameter_value("supply.orifice.b", "0.4") == 0.4
@@ -120,8 +120,8 @@ def test_cli_fit_json_scene_file_and_plot(run_cli, tmp_path, valve, valve_trace)
     data.write_text(f"time [ms],pressure [kPa]\n{rows}\n")
     out_toml, png = tmp_path / "fitted.toml", tmp_path / "fit.png"
     code, out, err = run_cli("fit", "valve", "--data", str(data), "--free",
-                             "chamber.volume,aperture.c", "--start",
-                             "chamber.volume=75mL,aperture.c=1.25 dm3/(s*bar)",
+                             "chamber.volume,aperture.conductance", "--start",
+                             "chamber.volume=75mL,aperture.conductance=1.25 dm3/(s*bar)",
                              "--bounds", "chamber.volume=50mL:200mL", "-o", str(out_toml),
                              "--plot", str(png), "--json")
     assert code == 0, err
@@ -130,7 +130,7 @@ def test_cli_fit_json_scene_file_and_plot(run_cli, tmp_path, valve, valve_trace)
                         "iterations", "converged", "message"}
     assert doc["lack_of_fit"] is False
     assert set(doc["parameters"]) == set(FREE_VALVE)
-    assert set(doc["parameters"]["aperture.c"]) == {"value", "stderr"}
+    assert set(doc["parameters"]["aperture.conductance"]) == {"value", "stderr"}
     true = _truth(valve, FREE_VALVE)
     for p in FREE_VALVE:
         assert doc["parameters"][p]["value"] == pytest.approx(true[p], rel=0.02)
@@ -142,8 +142,8 @@ def test_cli_fit_json_scene_file_and_plot(run_cli, tmp_path, valve, valve_trace)
     fitted = load_scene(out_toml)
     assert fitted.chamber.volume == pytest.approx(doc["parameters"]["chamber.volume"]["value"],
                                                   rel=1e-9)
-    assert fitted.vents["aperture"].c == pytest.approx(doc["parameters"]["aperture.c"]["value"],
-                                                       rel=1e-9)
+    assert fitted.vents["aperture"].conductance == pytest.approx(
+        doc["parameters"]["aperture.conductance"]["value"], rel=1e-9)
     assert tomllib.loads(text)["components"]["aperture"]["b"] == pytest.approx(0.5282817877)
     # never an input as output
     code, _, err = run_cli("fit", "valve", "--data", str(data), "--free", "chamber.volume",
@@ -168,7 +168,7 @@ def _bad(tmp_path, rows, header="t_s,p_gauge_kPa"):
     ("text", r"bad.csv line 2: cannot read 'abc' as a number"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(run_cli, tmp_path, case, match):
-    free = "chamber.volume,aperture.c"
+    free = "chamber.volume,aperture.conductance"
     extra = []
     if case == "unsorted":
         data = _bad(tmp_path, ["0,0", "0.02,0.1", "0.01,0.2"])
@@ -185,7 +185,7 @@ def test_cli_bad_input_is_one_line_exit_2(run_cli, tmp_path, case, match):
     else:
         data = _bad(tmp_path, [f"{t:.3f},0.0" for t in np.arange(0, 1, 0.01)])
         if case == "no_path":
-            free = "chamber.volum,aperture.c"
+            free = "chamber.volum,aperture.conductance"
         else:
             extra = ["--bounds", "chamber.volume=50mL:80mL"]
     code, out, err = run_cli("fit", "valve", "--data", data, "--free", free, *extra)
@@ -199,7 +199,7 @@ def test_cli_bad_input_is_one_line_exit_2(run_cli, tmp_path, case, match):
 
 def test_python_api_bad_requests(valve, valve_trace):
     with pytest.raises(FitError, match="not a free parameter"):
-        fit(valve, valve_trace, ["chamber.volume"], start={"aperture.c": 1e-8})
+        fit(valve, valve_trace, ["chamber.volume"], start={"aperture.conductance": 1e-8})
     with pytest.raises(FitError, match="follows the scene-wide value"):
         fit(valve, valve_trace, ["supply.p0"])
     with pytest.raises(FitError, match="lower bound must be below"):

@@ -58,7 +58,7 @@ VA, VB, PA = 0.1e-6, 0.05e-6, 30e3
 TUBE = Tube(length=1.0, diameter=0.1e-3)
 # choked vent: tau = V / (C rho0 R T) ~ 1.0 s; choked while P0/p <= b, i.e. t < 1.09 s
 V_VENT, P_VENT = 100e-6, 500e3
-NOZZLE = Orifice(c=1e-9, b=0.5)
+NOZZLE = Orifice(conductance=1e-9, b=0.5)
 # check valves
 V_CV, P_CV, CRACK = 50e-6, 50e3, 10e3
 BENCH_T1 = 40.0
@@ -71,8 +71,10 @@ def bench_network():
              Node("cv_in", V_CV, pressure=P_CV), Node("cv_out", V_CV, pressure=P_CV))
     edges = (Edge("tube", "a", "b", TUBE),
              Edge("nozzle", "vent", AMBIENT, NOZZLE),
-             Edge("cv_into", AMBIENT, "cv_in", CheckValve(cracking_pressure=CRACK, c=1e-9)),
-             Edge("cv_outof", "cv_out", AMBIENT, CheckValve(cracking_pressure=CRACK, c=1e-9)))
+             Edge("cv_into", AMBIENT, "cv_in",
+                  CheckValve(cracking_pressure=CRACK, conductance=1e-9)),
+             Edge("cv_outof", "cv_out", AMBIENT,
+                  CheckValve(cracking_pressure=CRACK, conductance=1e-9)))
     return Network(nodes=nodes, edges=edges, name="bench", t1=BENCH_T1)
 
 
@@ -155,14 +157,14 @@ def test_choked_vent_decays_exponentially(bench):
     """While P0/p <= b the vent passes q = C p rho0 sqrt(T0/T): p(t) = p(0) exp(-t/tau),
     tau = V / (C rho0 sqrt(T0/T) R T)."""
     _, res = bench
-    tau = V_VENT / (NOZZLE.c * RHO_ISO8778 * RT)
+    tau = V_VENT / (NOZZLE.conductance * RHO_ISO8778 * RT)
     times = BENCH_TIMES[BENCH_TIMES <= 1.0]
     p_ref = (P_ATM + P_VENT) * np.exp(-times / tau)
     assert np.all(P_ATM / p_ref <= NOZZLE.b)  # all choked
     i = first_index(res.t, times)
     p = res.nodes["vent"]["p_gauge"][i] + P_ATM
     assert p == rel(p_ref, 1e-7)
-    assert res.flows["nozzle"]["q"][i] == rel(NOZZLE.c * p_ref * RHO_ISO8778, 1e-7)
+    assert res.flows["nozzle"]["q"][i] == rel(NOZZLE.conductance * p_ref * RHO_ISO8778, 1e-7)
     # and it ends at ambient
     assert abs(res.nodes["vent"]["p_gauge"][-1]) < 1e-3
 
@@ -539,7 +541,8 @@ def test_bad_network_toml_is_one_line_naming_the_component(mutate, names):
 
 # ============================================================================ parameters
 BENCH_PATHS = [k for k in bench_network().parameters() if k.endswith(
-    (".volume", ".length", ".diameter", ".c", ".cracking_pressure"))]
+    (".volume", ".length", ".diameter", ".conductance",
+     ".cracking_pressure"))]
 
 
 @settings(max_examples=40, deadline=None)

@@ -230,7 +230,7 @@ def test_tube_bad_geometry(kw, name):
 # ------------------------------------------------------------------------------ check valve
 
 def test_check_valve():
-    valve = CheckValve(cracking_pressure=5e3, c=2e-9)
+    valve = CheckValve(cracking_pressure=5e3, conductance=2e-9)
     orifice = Orifice(2e-9)
     assert valve.edge_flow(P0, 2e5, AIR, AIR) == 0.0  # reverse
     assert valve.edge_flow(P0 + 4.9e3, P0, AIR, AIR) == 0.0  # below cracking
@@ -254,7 +254,7 @@ def test_check_valve_jit_and_validation():
     assert math.isfinite(float(jax.grad(lambda p: valve.edge_flow(p, P0, AIR, AIR))(2e5)))
     with pytest.raises(SceneError, match="check valve cracking_pressure = -1.0: must be >= 0"):
         CheckValve(-1.0, 1e-9)
-    with pytest.raises(SceneError, match="check valve conductance C"):
+    with pytest.raises(SceneError, match="check valve conductance"):
         CheckValve(0.0, 0.0)
 
 

@@ -88,7 +88,8 @@ def test_one_chamber_co2_canister_counts_its_co2():
     keeps its start mass (the one-chamber engine counted the CO2 as air)."""
     law = load_scene("gripper_10mL").cap.law
     scene = Scene(chamber=Chamber(volume=50e-6), cap=Cap(law),
-                  sources={"canister": CO2Canister(pressure=60e3, orifice=Orifice(c=2e-10))},
+                  sources={"canister": CO2Canister(pressure=60e3,
+                                                   orifice=Orifice(conductance=2e-10))},
                   t1=0.5, model="auto")
     res = simulate(scene)
     fin = res.final()

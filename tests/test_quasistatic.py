@@ -80,7 +80,7 @@ def test_series_contract(hybrid):
 
 def _constant_flow_scene(q=2e-5, v0=50e-6):
     return Scene(chamber=Chamber(volume=v0), cap=Cap(get_law("metacap_fig1")),
-                 sources={"feed": ConstantMassFlow(q=q)}, t1=3.0, name="constant")
+                 sources={"feed": ConstantMassFlow(rate=q)}, t1=3.0, name="constant")
 
 
 def test_constant_mass_flow_closed_form():
@@ -168,7 +168,7 @@ def test_stalled_pump_holds_at_its_equilibrium():
 
 def test_vented_chamber_empties_to_ambient():
     scene = Scene(chamber=Chamber(volume=50e-6, pressure=20e3), cap=Cap(get_law("metacap_fig1")),
-                  vents={"leak": Orifice(c=2e-10)}, t1=30.0, name="leak")
+                  vents={"leak": Orifice(conductance=2e-10)}, t1=30.0, name="leak")
     res = simulate_quasistatic(scene, save_at=[0.0, 1.0, 30.0])
     p = res.series["p_gauge"]
     assert p[0] == pytest.approx(20e3, rel=1e-9)
@@ -198,7 +198,7 @@ def test_ineligible_scenes_are_named():
     with pytest.raises(SceneError, match="not eligible for the quasi-static level.*isothermal"):
         simulate_quasistatic(poly)
     co2 = Scene(chamber=base.chamber, cap=base.cap, name="co2",
-                sources={"can": CO2Canister(pressure=50e3, orifice=Orifice(c=1e-10),
+                sources={"can": CO2Canister(pressure=50e3, orifice=Orifice(conductance=1e-10),
                                             saturation_pressure=5.7e6)})
     with pytest.raises(SceneError, match="CO2 canister"):
         simulate_quasistatic(co2)

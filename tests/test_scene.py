@@ -79,7 +79,7 @@ def test_vent_through_an_orifice():
     data = variant(components__vent={"type": "orifice", "conductance": "0.5 dm3/(s*bar)"})
     data["connections"].append({"from": "chamber", "to": "ambient", "via": "vent"})
     scene = scene_from_dict(data)
-    assert scene.vents["vent"].c == pytest.approx(0.5e-8)
+    assert scene.vents["vent"].conductance == pytest.approx(0.5e-8)
 
 
 def test_unknown_parameter_for_a_sweep():

@@ -34,7 +34,7 @@ DRIVER = dict(volume=60 * ML, rate=1 * ML, stroke=49 * ML)
 
 
 def closed_forms_network():
-    wide = Orifice(c=1e-7)  # 10 dm^3/(s bar): the two volumes equalise in ~0.1 ms
+    wide = Orifice(conductance=1e-7)  # 10 dm^3/(s bar): the two volumes equalise in ~0.1 ms
     return m.Network(nodes=(
         m.Node("alone", 20 * ML, rate=0.4 * ML, stroke=15 * ML),
         m.Node("adiabatic", 20 * ML, gas="adiabatic", rate=0.4 * ML, stroke=10 * ML),

@@ -169,7 +169,7 @@ def test_components_take_names_and_numpy_numbers(fig1):
         assert type(chamber.volume) is float and chamber.volume == pytest.approx(float(volume))
     pump = Pump(np.float64(2e-5), np.float32(7e4))
     assert type(pump.stall_pressure) is float
-    assert type(Orifice(np.float32(2e-9)).c) is float
+    assert type(Orifice(np.float32(2e-9)).conductance) is float
     valve = Valve("valve_cap", np.float32(100e-6), Orifice(2e-9, b=0.3))
     assert valve.law.name == "valve_cap" and type(valve.chamber) is float
     res = couple("swimmer_cap", "bending_actuator", gas_volume=np.float32(20e-6),

@@ -152,7 +152,7 @@ def test_cycle_trace_spans_the_period(valve):
 def test_aperture_conversion(law):
     by_size = Valve(law, 100e-6, Orifice.from_aperture(3e-3, 0.7))
     c = 0.7 * math.pi * 3e-3**2 / 4 * 0.6847 / (RHO_ISO8778 * math.sqrt(R_AIR * T_REF))
-    assert by_size.orifice.c == pytest.approx(c, rel=1e-3)
+    assert by_size.orifice.conductance == pytest.approx(c, rel=1e-3)
 
 
 def test_jax_period_and_gradient(valve, law):

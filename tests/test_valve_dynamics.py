@@ -115,7 +115,8 @@ def test_shipped_valve_scene_is_the_quasistatic_valve(law):
     scene = load_scene("valve")
     vent = scene.vents["aperture"]
     three_mm = Orifice.from_aperture(3e-3, 0.7)
-    assert vent.c == pytest.approx(three_mm.c, rel=1e-9) and vent.b == pytest.approx(three_mm.b)
+    assert vent.conductance == pytest.approx(three_mm.conductance, rel=1e-9)
+    assert vent.b == pytest.approx(three_mm.b)
     supply = scene.sources["supply"]
     valve = Valve(law, scene.chamber.volume, vent)
     assert scene.gates["aperture"] == pytest.approx(valve.open_dv, rel=1e-9)

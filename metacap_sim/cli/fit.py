@@ -14,15 +14,16 @@ from .options import FIGURE, check_outputs
               help="Pressure trace CSV with units in its header (t_s,p_gauge_Pa; "
               "'time [ms],pressure [kPa]'; p_abs_kPa for absolute pressure).")
 @click.option("--free", required=True,
-              help="Comma-separated parameter paths to fit, e.g. chamber.volume,aperture.c "
-              "(the paths of sweeps; a wrong one lists the valid ones).")
+              help="Comma-separated parameter paths to fit, e.g. "
+              "chamber.volume,aperture.conductance (the scene file's keys, as in sweeps; a "
+              "wrong one lists the valid ones).")
 @click.option("--bounds", multiple=True,
               help="PATH=LO:HI with units, e.g. 'chamber.volume=50mL:200mL' (either end may "
               "be empty; comma-separated or repeated). Default: a factor 1000 around the "
               "start.")
 @click.option("--start", multiple=True,
-              help="PATH=VALUE with units, e.g. 'aperture.c=0.8 dm3/(s*bar)' (default: the "
-              "scene's values; bare numbers SI).")
+              help="PATH=VALUE with units, e.g. 'aperture.conductance=0.8 dm3/(s*bar)' "
+              "(default: the scene's values; bare numbers SI).")
 @click.option("--model", type=click.Choice(["auto", "quasistatic", "hybrid", "inertial"]),
               default=None, help="Model level (default: the scene's; auto: the cheapest).")
 @click.option("--max-evaluations", type=click.IntRange(min=1), default=200, show_default=True,

@@ -110,14 +110,14 @@ def valve(law, read_law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, o
     if as_json:
         click.echo(json.dumps({
             "law": result.law, "model": result.model, "gas": gas, "chamber_m3": chamber,
-            "orifice_c_m3_s_pa": orifice.c, "orifice_b": orifice.b,
+            "orifice_c_m3_s_pa": orifice.conductance, "orifice_b": orifice.b,
             "open_dv_m3": the_valve.open_dv, "thresholds_reason": th.reason,
             "oscillation_range": None if limits is None else
             {"quantity": quantity, "min": limits[0], "max": limits[1]},
             "results": result.rows()}, indent=2, allow_nan=False))
         return
     click.echo(f"valve ({result.model}): law {result.law} on {chamber * 1e6:.4g} mL of {gas}, aperture "
-               f"C = {orifice.c:.4g} m^3/(s Pa), b = {orifice.b:.3g}, membrane opens at "
+               f"C = {orifice.conductance:.4g} m^3/(s Pa), b = {orifice.b:.3g}, membrane opens at "
                f"{the_valve.open_dv * 1e6:.4g} mL")
     if th.reason:
         click.echo(f"  {th.reason}")

@@ -157,7 +157,7 @@ def network_from_dict(data, name, folder, p0, t1, model):
                 device = Tube(length=v["length"], diameter=v["diameter"])
             elif kind == "check_valve":
                 device = CheckValve(cracking_pressure=v["cracking_pressure"],
-                                    c=v["conductance"], b=v["b"], m=v["m"])
+                                    conductance=v["conductance"], b=v["b"], m=v["m"])
             else:
                 device = _orifice(v, where)
         except SceneError as err:
