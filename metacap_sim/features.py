@@ -1,7 +1,12 @@
-"""Features of a P-V law: peaks, valleys, zeros, class, everted state and energies.
+"""Features of a tabulated law: peaks, valleys, zeros, class, everted state and energies.
 
 All features are computed exactly on the piecewise-cubic interpolant (roots of cubic and
-quadratic pieces), never on a sampled copy of it.
+quadratic pieces), never on a sampled copy of it. They are written below for a P-V law; a
+force-deflection law F(delta) (:mod:`metacap_sim.force_law`: delta [m], F [N]) has the same
+features, with two differences set by its :class:`~metacap_sim.pvlaw.LawKind`: its energy
+barrier is the forward one, E_b = E(z_down) (the work that pushes the cap from the undeformed
+state to where the force returns to zero after the peak, beyond which it snaps by itself), and
+it reports its initial stiffness F'(0) [N/m].
 
 Definitions (volumes dV [m^3], gauge pressures P [Pa], energies [J], E(dV) = int_0^dV P):
 - peak: local maximum of P; valley: local minimum of P.
@@ -31,13 +36,25 @@ from . import ppoly
 
 @dataclass(frozen=True)
 class Point:
-    """A point on a law: volume change [m^3] and gauge pressure [Pa]."""
+    """A point on a law: abscissa ``x`` and ordinate ``y`` in SI (for a P-V law the volume
+    change ``dv`` [m^3] and the gauge pressure ``p`` [Pa]; for a force law the deflection
+    [m] and the force [N])."""
 
-    dv: float
-    p: float
+    x: float
+    y: float
 
-    def to_dict(self):
-        return {"dv_m3": self.dv, "p_pa": self.p}
+    @property
+    def dv(self):
+        """The volume change of a P-V law's point [m^3]."""
+        return self.x
+
+    @property
+    def p(self):
+        """The gauge pressure of a P-V law's point [Pa]."""
+        return self.y
+
+    def to_dict(self, keys=("dv_m3", "p_pa")):
+        return {keys[0]: self.x, keys[1]: self.y}
 
 
 @dataclass(frozen=True)
@@ -56,23 +73,30 @@ class LawFeatures:
     range: tuple
     interpolation: str = "cubic"
     noise: float | None = 0.0  # [Pa]; None: too few rows to estimate (the interpolant is exact)
+    initial_stiffness: float = 0.0  # y'(0) [SI]
+    kind: object = None  # the law's LawKind (JSON keys, barrier); set by law_features
 
     def to_dict(self):
-        """The JSON contract of ``metacap-sim characterize --json`` (SI units)."""
-        return {
+        """The JSON contract of ``metacap-sim characterize --json`` (SI units); the keys of
+        a force law are its kind's (``delta_m``, ``f_n``, ``zeros_m``, ...)."""
+        pt, ft, zeros, everted, span, noise = self.kind.keys
+        out = {
             "law": self.law,
             "class": self.law_class,
-            "peaks": [pt.to_dict() for pt in self.peaks],
-            "valleys": [pt.to_dict() for pt in self.valleys],
-            "zeros_m3": list(self.zeros),
-            "everted_dv_m3": self.everted_dv,
+            "peaks": [p.to_dict((pt, ft)) for p in self.peaks],
+            "valleys": [p.to_dict((pt, ft)) for p in self.valleys],
+            zeros: list(self.zeros),
+            everted: self.everted_dv,
             "energy_barrier_j": self.energy_barrier,
             "stored_energy_j": self.stored_energy,
             "loop_energy_j": self.loop_energy,
-            "range_m3": list(self.range),
+            span: list(self.range),
             "interpolation": self.interpolation,
-            "noise_pa": self.noise,
+            noise: self.noise,
         }
+        if self.kind.stiffness_key:
+            out[self.kind.stiffness_key] = self.initial_stiffness
+        return out
 
 
 def level_crossings(law, level=0.0, derivative=False, turns=None):
@@ -89,8 +113,8 @@ def law_features(law) -> LawFeatures:
     """Compute the :class:`LawFeatures` of ``law``."""
     extrema = ppoly.turns(law.breaks, law.coeffs)
     turns, direction = extrema[0], extrema[1]
-    peaks = tuple(Point(float(v), float(law.pressure(v))) for v in turns[direction < 0])
-    valleys = tuple(Point(float(v), float(law.pressure(v))) for v in turns[direction > 0])
+    peaks = tuple(Point(float(v), float(law.value(v))) for v in turns[direction < 0])
+    valleys = tuple(Point(float(v), float(law.value(v))) for v in turns[direction > 0])
     zeros, zdir = level_crossings(law, 0.0, turns=extrema)
     everted = barrier = stored = None
     if not peaks:
@@ -105,6 +129,8 @@ def law_features(law) -> LawFeatures:
                 everted = float(up[0])
                 stored = float(law.energy(everted))
                 barrier = float(law.energy(down[0]) - stored)
+            if law.KIND.barrier == "forward":
+                barrier = float(law.energy(down[0]))
         else:
             law_class = "monostable" if any(v.dv > pk.dv for v in valleys) else "softening"
     return LawFeatures(
@@ -112,7 +138,8 @@ def law_features(law) -> LawFeatures:
         zeros=tuple(float(z) for z in zeros), everted_dv=everted, energy_barrier=barrier,
         stored_energy=stored, loop_energy=_loop_energy(law, peaks, valleys, extrema),
         range=(float(law.breaks[0]), float(law.breaks[-1])),
-        interpolation=law.interpolation, noise=law.noise)
+        interpolation=law.interpolation, noise=law.noise,
+        initial_stiffness=float(law.slope(law.breaks[0])), kind=law.KIND)
 
 
 def _loop_energy(law, peaks, valleys, extrema):

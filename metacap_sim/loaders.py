@@ -11,6 +11,10 @@ dV = (dV/R^3) R^3, P = (P/mu) mu.
 
 Abaqus ``.rpt`` XY reports: two whitespace-separated columns, every line that is not two numbers
 is skipped; the caller gives the units.
+
+The reader is the same for every kind of tabulated law (:class:`~metacap_sim.pvlaw.LawKind`):
+a force-deflection law's columns are named by its kind's stems and units (``delta [mm],F [N]``,
+``delta_m,F_N``; see :mod:`metacap_sim.force_law`), and it has no normalised form.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ import numpy as np
 from .errors import InputTypeError, PVLawError, SceneError
 from .inputs import as_instance, as_number
 from .interpolation import INTERPOLATIONS
-from .pvlaw import PVLaw
+from .pvlaw import PV, PVLaw
 from .units import parse_quantity, unit_factor
 
 _NORMALISED = {"volume": ("dv_over_r3", "dv/r^3", "dv/r3"), "pressure": ("p_over_mu", "p/mu")}
@@ -46,7 +50,7 @@ def load_law(path, *, name=None, volume_unit=None, pressure_unit=None, shear_mod
     jumps, where a spline would overshoot) is its default interpolation.
     """
     path = _as_path(path, "load_law path")
-    _check_options(options, LAW_OPTIONS, "load_law")
+    check_options(options, LAW_OPTIONS, "load_law")
     metadata, dv, p, lines = _read_table(path, volume_unit, pressure_unit, shear_modulus, radius)
     law_name = name or metadata.get("name") or path.stem
     if "interpolation" not in options and metadata.get("interpolation") in INTERPOLATIONS:
@@ -87,7 +91,7 @@ def _as_path(path, name):
     return Path(as_instance(path, (str, os.PathLike), name))
 
 
-def _check_options(options, known, where):
+def check_options(options, known, where):
     """Refuse keyword arguments not in ``known``, naming the closest valid one."""
     for key in options:
         if key not in known:
@@ -117,22 +121,53 @@ def read_text(path, error=PVLawError, what="the file"):
         raise error(f"{path}: cannot read {what} ({err})") from None
 
 
-def _read_table(path, volume_unit, pressure_unit, shear_modulus, radius):
-    """(metadata, dV [m^3], P [Pa], line numbers) of a CSV table or an ``.rpt`` report."""
+def _read_table(path, volume_unit, pressure_unit, shear_modulus, radius, kind=PV):
+    """(metadata, x, y, line numbers) of a CSV table or an ``.rpt`` report of a law of
+    ``kind``, in SI (for a P-V law dV [m^3], P [Pa]); ``volume_unit``/``pressure_unit`` are
+    the units of an ``.rpt`` report's two columns."""
     text = read_text(path)
     if path.suffix.lower() == ".rpt":
         if not (volume_unit and pressure_unit):
+            cli_names, py_names, example = kind.unit_options
             raise PVLawError(f"{path}: an .rpt report has no units; give them with "
-                             "--volume-unit and --pressure-unit (command line) or volume_unit= "
-                             "and pressure_unit= (Python), e.g. mL and kPa")
+                             f"{cli_names} (command line) or {py_names} (Python), e.g. "
+                             f"{example}")
         dv, p, lines = _read_rpt(path, text)
-        metadata, scale_v, scale_p = {}, _factor(path, volume_unit, "volume"), \
-            _factor(path, pressure_unit, "pressure")
+        metadata, scale_v, scale_p = {}, _factor(path, volume_unit, kind.x_units), \
+            _factor(path, pressure_unit, kind.y_units)
     else:
-        metadata, header_line, header, dv, p, lines = _read_csv(path, text)
+        metadata, header_line, header, dv, p, lines = _read_csv(path, text, kind)
         scale_v, scale_p = _column_scales(path, header_line, header, metadata, shear_modulus,
-                                          radius)
+                                          radius, kind)
     return (metadata, np.asarray(dv, float) * scale_v, np.asarray(p, float) * scale_p, lines)
+
+
+def read_law_table(path, kind, x_unit=None, y_unit=None):
+    """(metadata, x, y, line numbers) of the table file ``path`` of a law of ``kind`` in SI,
+    with the units of an ``.rpt`` report's columns; ``path`` a string or path-like."""
+    return _read_table(_as_path(path, "path"), x_unit, y_unit, None, None, kind)
+
+
+def table_kind(path, kinds):
+    """The kind among ``kinds`` whose columns the header of the CSV file ``path`` names, or
+    None (no such header, an ``.rpt`` report, or no readable file)."""
+    path = Path(path)
+    if path.suffix.lower() == ".rpt":
+        return None
+    try:
+        with path.open(encoding="utf-8-sig") as stream:
+            header = next((line for line in stream
+                           if line.strip() and not line.lstrip().startswith("#")), None)
+    except (OSError, UnicodeDecodeError):
+        return None
+    if header is None:
+        return None
+    columns = [f.strip() for f in header.split(",")]
+    for kind in kinds:
+        found = {_classify(c, kind)[0] for c in columns}
+        if {"volume", "pressure"} <= found:
+            return kind
+    return None
 
 
 def _factor(path, unit, kind):
@@ -153,7 +188,7 @@ def _numbers(path, lineno, fields):
     return values
 
 
-def _read_csv(path, text):
+def _read_csv(path, text, kind=PV):
     metadata, header, header_line = {}, None, 0
     dv, p, lines = [], [], []
     columns = None
@@ -170,7 +205,7 @@ def _read_csv(path, text):
         fields = [f.strip() for f in line.split(",")]
         if header is None:
             header, header_line = fields, lineno
-            columns = _pick_columns(path, lineno, header)
+            columns = _pick_columns(path, lineno, header, kind)
             table = _fast_rows(rows[lineno:], len(header), lineno + 1)
             if table is not None:
                 values, lines = table
@@ -185,7 +220,8 @@ def _read_csv(path, text):
         p.append(values[columns[1]])
         lines.append(lineno)
     if header is None:
-        raise PVLawError(f"{path}: no header line; expected e.g. 'dV_mL,P_kPa'")
+        raise PVLawError(f"{path}: no header line; expected e.g. "
+                         f"{kind.header_example.split(', ')[0]}")
     return metadata, header_line, [header[columns[0]], header[columns[1]]], dv, p, lines
 
 
@@ -218,40 +254,41 @@ def split_column(column):
     return stem.strip(" _").lower(), unit
 
 
-def _classify(column):
-    """(kind, unit) of a column name: kind 'volume' or 'pressure', unit (as written: its case
-    is its meaning, mL against ML) or 'normalised'."""
+def _classify(column, kind=PV):
+    """(role, unit) of a column name: role 'volume' (the abscissa of a law of ``kind``: a
+    P-V law's volume) or 'pressure' (the ordinate), unit (as written: its case is its
+    meaning, mL against ML) or 'normalised' (P-V laws only)."""
     column = column.strip()
-    for kind, names in _NORMALISED.items():
-        if column.lower().replace(" ", "") in names:
-            return kind, "normalised"
+    if kind is PV:
+        for role, names in _NORMALISED.items():
+            if column.lower().replace(" ", "") in names:
+                return role, "normalised"
     split = split_column(column)
     if split is None:
         return None, None
     stem, unit = split
-    if stem in ("dv", "v", "volume", "volume_change", "dvolume", "delta_v", "cavity_volume"):
+    if stem in kind.x_stems:
         return "volume", unit
-    if stem in ("p", "pressure", "gauge_pressure", "cavity_pressure"):
+    if stem in kind.y_stems:
         return "pressure", unit
     return None, None
 
 
-def _pick_columns(path, lineno, header):
+def _pick_columns(path, lineno, header, kind=PV):
     found = {}
     for i, column in enumerate(header):
-        kind, _ = _classify(column)
-        if kind and kind not in found:
-            found[kind] = i
+        role, _ = _classify(column, kind)
+        if role and role not in found:
+            found[role] = i
     if len(found) < 2:
         raise PVLawError(
-            f"{path} line {lineno}: header '{','.join(header)}' needs a volume column and a "
-            "pressure column with units, e.g. 'dV_mL,P_kPa', 'dV [mL],P [kPa]', "
-            "'volume_change_mL,pressure_kPa' or 'dV_over_R3,P_over_mu'")
+            f"{path} line {lineno}: header '{','.join(header)}' needs a {kind.x_word} column "
+            f"and a {kind.y_word} column with units, e.g. {kind.header_example}")
     return found["volume"], found["pressure"]
 
 
-def _column_scales(path, lineno, header, metadata, shear_modulus, radius):
-    (_, v_unit), (_, p_unit) = _classify(header[0]), _classify(header[1])
+def _column_scales(path, lineno, header, metadata, shear_modulus, radius, kind=PV):
+    (_, v_unit), (_, p_unit) = _classify(header[0], kind), _classify(header[1], kind)
     where = f"{path} line {lineno}"
     if "normalised" in (v_unit, p_unit):
         mu = (_scale(shear_modulus, "shear_modulus", "Pa") if shear_modulus is not None
@@ -262,8 +299,8 @@ def _column_scales(path, lineno, header, metadata, shear_modulus, radius):
             raise PVLawError(f"{path}: shear modulus and radius must be > 0 to scale a "
                              "normalised law")
     try:
-        scale_v = r**3 if v_unit == "normalised" else unit_factor(v_unit, "volume")
-        scale_p = mu if p_unit == "normalised" else unit_factor(p_unit, "pressure")
+        scale_v = r**3 if v_unit == "normalised" else unit_factor(v_unit, kind.x_units)
+        scale_p = mu if p_unit == "normalised" else unit_factor(p_unit, kind.y_units)
     except SceneError as err:
         raise PVLawError(f"{where}: {err}") from None
     return scale_v, scale_p

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
+from typing import ClassVar
 from functools import cached_property
 
 import numpy as np
@@ -35,20 +36,73 @@ EXTRAPOLATIONS = ("error", "linear", "clip")
 
 
 @dataclass(frozen=True)
-class PVLaw:
-    """A validated, interpolated P-V law. Build it with :meth:`from_arrays` or a loader.
+class LawKind:
+    """What the two columns of a tabulated law are: the names, SI units and magnitudes used in
+    messages and checks, the header stems and unit kinds a table file may use, and the JSON
+    keys of its features. One law machinery (:class:`TabulatedLaw`) serves every kind."""
 
-    Attributes: ``name``; ``dv`` and ``p``, the table [m^3], [Pa]; ``breaks`` and ``coeffs``,
-    the piecewise cubic P = sum_k c[k] (dV - b_i)^(3-k) on [b_i, b_i+1]; ``energy_at_breaks``
-    [J]; ``interpolation``, the interpolant used (``cubic``, ``pchip`` or ``smoothing``), and
-    ``requested_interpolation`` (the same, or ``auto``); ``noise``, the table's estimated noise
-    level [Pa] (None for a table too short to estimate it, see
-    :data:`~metacap_sim.interpolation.MIN_NOISE_ROWS`); ``extrapolate``; ``metadata`` (the file's ``# key: value`` lines).
+    short: str  # "P-V": "a P-V law"
+    x: str  # the abscissa's symbol in messages ("dV")
+    y: str  # the ordinate's symbol ("P")
+    x_word: str  # "volume"
+    y_word: str  # "pressure"
+    x_si: str  # "m^3"
+    y_si: str  # "Pa"
+    shown: tuple  # (unit, factor from SI) of abscissae in messages: ("mL", 1e6)
+    x_span: tuple  # (smallest, largest) max|x| of a plausible table [SI], and as written
+    y_top: tuple  # largest plausible max|y| [SI], and as written
+    zero: str  # what the law starts at: "gauge pressure"
+    options: tuple  # the names of the (y(0) tolerance, shift, x offset) arguments
+    offset_hint: str  # how to shift a table that does not start at 0
+    arg: str  # the evaluation argument's name ("dv")
+    x_stems: tuple  # header names of the abscissa column ("dv", "volume", ...)
+    y_stems: tuple
+    x_units: str  # unit kind of the abscissa column (units.py: "volume")
+    y_units: str
+    header_example: str  # "'dV_mL,P_kPa', 'dV [mL],P [kPa]'"
+    unit_options: tuple  # (CLI options, Python arguments) giving an .rpt report's units
+    keys: tuple  # JSON keys: (point x, point y, zeros, everted, range, noise)
+    barrier: str  # "reverse": E(z_down) - E(everted); "forward": E(z_down)
+    stiffness_key: str | None = None  # JSON key of the initial slope y'(0), if reported
+
+
+PV = LawKind(
+    short="P-V", x="dV", y="P", x_word="volume", y_word="pressure", x_si="m^3", y_si="Pa",
+    shown=("mL", 1e6), x_span=(1e-15, 1e3, "1e-15 to 1e3"), y_top=(1e12, "1e12"), zero="gauge pressure",
+    offset_hint="pass dv_offset='first' (command line: --dv-offset first; scene files: "
+                "dv_offset = \"first\")",
+    options=("p0_tol", "shift_pressure", "dv_offset"), arg="dv",
+    x_stems=("dv", "v", "volume", "volume_change", "dvolume", "delta_v", "cavity_volume"),
+    y_stems=("p", "pressure", "gauge_pressure", "cavity_pressure"),
+    x_units="volume", y_units="pressure",
+    header_example="'dV_mL,P_kPa', 'dV [mL],P [kPa]', 'volume_change_mL,pressure_kPa' or "
+                   "'dV_over_R3,P_over_mu'",
+    unit_options=("--volume-unit and --pressure-unit", "volume_unit= and pressure_unit=",
+                  "mL and kPa"),
+    keys=("dv_m3", "p_pa", "zeros_m3", "everted_dv_m3", "range_m3", "noise_pa"),
+    barrier="reverse")
+
+
+@dataclass(frozen=True)
+class TabulatedLaw:
+    """A validated, interpolated law y(x) of a :class:`LawKind` (class attribute ``KIND``):
+    the machinery every tabulated law shares. Build one with a subclass's ``from_arrays`` or a
+    loader.
+
+    Attributes: ``name``; ``x`` and ``y``, the table (SI units of the kind); ``breaks`` and
+    ``coeffs``, the piecewise cubic y = sum_k c[k] (x - b_i)^(3-k) on [b_i, b_i+1];
+    ``energy_at_breaks``, E = int_0^x y dx' at the breaks [J]; ``interpolation``, the
+    interpolant used (``cubic``, ``pchip`` or ``smoothing``), and ``requested_interpolation``
+    (the same, or ``auto``); ``noise``, the table's estimated noise level (units of y; None for
+    a table too short to estimate it, see :data:`~metacap_sim.interpolation.MIN_NOISE_ROWS`);
+    ``extrapolate``; ``metadata`` (the file's ``# key: value`` lines).
     """
 
+    KIND: ClassVar[LawKind] = PV
+
     name: str
-    dv: np.ndarray
-    p: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
     breaks: np.ndarray
     coeffs: np.ndarray
     energy_at_breaks: np.ndarray
@@ -60,29 +114,18 @@ class PVLaw:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_arrays(cls, dv, p, *, name="law", interpolation="auto", extrapolate="error",
-                    metadata=None, source=None, lines=None, p0_tol=None, shift_pressure=False,
-                    dv_offset=None, smoothing=None) -> PVLaw:
-        """Validate a table (dV [m^3], P [Pa]) and build its interpolant.
-
-        Checks: at least 4 points, all finite, dV strictly increasing (exact duplicate rows are
-        dropped with a warning), dV[0] = 0 (``dv_offset`` = a number or ``"first"`` shifts it),
-        |P(0)| <= ``p0_tol`` (default 1e-4 max|P|; ``shift_pressure=True`` subtracts P(0)).
-        Volumes must span 1e-15 to 1e3 m^3 and pressures stay below 1e12 Pa (anything else is a
-        unit mistake, and would overflow the interpolant's coefficients).
-        ``source`` and ``lines`` (file name and 1-based line of each row) go into messages.
-        ``interpolation``: ``auto``, ``cubic``, ``pchip`` or ``smoothing`` (see
-        :mod:`metacap_sim.interpolation`); ``smoothing`` is the smoothing-spline penalty lam
-        > 0 (None: the smallest that leaves no extremum smaller than the noise). An explicit
-        interpolation that keeps extrema smaller than the noise gives a :class:`MetacapWarning`,
-        and so does ``smoothing`` without lam on a table too short to estimate its noise (it is
-        then kept exact, ``cubic``). Arguments of the wrong type raise :class:`InputTypeError`.
-        """
+    def _build(cls, dv, p, *, name, interpolation, extrapolate, metadata, source, lines,
+               p0_tol, shift_pressure, dv_offset, smoothing, stacklevel=3):
+        """Validate a table (x, y in SI) and build its interpolant: the checks of
+        :meth:`PVLaw.from_arrays`, worded for the law's kind."""
+        kind = cls.KIND
+        tol_name, shift_name, _ = kind.options
         where = source or as_instance(name, str, "name")
-        offset = _dv_offset(dv_offset)
+        offset = _dv_offset(dv_offset, kind)
         lam = _positive_or_none(smoothing, "smoothing", "the smoothing-spline penalty lam",
                                 where)
-        p0_tol = _positive_or_none(p0_tol, "p0_tol", "the tolerance on |P(0)| [Pa]", where,
+        p0_tol = _positive_or_none(p0_tol, tol_name,
+                                   f"the tolerance on |{kind.y}(0)| [{kind.y_si}]", where,
                                    zero=True)
         if interpolation not in INTERPOLATIONS:
             raise PVLawError(f"{where}: interpolation '{interpolation}' is not one of "
@@ -90,78 +133,79 @@ class PVLaw:
         if extrapolate not in EXTRAPOLATIONS:
             raise PVLawError(f"{where}: extrapolate '{extrapolate}' is not one of "
                              f"{', '.join(EXTRAPOLATIONS)}")
-        dv, p, lines, at = checked_points(dv, p, where, source, lines, "row")
+        x_, y_, xu, yu = kind.x, kind.y, kind.x_si, kind.y_si
+        dv, p, lines, at = checked_points(dv, p, where, source, lines, "row", kind)
         if dv.size < 4:
-            raise PVLawError(f"{where}: {dv.size} points; a P-V law needs at least 4")
+            raise PVLawError(f"{where}: {dv.size} points; a {kind.short} law needs at least 4")
         steps = np.diff(dv)
         bad = np.flatnonzero(steps <= 0)
         if bad.size:
             i = bad[0] + 1
-            raise PVLawError(f"{at(i)}: dV = {dv[i]:.6g} m^3 after {dv[i - 1]:.6g} m^3; "
-                             "dV must be strictly increasing")
+            raise PVLawError(f"{at(i)}: {x_} = {dv[i]:.6g} {xu} after {dv[i - 1]:.6g} {xu}; "
+                             f"{x_} must be strictly increasing")
         if offset is not None:
             dv = dv - (dv[0] if offset == "first" else offset)
         span = dv[-1] - dv[0]
         if abs(dv[0]) > 1e-9 * span:
-            raise PVLawError(f"{at(0)}: the table starts at dV = {dv[0]:.6g} m^3; it must start "
-                             "at 0 (the undeformed state), or pass dv_offset='first' "
-                             "(command line: --dv-offset first; scene files: "
-                             "dv_offset = \"first\")")
+            raise PVLawError(f"{at(0)}: the table starts at {x_} = {dv[0]:.6g} {xu}; it must "
+                             f"start at 0 (the undeformed state), or {kind.offset_hint}")
         dv[0] = 0.0
         tol = 1e-4 * np.max(np.abs(p)) if p0_tol is None else p0_tol
         if shift_pressure:
             p = p - p[0]
         elif abs(p[0]) > tol:
-            raise PVLawError(f"{at(0)}: P(0) = {p[0]:.6g} Pa; a law must start at zero gauge "
-                             f"pressure (|P(0)| <= {tol:.3g} Pa), or pass shift_pressure=True")
+            raise PVLawError(f"{at(0)}: {y_}(0) = {p[0]:.6g} {yu}; a law must start at zero "
+                             f"{kind.zero} (|{y_}(0)| <= {tol:.3g} {yu}), or pass "
+                             f"{shift_name}=True")
         if not np.any(p != 0):
-            raise PVLawError(f"{where}: every pressure is zero")
-        check_magnitudes(where, dv, p)
+            raise PVLawError(f"{where}: every {kind.y_word} is zero")
+        check_magnitudes(where, dv, p, kind=kind)
 
         fit = interpolate(dv, p, interpolation, lam)
         if interpolation == "smoothing" and fit.method != "smoothing":
             warnings.warn(f"{where}: {dv.size} rows are too few to estimate the table's noise "
                           f"(smoothing needs {MIN_NOISE_ROWS} rows, or a penalty: smoothing="
                           "lam); the interpolant is kept exact (cubic)", MetacapWarning,
-                          stacklevel=2)
+                          stacklevel=stacklevel)
         elif interpolation != "auto":
-            _warn_spurious(where, fit)
+            _warn_spurious(where, fit, kind, stacklevel + 1)
         meta = dict(metadata or {})
         if source:
             meta.setdefault("file", str(source))
-        return cls(name=name, dv=dv, p=p, breaks=fit.breaks, coeffs=fit.coeffs,
+        return cls(name=name, x=dv, y=p, breaks=fit.breaks, coeffs=fit.coeffs,
                    energy_at_breaks=_energy_at_breaks(fit.breaks, fit.coeffs),
                    interpolation=fit.method, requested_interpolation=interpolation,
                    noise=fit.noise, extrapolate=extrapolate, metadata=meta)
 
-    def with_options(self, *, interpolation=None, extrapolate=None) -> PVLaw:
+    def with_options(self, *, interpolation=None, extrapolate=None):
         """The same table with another interpolation or range policy."""
-        return PVLaw.from_arrays(self.dv, self.p, name=self.name, metadata=self.metadata,
-                                 interpolation=interpolation or self.requested_interpolation,
-                                 extrapolate=extrapolate or self.extrapolate,
-                                 p0_tol=float("inf"))  # the table was validated at load
+        return self._build(self.x, self.y, name=self.name, metadata=self.metadata,
+                           interpolation=interpolation or self.requested_interpolation,
+                           extrapolate=extrapolate or self.extrapolate, source=None,
+                           lines=None, p0_tol=float("inf"),  # the table was validated at load
+                           shift_pressure=False, dv_offset=None, smoothing=None)
 
     # ------------------------------------------------------------------ evaluation
     @property
-    def dv_max(self) -> float:
-        """Largest tabulated volume change [m^3]."""
+    def x_max(self) -> float:
+        """Largest tabulated abscissa [SI]."""
         return float(self.breaks[-1])
 
-    def pressure(self, dv):
-        """Gauge pressure P(dV) [Pa] of the interpolant at volume change ``dv`` [m^3]."""
-        return self._evaluate(dv, (0,))[0]
+    def value(self, x):
+        """y(x) of the interpolant [SI]."""
+        return self._evaluate(x, (0,))[0]
 
-    def stiffness(self, dv):
-        """dP/d(dV) [Pa/m^3] at ``dv`` [m^3]."""
-        return self._evaluate(dv, (1,))[0]
+    def slope(self, x):
+        """dy/dx at ``x`` [SI]."""
+        return self._evaluate(x, (1,))[0]
 
-    def energy(self, dv):
-        """Strain energy E(dV) = integral_0^dV P dv' [J] (exact for the interpolant)."""
-        return self._evaluate(dv, (-1,))[0]
+    def energy(self, x):
+        """Energy E(x) = integral_0^x y dx' [J] (exact for the interpolant)."""
+        return self._evaluate(x, (-1,))[0]
 
-    def pressure_and_stiffness(self, dv):
-        """(P [Pa], dP/d(dV) [Pa/m^3]) at ``dv`` [m^3], sharing one table look-up."""
-        return self._evaluate(dv, (0, 1))
+    def value_and_slope(self, x):
+        """(y, dy/dx) at ``x``, sharing one table look-up."""
+        return self._evaluate(x, (0, 1))
 
     def _evaluate(self, dv, orders):
         """The requested derivatives (0: P, 1: P', -1: E) at dv, with the range policy."""
@@ -173,7 +217,7 @@ class PVLaw:
                 self._check_range(np.asarray(dv))
         else:
             xp = np
-            dv = as_array(dv, f"law '{self.name}': dv", "m^3")
+            dv = as_array(dv, f"law '{self.name}': {self.KIND.arg}", self.KIND.x_si)
             if self.extrapolate == "error":
                 self._check_range(dv)
         breaks, coeffs = xp.asarray(self.breaks), xp.asarray(self.coeffs)
@@ -204,9 +248,10 @@ class PVLaw:
         outside = (dv < lo - pad) | (dv > hi + pad) | np.isnan(dv)
         if np.any(outside):
             bad = float(np.asarray(dv)[outside].flat[0])
+            unit, f = self.KIND.shown
             raise PVLawError(
-                f"law '{self.name}': dV = {bad * 1e6:.6g} mL is outside its table "
-                f"[{lo * 1e6:.6g}, {hi * 1e6:.6g}] mL; extend the table or choose "
+                f"law '{self.name}': {self.KIND.x} = {bad * f:.6g} {unit} is outside its table "
+                f"[{lo * f:.6g}, {hi * f:.6g}] {unit}; extend the table or choose "
                 "extrapolate='linear' or 'clip'")
 
     # ------------------------------------------------------------------ features
@@ -222,23 +267,84 @@ class PVLaw:
         return law_features(self)
 
     def __repr__(self):
+        kind = self.KIND
+        unit, f = kind.shown
         chosen = " (auto)" if self.requested_interpolation == "auto" else ""
         noise = ("noise not estimated (too few rows)" if self.noise is None
-                 else f"noise {self.noise:.3g} Pa")
-        return (f"PVLaw('{self.name}', {self.dv.size} points, dV in [0, "
-                f"{self.dv_max * 1e6:.4g}] mL, {self.interpolation}{chosen}, {noise})")
+                 else f"noise {self.noise:.3g} {kind.y_si}")
+        return (f"{type(self).__name__}('{self.name}', {self.x.size} points, {kind.x} in [0, "
+                f"{self.x_max * f:.4g}] {unit}, {self.interpolation}{chosen}, {noise})")
 
 
-def _dv_offset(value):
-    """``dv_offset``: None, ``"first"`` or a finite volume [m^3]."""
+class PVLaw(TabulatedLaw):
+    """A validated, interpolated P-V law P(dV): ``dv`` [m^3] and ``p`` [Pa] are its table
+    (the :class:`TabulatedLaw` attributes ``x`` and ``y``). Build it with :meth:`from_arrays`
+    or a loader."""
+
+    @classmethod
+    def from_arrays(cls, dv, p, *, name="law", interpolation="auto", extrapolate="error",
+                    metadata=None, source=None, lines=None, p0_tol=None, shift_pressure=False,
+                    dv_offset=None, smoothing=None) -> PVLaw:
+        """Validate a table (dV [m^3], P [Pa]) and build its interpolant.
+
+        Checks: at least 4 points, all finite, dV strictly increasing (exact duplicate rows are
+        dropped with a warning), dV[0] = 0 (``dv_offset`` = a number or ``"first"`` shifts it),
+        |P(0)| <= ``p0_tol`` (default 1e-4 max|P|; ``shift_pressure=True`` subtracts P(0)).
+        Volumes must span 1e-15 to 1e3 m^3 and pressures stay below 1e12 Pa (anything else is a
+        unit mistake, and would overflow the interpolant's coefficients).
+        ``source`` and ``lines`` (file name and 1-based line of each row) go into messages.
+        ``interpolation``: ``auto``, ``cubic``, ``pchip`` or ``smoothing`` (see
+        :mod:`metacap_sim.interpolation`); ``smoothing`` is the smoothing-spline penalty lam
+        > 0 (None: the smallest that leaves no extremum smaller than the noise). An explicit
+        interpolation that keeps extrema smaller than the noise gives a :class:`MetacapWarning`,
+        and so does ``smoothing`` without lam on a table too short to estimate its noise (it is
+        then kept exact, ``cubic``). Arguments of the wrong type raise :class:`InputTypeError`.
+        """
+        return cls._build(dv, p, name=name, interpolation=interpolation,
+                          extrapolate=extrapolate, metadata=metadata, source=source,
+                          lines=lines, p0_tol=p0_tol, shift_pressure=shift_pressure,
+                          dv_offset=dv_offset, smoothing=smoothing)
+
+    @property
+    def dv(self) -> np.ndarray:
+        """The tabulated volume changes [m^3]."""
+        return self.x
+
+    @property
+    def p(self) -> np.ndarray:
+        """The tabulated gauge pressures [Pa]."""
+        return self.y
+
+    @property
+    def dv_max(self) -> float:
+        """Largest tabulated volume change [m^3]."""
+        return self.x_max
+
+    def pressure(self, dv):
+        """Gauge pressure P(dV) [Pa] of the interpolant at volume change ``dv`` [m^3]."""
+        return self._evaluate(dv, (0,))[0]
+
+    def stiffness(self, dv):
+        """dP/d(dV) [Pa/m^3] at ``dv`` [m^3]."""
+        return self._evaluate(dv, (1,))[0]
+
+    def pressure_and_stiffness(self, dv):
+        """(P [Pa], dP/d(dV) [Pa/m^3]) at ``dv`` [m^3], sharing one table look-up."""
+        return self._evaluate(dv, (0, 1))
+
+
+def _dv_offset(value, kind=PV):
+    """The abscissa offset (``dv_offset`` of a P-V law): None, ``"first"`` or a finite
+    number in the kind's SI unit."""
+    name, word, unit = kind.options[2], kind.x_word, kind.x_si
     if value is None or (isinstance(value, str) and value == "first"):
         return value
     if isinstance(value, (str, bytes)):
-        raise InputTypeError(f"dv_offset = {show(value)}: expected a volume in m^3 (a number) "
-                             "or 'first' (shift the first row to dV = 0)")
-    x = as_number(value, "dv_offset", "m^3")
+        raise InputTypeError(f"{name} = {show(value)}: expected a {word} in {unit} (a number) "
+                             f"or 'first' (shift the first row to {kind.x} = 0)")
+    x = as_number(value, name, unit)
     if not math.isfinite(x):
-        raise PVLawError(f"dv_offset = {x:g}: must be a finite volume in m^3 or 'first'")
+        raise PVLawError(f"{name} = {x:g}: must be a finite {word} in {unit} or 'first'")
     return x
 
 
@@ -255,27 +361,34 @@ def _positive_or_none(value, name, what, where, zero=False):
     return x
 
 
-def check_magnitudes(where, dv, p, noun="law"):
-    """Refuse tables whose numbers no unit can make a P-V ``noun`` of (a unit mistake):
-    volumes spanning 1e-15 to 1e3 m^3 (the largest |dV|), pressures below 1e12 Pa."""
+def check_magnitudes(where, dv, p, noun="law", kind=PV):
+    """Refuse tables whose numbers no unit can make a ``noun`` of the kind of (a unit
+    mistake): for a P-V law, volumes spanning 1e-15 to 1e3 m^3 (the largest |dV|), pressures
+    below 1e12 Pa; the other kinds' ranges are their :class:`LawKind`'s."""
     span, top = np.max(np.abs(dv)), np.max(np.abs(p))
-    if not 1e-15 <= span <= 1e3:
-        raise PVLawError(f"{where}: the volumes span {span:.3g} m^3; a P-V {noun} spans 1e-15 "
-                         "to 1e3 m^3 (check the volume unit of the table)")
-    if top > 1e12:
-        raise PVLawError(f"{where}: the largest |P| is {top:.3g} Pa; a P-V {noun} stays below "
-                         "1e12 Pa (check the pressure unit of the table)")
+    (lo, hi, spans), (most, below) = kind.x_span, kind.y_top
+    what = f"a {kind.short} {noun}"
+    if not lo <= span <= hi:
+        raise PVLawError(f"{where}: the {kind.x_word}s span {span:.3g} {kind.x_si}; {what} "
+                         f"spans {spans} {kind.x_si} (check the {kind.x_word} unit of the "
+                         "table)")
+    if top > most:
+        raise PVLawError(f"{where}: the largest |{kind.y}| is {top:.3g} {kind.y_si}; {what} "
+                         f"stays below {below} {kind.y_si} (check the {kind.y_word} unit of "
+                         "the table)")
 
 
-def _warn_spurious(where, fit):
+def _warn_spurious(where, fit, kind, stacklevel):
     """One warning line naming the extrema of an explicit interpolant smaller than the noise."""
     bad = fit.spurious_extrema()
     if bad.size:
-        shown = ", ".join(f"{v * 1e6:.6g}" for v in bad[:5]) + (", ..." if bad.size > 5 else "")
+        unit, f = kind.shown
+        shown = ", ".join(f"{v * f:.6g}" for v in bad[:5]) + (", ..." if bad.size > 5 else "")
         warnings.warn(f"{where}: the {fit.method} interpolant has {bad.size} extrema smaller "
-                      f"than the table's noise ({NOISE_FACTOR:g} x {fit.noise:.3g} Pa) at dV = "
-                      f"{shown} mL; they are likely artefacts: use --interpolation smoothing "
-                      "(or auto)", MetacapWarning, stacklevel=3)
+                      f"than the table's noise ({NOISE_FACTOR:g} x {fit.noise:.3g} "
+                      f"{kind.y_si}) at {kind.x} = {shown} {unit}; they are likely artefacts: "
+                      "use --interpolation smoothing (or auto)", MetacapWarning,
+                      stacklevel=stacklevel)
 
 
 def _energy_at_breaks(breaks, coeffs):
@@ -287,23 +400,25 @@ def _energy_at_breaks(breaks, coeffs):
 
 
 
-def checked_points(dv, p, where, source=None, lines=None, noun="row"):
-    """(dv, p, lines, at) of a table of volumes and pressures, checked: numbers, as many of
-    each, all finite (else PVLawError naming the file line or the ``noun`` index); exact
-    duplicate points dropped with a MetacapWarning. ``at(i)`` names point i in messages."""
+def checked_points(dv, p, where, source=None, lines=None, noun="row", kind=PV):
+    """(dv, p, lines, at) of a table of abscissae and ordinates of the ``kind`` (volumes and
+    pressures of a P-V law), checked: numbers, as many of each, all finite (else PVLawError
+    naming the file line or the ``noun`` index); exact duplicate points dropped with a
+    MetacapWarning. ``at(i)`` names point i in messages."""
     try:
         dv = np.array(dv, dtype=float).ravel()
         p = np.array(p, dtype=float).ravel()
     except (TypeError, ValueError) as err:
         raise PVLawError(f"{where}: table values are not numbers ({err})") from None
     if dv.shape != p.shape:
-        raise PVLawError(f"{where}: {dv.size} volume values but {p.size} pressure values")
+        raise PVLawError(f"{where}: {dv.size} {kind.x_word} values but {p.size} "
+                         f"{kind.y_word} values")
     lines = np.arange(1, dv.size + 1) if lines is None else np.asarray(lines)
 
     def at(i):
         return f"{where} line {int(lines[i])}" if source else f"{where} {noun} {i}"
 
-    for values, what in ((dv, "dV"), (p, "P")):
+    for values, what in ((dv, kind.x), (p, kind.y)):
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
             raise PVLawError(f"{at(bad[0])}: {what} = {values[bad[0]]} is not finite; "

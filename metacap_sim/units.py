@@ -29,6 +29,7 @@ _UNITS = {
     "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "min": 60.0, "h": 3600.0},
     "mass": {"kg": 1.0, "g": 1e-3, "mg": 1e-6},
     "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6},
+    "force": {"N": 1.0, "mN": 1e-3, "kN": 1e3, "uN": 1e-6},
     # mass flows, and standard volumetric flows at the ISO 8778 reference density
     "mass_flow": {"kg/s": 1.0, "g/s": 1e-3, "mg/s": 1e-6, "g/min": 1e-3 / 60,
                   "kg/min": 1.0 / 60, "m3/s": RHO_ISO8778, "L/s": 1e-3 * RHO_ISO8778,
