@@ -29,6 +29,7 @@ LAYERS = {
              "shell_geometry", "shell", "cap_solid", "cap_modes"],
     "physics": ["gas", "flow", "waveform", "chamber"],
     "scene": ["scene", "network.description", "network.scene_file", "network.tables",
+              "network.events",
               "network.model", "network.results"],
     "levels": ["snap", "path_snap", "coupling", "quasistatic", "dynamics", "network.solve",
                "network"],

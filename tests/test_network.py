@@ -364,6 +364,29 @@ def test_valve_scene_cycles_agree_with_the_one_chamber_engines():
         assert a == rel(b, 1e-7) and a == rel(c, 1e-7)
 
 
+# one-chamber engine's inertial snap of gripper_10mL at damping ratio 0.3 (default
+# tolerances, recorded before that engine was retired): onset, landing, rise, overshoot
+INERTIAL_SNAP_10ML = {"t_s": 0.7259759378744874, "dv_before_m3": 5.217098097928992e-06,
+                      "dv_after_m3": 1.2832203397436474e-05, "t10_s": 0.7286799075688247,
+                      "t90_s": 0.7298309684100024, "duration_s": 0.0011510608411776646,
+                      "overshoot_m3": 6.360837745299201e-07}
+
+
+def test_inertial_snap_is_timed_on_the_dense_output():
+    """An underdamped inertial cap: the crossing of the fold and the 10/90 % levels come from
+    the quintic Hermite of (x, v, a) between steps, the landing from the fold's content, the
+    overshoot past the moving equilibrium; all as the one-chamber engine found them."""
+    scene = load_scene("gripper_10mL").with_parameter("cap.damping_ratio", 0.3)
+    (ev,) = simulate_network(Network.from_scene(scene), 1.0, model="inertial").events
+    ref = INERTIAL_SNAP_10ML
+    for key in ("t_s", "t10_s", "t90_s"):
+        assert ev[key] == rel(ref[key], 1e-9)
+    assert ev["dv_before_m3"] == rel(ref["dv_before_m3"], 1e-12)
+    assert ev["dv_after_m3"] == rel(ref["dv_after_m3"], 1e-9)
+    assert ev["duration_s"] == rel(ref["duration_s"], 1e-6)
+    assert ev["overshoot_m3"] == rel(ref["overshoot_m3"], 1e-5)
+
+
 # ============================================================================ output times
 def test_save_at_keeps_the_snap_and_does_not_recompile(gripper, gripper_network_run):
     _, net = gripper

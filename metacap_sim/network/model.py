@@ -195,7 +195,9 @@ class NetworkModel:
     def _cap_dynamics(self, k, j, name, law, prm, tab, jnp):
         """Inertance M [Pa s^2/m^3], damping c [Pa s/m^3] and the linear frequency omega
         [1/s] of cap k at its start: c = 2 zeta sqrt(k0 M) unless given, with the stiffness
-        against the node's gas k0 = P'(x0) + n p0 / V0 (see :class:`~metacap_sim.scene.Cap`)."""
+        against the node's gas k0 = P'(x0) + n p0 / V0 (see :class:`~metacap_sim.scene.Cap`);
+        and the quasi-static landings [m^3] from its stability limits (the equilibrium on the
+        other branch at the content of the fold), the inertial snap's reference."""
         cap = dict(self.net.nodes[j].caps)[name]
         ref, x0 = tab["nodes"][j], tab["caps"][k]["x0"]
         inertance = prm.get(f"{name}.inertance", cap.default_inertance())
@@ -203,8 +205,11 @@ class NetworkModel:
         stiffness = jnp.maximum(stiffness, 1e-30)
         damping = prm.get(f"{name}.damping", 2.0 * prm[f"{name}.damping_ratio"]
                           * jnp.sqrt(stiffness * inertance))
+        ct = tab["caps"][k]
         return {"inertance": inertance, "damping": damping,
-                "omega": jnp.sqrt(stiffness / inertance)}
+                "omega": jnp.sqrt(stiffness / inertance),
+                "landing_up": self.branch_volume(ct, ct["c_top"], 1),
+                "landing_down": self.branch_volume(ct, ct["c_bottom"], 0)}
 
     def _node_reference(self, j, node, prm, tab, jnp):
         """The node's initial content, pressure, volume and masses, and (actuator nodes)
@@ -344,9 +349,14 @@ class NetworkModel:
             h_feeds.append(q * jnp.where(inflow, float(self.cp[i]) * device.temperature,
                                          cp_nodes[j] * temp[j]))
         out = {}
-        if self.level == "inertial":  # cap rates; the quasi-static equilibria, both branches
+        if self.level == "inertial":  # cap rates and accelerations (M a = P_gas - P_c - c v);
+            # the quasi-static equilibria, both branches
             out["v"] = jnp.stack([y["v"][k] * law.dv_max * tab["caps"][k]["omega"]
                                   for k, (_, _, law) in enumerate(self.caps)])
+            out["a"] = jnp.stack([(p[j] - prm["p0"] - law.pressure(x[k])
+                                   - tab["caps"][k]["damping"] * out["v"][k])
+                                  / tab["caps"][k]["inertance"]
+                                  for k, (j, _, law) in enumerate(self.caps)])
             out["x_eq"] = jnp.stack([jnp.stack([self.branch_volume(
                 tab["caps"][k], y["c"][j] * tab["nodes"][j]["c0"], b) for b in (0, 1)])
                 for k, (j, _, _) in enumerate(self.caps)])
@@ -431,15 +441,25 @@ class NetworkModel:
         """Scaled d(x, v)/dt of the inertial caps: M dv/dt + c v = (p - P0) - P_c(x)."""
         jnp = jax_numpy()
         dx, dv = [], []
-        for k, (j, _, law) in enumerate(self.caps):
-            ct = tab["caps"][k]
-            x_ref, omega = law.dv_max, ct["omega"]
-            v = y["v"][k] * x_ref * omega
-            accel = (ob["p"][j] - prm["p0"] - law.pressure(ob["x"][k])
-                     - ct["damping"] * v) / ct["inertance"]
-            dx.append(v / x_ref)
-            dv.append(accel / (x_ref * omega))
+        for k, (_, _, law) in enumerate(self.caps):
+            x_ref, omega = law.dv_max, tab["caps"][k]["omega"]
+            dx.append(ob["v"][k] / x_ref)
+            dv.append(ob["a"][k] / (x_ref * omega))
         return {"x": jnp.stack(dx), "v": jnp.stack(dv)}
+
+    def equilibrium_rates(self, t, y, prm, tab, branch, gate):
+        """(caps, 2) rates dx_eq/dt [m^3/s] of the inertial caps' quasi-static equilibria on
+        branches 0 and 1: x_eq = X_b(C) moves with the node's content, dx_eq/dt = X_b'(C)
+        dC/dt (the branch table's slope; 0 beyond its fold)."""
+        jax, jnp = jax_module(), jax_numpy()
+        dc = self.vector_field(t, y, (prm, tab, branch, gate))["c"]
+        rows = []
+        for k, (j, _, _) in enumerate(self.caps):
+            c0 = tab["nodes"][j]["c0"]
+            rows.append(jnp.stack([jax.jvp(
+                lambda c, b=b: self.branch_volume(tab["caps"][k], c, b),
+                (y["c"][j] * c0,), (dc[j] * c0,))[1] for b in (0, 1)]))
+        return jnp.stack(rows)
 
     def fold_value(self, k):
         """Event of cap k: > 0 inside its branch, 0 at the branch's end (the stability limit,

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .events import inertial_snaps
 from .tables import hermite
 
 
@@ -81,12 +82,13 @@ class NetworkResult:
             for k, (j, name, law) in enumerate(mdl.caps):
                 ct = tab["caps"][k]
                 if bool(ct["fold"]):
-                    snaps = inertial_snaps(t_st, ob_st["x"][:, k], ob_st["v"][:, k],
-                                           ob_st["x_eq"][:, k], float(ct["x_a"]),
-                                           float(ct["x_b"]), name, net.nodes[j].name)
-                    for ev in snaps:
-                        ev["p_pa"] = float(np.interp(ev["t_s"], t_st, ob_st["p"][:, j]) - p0)
-                    events += snaps
+                    steps = {"t": t_st, "x": ob_st["x"][:, k], "v": ob_st["v"][:, k],
+                             "a": ob_st["a"][:, k], "x_eq": ob_st["x_eq"][:, k],
+                             "x_eq_rate": ob_st["x_eq_rate"][:, k],
+                             "p": ob_st["p"][:, j] - p0}
+                    fold = {key: float(ct[key]) for key in ("x_a", "x_b", "landing_up",
+                                                             "landing_down")}
+                    events += inertial_snaps(steps, fold, name, net.nodes[j].name)
             events.sort(key=lambda e: e["t_s"])
         for ev in (e for e in events if "p_pa" not in e):
             i = int(np.searchsorted(ts, ev["t_s"], side="left"))
@@ -215,60 +217,3 @@ def _observed(fns, prm, tab, pieces):
     ob = fns.observe(prm, tab, pad(ts), {k: pad(v) for k, v in ys.items()}, pad(branch),
                      pad(gate))
     return ts, ys, {k: np.asarray(v)[:n] for k, v in ob.items()}
-
-
-def inertial_snaps(t, x, v, x_eq, x_a, x_b, element, node):
-    """Snaps of an inertial cap: upward crossings of its stability limit x_a (``snap``) and
-    downward ones of x_b (``snap_back``), timed on the cubic Hermite of (x, dx/dt) between
-    the saved steps. ``dv_after_m3``: the quasi-static landing (the equilibrium on the other
-    branch at the content of the crossing); ``duration_s``: the 10-90 % rise time between the
-    limit and that landing; ``overshoot_m3``: the largest excursion past the moving
-    equilibrium x_eq(t) of the landing branch (0 if the cap never passes it) within ten rise
-    times. ``x_eq``: (points, 2) equilibria on branches 0 and 1 [m^3]."""
-    events = []
-    for level, sign, kind, other in ((x_a, 1.0, "snap", 1), (x_b, -1.0, "snap_back", 0)):
-        s = sign * x
-        def crossing(value, start, s=s, sign=sign):
-            """First time at or after point ``start`` where sign * x reaches sign * value."""
-            later = np.flatnonzero(s[start:] >= sign * value)
-            if not later.size:
-                return float("nan")
-            i = start + later[0]
-            return float(t[0]) if i == 0 else _hermite_time(t, x, v, i, value)
-
-        for k in np.flatnonzero((s[:-1] <= sign * level) & (s[1:] > sign * level)) + 1:
-            t_on = crossing(level, k - 1)
-            target = float(np.interp(t_on, t, x_eq[:, other]))
-            t10 = crossing(level + 0.1 * (target - level), k - 1)
-            t90 = crossing(level + 0.9 * (target - level), k - 1)
-            window = (t >= t_on) & (t <= t90 + 10 * (t90 - t10)) if np.isfinite(t90) \
-                else np.zeros(t.size, bool)
-            past = sign * (x[window] - x_eq[window, other])
-            events.append({"t_s": t_on, "kind": kind, "element": element, "node": node,
-                           "dv_before_m3": float(level), "dv_after_m3": target,
-                           "t10_s": t10, "t90_s": t90, "duration_s": t90 - t10,
-                           "overshoot_m3": float(max(past.max(initial=0.0), 0.0))})
-    return events
-
-
-def _hermite_time(t, x, v, i, level):
-    """The time in [t[i-1], t[i]] where the cubic Hermite of (x, v) at the two ends crosses
-    ``level`` (bisection, 60 halvings)."""
-    h = t[i] - t[i - 1]
-    if h <= 0:
-        return float(t[i])
-    x0, x1, d0, d1 = x[i - 1], x[i], v[i - 1] * h, v[i] * h
-
-    def at(s):
-        return ((2 * s**3 - 3 * s**2 + 1) * x0 + (s**3 - 2 * s**2 + s) * d0
-                + (-2 * s**3 + 3 * s**2) * x1 + (s**3 - s**2) * d1 - level)
-
-    lo, hi = 0.0, 1.0
-    rising = x1 >= x0
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if (at(mid) > 0) == rising:
-            hi = mid
-        else:
-            lo = mid
-    return float(t[i - 1] + 0.5 * (lo + hi) * h)

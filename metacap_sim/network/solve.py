@@ -87,8 +87,14 @@ class _Compiled:
         def cap_volumes(prm, tab, y, branch, gate):
             return mdl.observe(0.0, y, prm, tab, branch, gate)["x"]
 
+        def observe_point(prm, tab, t, y, b, g):
+            ob = mdl.observe(t, y, prm, tab, b, g)
+            if mdl.level == "inertial" and mdl.caps:  # the moving equilibria (snap events)
+                ob["x_eq_rate"] = mdl.equilibrium_rates(t, y, prm, tab, b, g)
+            return ob
+
         def observe(prm, tab, ts, ys, branch, gate):
-            return jax.vmap(lambda t, y, b, g: mdl.observe(t, y, prm, tab, b, g))(
+            return jax.vmap(lambda t, y, b, g: observe_point(prm, tab, t, y, b, g))(
                 ts, ys, branch, gate)
 
         key = repr((mdl.net.structure_key(), mdl.level, solver, max_steps, dense, n_jumps))
