@@ -176,6 +176,7 @@ class SolidModel:
         mid_row = int(np.argmin(np.abs(y_n)))
         mid = np.flatnonzero(iy == mid_row)
         self.mid = mid[np.argsort(ip[mid])]
+        self.meridian_z = 2 * self.mid + 1  # the z dofs of the mid-surface line, pole first
         self.elements = n_phi
         self.mesh = (f"{n_phi} Q9 elements along the meridian, {layers} through the shell, "
                      f"{len(elems)} in all, {used.size} nodes")

@@ -11,6 +11,7 @@ import numpy as np
 from .shell_geometry import DEG
 
 if TYPE_CHECKING:
+    from .cap_load import ApexPath
     from .shell import CapPath
     from .shell_geometry import CapGeometry
 
@@ -221,3 +222,44 @@ def plot_path(path: CapPath, filename):
     fig.tight_layout()
     fig.savefig(filename, dpi=120)
     plt.close(fig)
+
+
+def plot_apex_load(path: ApexPath, filename=None, *, shapes=7, reference_stiffness=None):
+    """The force law of a cap under an apex load (a :class:`metacap_sim.cap_load.ApexPath`):
+    F against delta along the path (force maxima and minima, deflection folds marked; the
+    initial slope and, if given, a ``reference_stiffness`` [N/m] such as Reissner's
+    k = 4 E t^2 / (R sqrt(3 (1 - nu^2))) as lines), and ``shapes`` deformed meridians: the
+    inverted dimple spreading from the apex. Written to ``filename``, or returned as the
+    matplotlib figure when it is None (for a notebook)."""
+    plt = _pyplot()
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.4))
+    d_mm, f = path.delta * 1e3, path.force
+    ax.plot(d_mm, f, "-", lw=1.4, label="equilibrium path")
+    d_lin = np.array([0.0, 0.25 * d_mm.max()])
+    ax.plot(d_lin, path.initial_stiffness * d_lin * 1e-3, ":", color="k", lw=1,
+            label=f"initial stiffness {path.initial_stiffness:.4g} N/m")
+    if reference_stiffness is not None:
+        ax.plot(d_lin, reference_stiffness * d_lin * 1e-3, "--", color="0.4", lw=1,
+                label=f"reference {reference_stiffness:.4g} N/m")
+    for pts, marker, label in ((path.peaks, "^", "force maxima"),
+                               (path.valleys, "v", "force minima"),
+                               (path.deflection_folds, "s", "deflection folds")):
+        if pts:
+            ax.plot([d * 1e3 for d, _ in pts], [p for _, p in pts], marker, ms=6, label=label)
+    ax.axhline(0, color="0.6", lw=0.8)
+    ax.set(xlabel="apex deflection delta [mm]", ylabel="apex force F [N]",
+           title="cap under an apex load", ylim=(min(0.0, f.min()) * 1.1, f.max() * 1.1))
+    ax.legend(fontsize=9)
+    if path.r.size:
+        for k in np.linspace(0, path.delta.size - 1, shapes).astype(int):
+            ax2.plot(path.r[k] * 1e3, path.z[k] * 1e3, lw=1,
+                     label=f"delta = {path.delta[k] * 1e3:.3g} mm")
+        ax2.set_aspect("equal")
+        ax2.legend(fontsize=8.5)
+    ax2.set(xlabel="r [mm]", ylabel="z [mm]", title="meridian (mid-surface)")
+    fig.tight_layout()
+    if filename is None:
+        return fig
+    fig.savefig(filename, dpi=120)
+    plt.close(fig)
+    return None

@@ -216,6 +216,7 @@ class _Model:
         nq = 2 * (n + 1)
         fixed = {0, n, 2 * n + 1}
         self.free = np.array([k for k in range(nq) if k not in fixed])
+        self.meridian_z = n + 1 + np.arange(n + 1)  # the z dofs of the meridian, pole first
         self.q0 = np.concatenate([self.r0, self.z0])
         self.V0 = self.volume(self.q0)[0]
 
@@ -480,6 +481,188 @@ def _hermite(t, h, f0, f1, d0, d1):
     return h00 * f0 + h10 * h * d0 + h01 * f1 + h11 * h * d1
 
 
+def build_model(geometry: CapGeometry, material, elements: int, model: str = "shell",
+                rib_model: str | None = None, layers: int = 2):
+    """The discrete cap of one level: ``"shell"`` (this module's Kirchhoff shell, ``elements``
+    segments) or ``"solid"`` (:class:`metacap_sim.cap_solid.SolidModel`, ``elements`` Q9
+    elements along the meridian, ``layers`` through the shell)."""
+    if model == "shell":
+        return _Model(geometry, material, int(elements), rib_model or "layer")
+    if model == "solid":
+        from .cap_solid import SolidModel
+
+        return SolidModel(geometry, material, int(elements), rib_model or "slotted",
+                          layers=int(layers))
+    raise MetacapError(f"cap model must be 'shell' or 'solid', not {model!r}")
+
+
+@dataclass
+class Trace:
+    """An equilibrium path grad U(q) = L grad m(q) of a load measure m (volume, apex
+    deflection) and its multiplier L (pressure, force), in model units and arc-length order:
+    ``y`` (free dofs and L per point), ``tau`` (unit tangents), ``energy`` U, ``measure``
+    m - m(q0), ``dmds`` and ``dLds`` along the scaled arc length ``arc``; ``compliance0`` the
+    linear response dm/dL at the undeformed state (grad m . K^-1 grad m)."""
+
+    y: np.ndarray
+    tau: np.ndarray
+    energy: np.ndarray
+    measure: np.ndarray
+    dmds: np.ndarray
+    dLds: np.ndarray
+    arc: np.ndarray
+    compliance0: float
+    steps: int
+    stop_reason: str
+
+    def landmarks(self):
+        """(maxima of L, minima of L, folds of m) along the path, each a list of (m, L) in
+        model units, located between steps by cubic Hermite interpolation."""
+        m, L = self.measure, self.y[:, -1]
+
+        def locate(dfds, sign, k):
+            out = []
+            for i in range(len(self.arc) - 1):
+                if sign * dfds[i] > 0 and sign * dfds[i + 1] <= 0:
+                    h = self.arc[i + 1] - self.arc[i]
+                    fvals, dvals = (m, L), (self.dmds, self.dLds)
+                    t = _hermite_extremum(0.0, h, fvals[k][i], fvals[k][i + 1], dvals[k][i],
+                                          dvals[k][i + 1])
+                    out.append(tuple(float(_hermite(t, h, fvals[j][i], fvals[j][i + 1],
+                                                    dvals[j][i], dvals[j][i + 1]))
+                                     for j in (0, 1)))
+            return out
+
+        return locate(self.dLds, +1, 1), locate(self.dLds, -1, 1), locate(self.dmds, +1, 0)
+
+
+def trace_path(fe, measure, scale, *, dm_step, load_scale, stop, describe, step=0.05,
+               max_step=0.5, min_step=1e-7, tol=1e-9, max_steps=3000, on_step=None) -> Trace:
+    """Pseudo-arclength continuation of the equilibria of U(q) - L (m(q) - m0) of a discrete
+    cap ``fe`` (model units) under the control of a load measure m with multiplier L:
+
+        grad U(q) = L grad m(q),   tau . scale^2 (y - y_pred) = 0,   y = (q_free, L)
+
+    (bordered Newton, sparse LU), so maxima of L and folds of m are both passed.
+    ``measure(q, derivatives)`` -> (m, grad m, sparse Hessian of m or None for a linear m);
+    ``scale``: the metric of the arc length on (q_free, L); ``dm_step``: the largest predicted
+    change of m per step; ``load_scale``: the scale of L (a step changes L by at most 5 % of
+    the largest |L| seen or of it); ``stop(steps, m - m0, L, peak_seen_at)`` -> a stop reason
+    or None; ``describe(m - m0, L)`` names the point where a stalled continuation is
+    reported (SolverError); ``on_step(q, L, m - m0)`` is called at every point."""
+    free = fe.free
+    nf = free.size
+    fmap = np.full(fe.q0.size, -1)
+    fmap[free] = np.arange(nf)
+    m0 = measure(fe.q0, False)[0]
+
+    def full(x):
+        q = fe.q0.copy()
+        q[free] = x
+        return q
+
+    def system(y):
+        q = full(y[:-1])
+        L = y[-1]
+        U, gU, HU = fe.energy(q)
+        m, gm, Hm = measure(q, True)
+        F = gU[free] - L * gm[free]
+        c = (HU - L * Hm if Hm is not None else HU).tocoo()
+        rk, ck = fmap[c.row], fmap[c.col]
+        keep = (rk >= 0) & (ck >= 0)
+        K = (rk[keep], ck[keep], c.data[keep])  # the free-free block as COO triplets
+        return U, m, F, K, gm[free]
+
+    y = np.concatenate([fe.q0[free], [0.0]])
+    U, m, F, K, gm = system(y)
+    # initial tangent: the load-controlled linear response
+    dx = splu(sp.csc_matrix((K[2], (K[0], K[1])), shape=(nf, nf))).solve(gm)
+    compliance0 = float(gm @ dx)
+    tau = np.concatenate([dx, [1.0]])
+    tau /= np.linalg.norm(tau * scale)
+    pts_y, pts_tau, pts_U, pts_m = [y.copy()], [tau.copy()], [U], [m]
+    if on_step is not None:
+        on_step(full(y[:-1]), y[-1], 0.0)
+    ds = step
+    reason, n_steps = None, 0
+    peak_seen_at = None
+    while reason is None:
+        if n_steps >= max_steps:
+            reason = "max_steps"
+            break
+        # predicted changes of the measure and of the multiplier limit the step
+        dmds = gm @ tau[:-1]
+        lmax_seen = max(load_scale, np.max(np.abs([pp[-1] for pp in pts_y])))
+        ds_use = min(ds, max_step)
+        if abs(dmds) > 0:
+            ds_use = min(ds_use, dm_step / abs(dmds))
+        if abs(tau[-1]) > 0:
+            ds_use = min(ds_use, 0.05 * lmax_seen / abs(tau[-1]))
+        ok = False
+        while not ok:
+            y_pred = y + ds_use * tau
+            yk = y_pred.copy()
+            w = tau * scale ** 2
+            try:
+                for it in range(12):
+                    U, m, F, K, gm = system(yk)
+                    A = _bordered(K, gm, w)
+                    rhs = -np.concatenate([F, [w @ (yk - y_pred)]])
+                    lu = splu(A)
+                    d = lu.solve(rhs)
+                    if not np.all(np.isfinite(d)):
+                        raise FloatingPointError("nan")
+                    yk = yk + d
+                    if np.max(np.abs(d * scale)) * math.sqrt(nf) < tol * max(1.0, ds_use):
+                        break
+                else:
+                    raise FloatingPointError("no convergence")
+                # the tangent from the last Newton matrix (|correction| < tol); the stored
+                # energy and measure at the converged point
+                qk = full(yk[:-1])
+                U, m = fe.energy(qk, False)[0], measure(qk, False)[0]
+                tau_new = _unit_tangent(lu, tau, scale)
+                # refuse a step that turns the path back on itself (branch jumping)
+                if tau_new @ (tau * scale ** 2) < 0.5 and ds_use > 10 * min_step:
+                    raise FloatingPointError("sharp turn")
+                ok = True
+            except (FloatingPointError, RuntimeError, ValueError):
+                ds_use *= 0.35
+                if ds_use < min_step:
+                    raise SolverError(f"cap continuation stalled at "
+                                      f"{describe(pts_m[-1] - m0, y[-1])} after {n_steps} "
+                                      "steps") from None
+        n_steps += 1
+        k = fe.newton_iterations  # the step grows when Newton needs at most k + 1 iterations
+        ds = ds_use * (1.6 if it <= k else (1.0 if it <= k + 2 else 0.6))
+        y, tau = yk, tau_new
+        pts_y.append(y.copy())
+        pts_tau.append(tau.copy())
+        pts_U.append(U)
+        pts_m.append(m)
+        if on_step is not None:
+            on_step(qk, y[-1], m - m0)
+        if peak_seen_at is None and pts_tau[-2][-1] > 0 >= tau[-1]:
+            peak_seen_at = n_steps
+        reason = stop(n_steps, m - m0, y[-1], peak_seen_at)
+    Ys, Ts = np.array(pts_y), np.array(pts_tau)
+    dmds_all = np.array([measure(full(yy[:-1]), True)[1][free] @ tt[:-1]
+                         for yy, tt in zip(Ys, Ts)])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(Ys, axis=0) * scale,
+                                                          axis=1))])
+    return Trace(y=Ys, tau=Ts, energy=np.array(pts_U), measure=np.array(pts_m) - m0,
+                 dmds=dmds_all, dLds=Ts[:, -1], arc=arc, compliance0=compliance0,
+                 steps=n_steps, stop_reason=reason)
+
+
+def arc_scale(fe, geometry, load_scale):
+    """The arc-length metric on (q_free, L): displacements over a twentieth of the rise (per
+    dof, so that the norm does not grow with the mesh), the multiplier over ``load_scale``."""
+    nf = fe.free.size
+    xs = max(geometry.rise / geometry.radius / 20.0, 1e-6)
+    return np.concatenate([np.full(nf, 1.0 / (xs * math.sqrt(nf))), [1.0 / load_scale]])
+
+
 def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: int = 120,
               dv_max: float | None = None, p_max: float | None = None,
               stop_after_first_peak: bool = False, max_steps: int = 3000,
@@ -512,170 +695,48 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
     if modes is not None and model != "solid":
         raise MetacapError("non-axisymmetric modes are checked by the solid level: give "
                            "model='solid' with modes")
-    if model == "shell":
-        fe = _Model(geometry, material, int(elements), rib_model or "layer")
-    elif model == "solid":
-        from .cap_solid import SolidModel
-
-        fe = SolidModel(geometry, material, int(elements), rib_model or "slotted",
-                        layers=int(layers))
-    else:
-        raise MetacapError(f"cap model must be 'shell' or 'solid', not {model!r}")
+    fe = build_model(geometry, material, elements, model, rib_model, layers)
     R, Ms = geometry.radius, material.scale
-    free = fe.free
-    nf = free.size
     v_cap = geometry.cap_volume / R ** 3
     dv_target = (2.4 * v_cap) if dv_max is None else dv_max / R ** 3
     p_stop = np.inf if p_max is None else p_max / Ms
-    # scales of the arclength metric: displacement ~ rise / 20, pressure ~ classical pressure
-    xs = max(geometry.rise / R / 20.0, 1e-6)
+    # pressure scale of the arc length: the classical pressure, or for flat caps the plate
+    # pressure that bends them by t
     ps = classical_pressure(material.youngs, material.poisson, geometry.thickness, R) / Ms
     plate = (64 * material.youngs * geometry.thickness ** 4
              / (12 * (1 - material.poisson ** 2) * geometry.base_radius ** 4) / Ms)
-    ps = max(ps, plate)  # flat caps: the plate pressure that bends them by t
-    scale = np.concatenate([np.full(nf, 1.0 / (xs * math.sqrt(nf))), [1.0 / ps]])
-    dv_cap = dv_target / points
+    ps = max(ps, plate)
 
-    fmap = np.full(fe.q0.size, -1)
-    fmap[free] = np.arange(nf)
+    def stop(n_steps, dvn, P, peak_seen_at):
+        if stop_after_first_peak and peak_seen_at is not None and n_steps >= peak_seen_at + 3:
+            return "first_peak"
+        if dvn >= dv_target:
+            return "dv_max"
+        if abs(P) > p_stop:
+            return "p_max"
+        if dvn < -0.5 * dv_target:
+            return "dv_negative"
+        return None
 
-    def full(x):
-        q = fe.q0.copy()
-        q[free] = x
-        return q
-
-    def system(y):
-        q = full(y[:-1])
-        P = y[-1]
-        U, gU, HU = fe.energy(q)
-        V, gV, HV = fe.volume(q, derivatives=True)
-        F = gU[free] - P * gV[free]
-        c = (HU - P * HV).tocoo()
-        rk, ck = fmap[c.row], fmap[c.col]
-        keep = (rk >= 0) & (ck >= 0)
-        K = (rk[keep], ck[keep], c.data[keep])  # the free-free block as COO triplets
-        return U, V, F, K, gV[free]
-
-    y = np.concatenate([fe.q0[free], [0.0]])
-    U, V, F, K, gv = system(y)
-    # initial tangent: pressure-controlled linear response
-    dx = splu(sp.csc_matrix((K[2], (K[0], K[1])), shape=(nf, nf))).solve(gv)
-    tau = np.concatenate([dx, [1.0]])
-    tau /= np.linalg.norm(tau * scale)
-    pts_y, pts_tau, pts_U, pts_V = [y.copy()], [tau.copy()], [U], [V]
     tracker = None
     if modes is not None:
         from .cap_modes import OnsetTracker
 
         tracker = OnsetTracker(fe, modes)
-        tracker.check(full(y[:-1]), y[-1], 0.0)
-    ds = step
-    stop, n_steps = "dv_max", 0
-    peak_seen_at = None
-    while True:
-        if n_steps >= max_steps:
-            stop = "max_steps"
-            break
-        # predicted volume and pressure increments limit the step
-        dvds = gv @ tau[:-1]
-        pmax_seen = max(ps, np.max(np.abs([pp[-1] for pp in pts_y])))
-        ds_use = min(ds, max_step)
-        if abs(dvds) > 0:
-            ds_use = min(ds_use, dv_cap / abs(dvds))
-        if abs(tau[-1]) > 0:
-            ds_use = min(ds_use, 0.05 * pmax_seen / abs(tau[-1]))
-        ok = False
-        while not ok:
-            y_pred = y + ds_use * tau
-            yk = y_pred.copy()
-            w = tau * scale ** 2
-            try:
-                for it in range(12):
-                    U, V, F, K, gv = system(yk)
-                    A = _bordered(K, gv, w)
-                    rhs = -np.concatenate([F, [w @ (yk - y_pred)]])
-                    lu = splu(A)
-                    d = lu.solve(rhs)
-                    if not np.all(np.isfinite(d)):
-                        raise FloatingPointError("nan")
-                    yk = yk + d
-                    if np.max(np.abs(d * scale)) * math.sqrt(nf) < tol * max(1.0, ds_use):
-                        break
-                else:
-                    raise FloatingPointError("no convergence")
-                # the tangent from the last Newton matrix (|correction| < tol); the stored
-                # energy and volume at the converged point
-                qk = full(yk[:-1])
-                U, V = fe.energy(qk, False)[0], fe.volume(qk)[0]
-                tau_new = _unit_tangent(lu, tau, scale)
-                # refuse a step that turns the path back on itself (branch jumping)
-                if tau_new @ (tau * scale ** 2) < 0.5 and ds_use > 10 * min_step:
-                    raise FloatingPointError("sharp turn")
-                ok = True
-            except (FloatingPointError, RuntimeError, ValueError):
-                ds_use *= 0.35
-                if ds_use < min_step:
-                    raise SolverError(f"cap continuation stalled at dV = "
-                                      f"{(pts_V[-1] - fe.V0) * R ** 3:.4g} m^3, P = "
-                                      f"{y[-1] * Ms:.4g} Pa after {n_steps} steps") from None
-        n_steps += 1
-        k = fe.newton_iterations  # the step grows when Newton needs at most k + 1 iterations
-        ds = ds_use * (1.6 if it <= k else (1.0 if it <= k + 2 else 0.6))
-        y, tau = yk, tau_new
-        pts_y.append(y.copy())
-        pts_tau.append(tau.copy())
-        pts_U.append(U)
-        pts_V.append(V)
-        dvn = V - fe.V0
+
+    def on_step(q, P, dvn):
         if tracker is not None and tracker.onset is None:
-            tracker.check(full(y[:-1]), y[-1], dvn)
-        if peak_seen_at is None and pts_tau[-2][-1] > 0 >= tau[-1]:
-            peak_seen_at = n_steps
-        if stop_after_first_peak and peak_seen_at is not None and n_steps >= peak_seen_at + 3:
-            stop = "first_peak"
-            break
-        if dvn >= dv_target:
-            stop = "dv_max"
-            break
-        if abs(y[-1]) > p_stop:
-            stop = "p_max"
-            break
-        if dvn < -0.5 * dv_target:
-            stop = "dv_negative"
-            break
-    Ys = np.array(pts_y)
-    Ts = np.array(pts_tau)
-    dvs = (np.array(pts_V) - fe.V0)
-    ps_ = Ys[:, -1]
-    # dV/ds along the path: grad V . tau; evaluate grad V at each point
-    dvds_all = np.array([fe.volume(full(yy[:-1]), True)[1][free] @ tt[:-1]
-                         for yy, tt in zip(Ys, Ts)])
-    dpds_all = Ts[:, -1]
-    sarc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(Ys, axis=0) * scale,
-                                                           axis=1))])
+            tracker.check(q, P, dvn)
 
-    def locate(dfds, sign):
-        out = []
-        for i in range(len(sarc) - 1):
-            if sign * dfds[i] > 0 and sign * dfds[i + 1] <= 0 and i + 1 > 0:
-                h = sarc[i + 1] - sarc[i]
-                fvals = (dvs, ps_)
-                dvals = (dvds_all, dpds_all)
-                # which function has the extremum: dfds is dV/ds or dP/ds
-                k = 0 if dfds is dvds_all else 1
-                t = _hermite_extremum(0.0, h, fvals[k][i], fvals[k][i + 1], dvals[k][i],
-                                      dvals[k][i + 1])
-                vals = [_hermite(t, h, fvals[m][i], fvals[m][i + 1], dvals[m][i],
-                                 dvals[m][i + 1]) for m in (0, 1)]
-                out.append((float(vals[0] * R ** 3), float(vals[1] * Ms)))
-        return out
-
-    peaks = locate(dpds_all, +1)
-    valleys = locate(dpds_all, -1)
-    folds = locate(dvds_all, +1)
-    shapes = [fe.meridian(full(yy[:-1])) for yy in (Ys if keep_shapes else Ys[:0])]
-    r_s = np.array([rr for rr, _ in shapes]).reshape(len(shapes), -1)
-    z_s = np.array([zz for _, zz in shapes]).reshape(len(shapes), -1)
+    trace = trace_path(
+        fe, lambda q, d: fe.volume(q, derivatives=d), arc_scale(fe, geometry, ps),
+        dm_step=dv_target / points, load_scale=ps, stop=stop,
+        describe=lambda dvn, P: f"dV = {dvn * R ** 3:.4g} m^3, P = {P * Ms:.4g} Pa",
+        step=step, max_step=max_step, min_step=min_step, tol=tol, max_steps=max_steps,
+        on_step=on_step)
+    peaks, valleys, folds = ([(v * R ** 3, p * Ms) for v, p in pts]
+                             for pts in trace.landmarks())
+    r_s, z_s = meridians(fe, trace.y if keep_shapes else trace.y[:0])
     solve_s = time.perf_counter() - t_start
     onset = None
     if tracker is not None and tracker.onset is not None:
@@ -688,11 +749,23 @@ def solve_cap(geometry: CapGeometry | None = None, material=None, *, elements: i
     meta.update({"model": fe.description, "rib_model": fe.rib_model, "mesh": fe.mesh,
                  "solve_s": f"{solve_s:.3g}", "volume_folds": str(len(folds))})
     return CapPath(geometry=geometry, material=material, elements=fe.elements,
-                   dv=dvs * R ** 3, p=ps_ * Ms, energy=np.array(pts_U) * Ms * R ** 3,
-                   r=r_s * R, z=z_s * R, peaks=peaks, valleys=valleys,
-                   volume_folds=folds, solve_s=solve_s, steps=n_steps, stop_reason=stop,
-                   asymmetric_onset=onset,
-                   metadata=meta)
+                   dv=trace.measure * R ** 3, p=trace.y[:, -1] * Ms,
+                   energy=trace.energy * Ms * R ** 3, r=r_s * R, z=z_s * R, peaks=peaks,
+                   valleys=valleys, volume_folds=folds, solve_s=solve_s, steps=trace.steps,
+                   stop_reason=trace.stop_reason, asymmetric_onset=onset, metadata=meta)
+
+
+def meridians(fe, ys):
+    """The mid-surface meridians (r, z) [model units] of the path points ``ys`` (free dofs and
+    multiplier per row), each an array of shape (points, nodes)."""
+    shapes = []
+    for yy in ys:
+        q = fe.q0.copy()
+        q[fe.free] = yy[:-1]
+        shapes.append(fe.meridian(q))
+    r = np.array([rr for rr, _ in shapes]).reshape(len(shapes), -1)
+    z = np.array([zz for _, zz in shapes]).reshape(len(shapes), -1)
+    return r, z
 
 
 # =========================================================================== output

@@ -26,7 +26,7 @@ LAYERS = {
     "base": ["errors", "units", "inputs", "numerics", "_jax", "_version", "ppoly", "content",
              "species", "result_table", "data"],
     "laws": ["interpolation", "features", "pvlaw", "loaders", "library", "path", "family",
-             "shell_geometry", "shell", "cap_solid", "cap_modes"],
+             "shell_geometry", "shell", "cap_solid", "cap_modes", "cap_load"],
     "physics": ["gas", "flow", "waveform", "chamber"],
     "scene": ["scene", "network.description", "network.scene_file", "network.tables",
               "network.events",

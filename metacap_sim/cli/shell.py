@@ -136,6 +136,17 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
               help="With --model solid: check the Fourier modes n = 2..N at every step and "
                    "report the first load where one becomes unstable (non-axisymmetric "
                    "onset).")
+@click.option("--load", type=click.Choice(["volume", "apex"]), default="volume",
+              show_default=True,
+              help="'volume': the P-V law under volume control; 'apex': the force law F(delta) "
+                   "under an apex load (deflection control), CSV 'delta [mm],F [N]'.")
+@click.option("--delta-max", type=LENGTH, default=None,
+              help="With --load apex: the largest apex deflection, in (0, 3 H] (H the rise; "
+                   "default 2 H).")
+@click.option("--load-radius", type=LENGTH, default=None,
+              help="With --load apex: radius of the loaded disc around the pole, in "
+                   "[0, R phi/2] (default 0, a point load, on the shell; the thickness on the "
+                   "solid, which needs > 0).")
 @click.option("--normalised", is_flag=True, help="Write P/mu against dV/R^3.")
 @click.option("--path", "full_path", is_flag=True,
               help="Write the whole equilibrium path in arc-length order (dV not monotone "
@@ -150,7 +161,7 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
 def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, rib_thickness,
         rib_angle, rib_width, ribs_inside, plain, material_name, shear_modulus, mooney_ratio,
         gent_jm, youngs_modulus, poisson, level, rib_model, elements, dv_max, normalised, full_path,
-        output, as_json, plot, plot_geometry, max_mode):
+        output, as_json, plot, plot_geometry, max_mode, load, delta_max, load_radius):
     """Compute the P-V law of a clamped, ribbed spherical cap (the metacap of Fig. 1c by
     default) with the axisymmetric shell model of metacap_sim.shell, under volume control
     with arc-length continuation, and write it as a law CSV (`shell` is the same command)."""
@@ -205,9 +216,12 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
                                    ribs_outside=not ribs_inside)
     except CapGeometryError as err:
         raise click.UsageError(err.render(OPTION_OF)) from None
+    _check_load_options(load, dv_max=dv_max, max_mode=max_mode, normalised=normalised,
+                        delta_max=delta_max, load_radius=load_radius)
     if dv_max is not None and not dv_max > 0:
         raise click.UsageError(f"--dv-max must be > 0 (got {dv_max * 1e6:.6g} mL)")
-    _check_volume_span(geometry, dv_max)
+    if load == "volume":
+        _check_volume_span(geometry, dv_max)
     level_ribs = SOLID_RIBS if level == "solid" else SHELL_RIBS
     if rib_model is not None and rib_model not in level_ribs:
         raise click.UsageError(f"--rib-model {rib_model} is not a rib model of --model {level} "
@@ -223,6 +237,11 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
                                "only)")
     if plot_geometry:
         draw_geometry(geometry, plot_geometry)
+    if load == "apex":
+        _apex(geometry, material, level=level, rib_model=rib_model, elements=elements,
+              delta_max=delta_max, load_radius=load_radius, full_path=full_path,
+              output=output, as_json=as_json, plot=plot, plot_geometry=plot_geometry)
+        return
     modes = range(2, max_mode + 1) if max_mode is not None else None
     path = solve_cap(geometry, material, elements=elements, dv_max=dv_max, model=level,
                      rib_model=rib_model, modes=modes)
@@ -267,6 +286,67 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
         click.echo(f"  everted state [mL]: {fmt(feats.everted_dv, 1e6)}   E_r [mJ]: "
                    f"{fmt(feats.stored_energy, 1e3)}   E_b [mJ]: "
                    f"{fmt(feats.energy_barrier, 1e3)}")
+    for name in (output, plot, plot_geometry):
+        if name:
+            click.echo(f"wrote {name}")
+
+
+def _check_load_options(load, **given):
+    """Refuse an option that does not go with ``--load`` (one line, exit 2)."""
+    owners = {"dv_max": "volume", "max_mode": "volume", "normalised": "volume",
+              "delta_max": "apex", "load_radius": "apex"}
+    for key, value in given.items():
+        if value not in (None, False) and owners[key] != load:
+            option = "--modes" if key == "max_mode" else "--" + key.replace("_", "-")
+            raise click.UsageError(f"{option} goes with --load {owners[key]}, not --load {load}")
+
+
+def _apex(geometry, material, *, level, rib_model, elements, delta_max, load_radius,
+          full_path, output, as_json, plot, plot_geometry):
+    """``--load apex``: the force law F(delta) of the cap under an apex load."""
+    from ..cap_load import ApexLoadError, apex_load_curve, reissner_stiffness, write_force_csv
+    from ..plotting import plot_apex_load
+
+    try:
+        path = apex_load_curve(geometry, material, elements=elements, delta_max=delta_max,
+                               load_radius=load_radius, model=level, rib_model=rib_model)
+    except ApexLoadError as err:
+        raise click.UsageError(str(err).replace("delta_max", "--delta-max")
+                               .replace("load_radius", "--load-radius")) from None
+    if output:
+        write_force_csv(path, output, full_path=full_path)
+    if plot:
+        plot_apex_load(path, plot)
+    k_r = reissner_stiffness(material.youngs, material.poisson, geometry.thickness,
+                             geometry.radius)
+    feats = {"initial_stiffness_n_per_m": path.initial_stiffness,
+             "peaks": [{"delta_m": d, "force_n": f} for d, f in path.peaks],
+             "valleys": [{"delta_m": d, "force_n": f} for d, f in path.valleys],
+             "class": None, "energy_barrier_j": None}
+    if as_json:
+        out = dict(feats)
+        out.update({"load": "apex", "load_radius_m": path.load_radius,
+                    "reissner_stiffness_n_per_m": k_r,
+                    "deflection_folds": [{"delta_m": d, "force_n": f}
+                                         for d, f in path.deflection_folds],
+                    "geometry": {k: getattr(geometry, k)
+                                 for k in geometry.__dataclass_fields__},
+                    "model": {"level": level, "shell": path.metadata.get("model"),
+                              "rib_model": path.metadata.get("rib_model"),
+                              "material": material.describe()},
+                    "material": material.describe(),
+                    "mesh": {"segments": path.elements, "description": path.metadata["mesh"],
+                             "steps": path.steps, "stop_reason": path.stop_reason},
+                    "solve_s": path.solve_s, "steps": path.steps})
+        click.echo(json.dumps(out, indent=2))
+        return
+    click.echo(f"cap ({level}, apex load): {path.metadata['mesh']}, {path.steps} steps, "
+               f"{path.solve_s:.2f} s; initial stiffness {path.initial_stiffness:.5g} N/m "
+               f"(thin shallow sphere, Reissner: {k_r:.5g} N/m)")
+    for pts, what in ((path.peaks, "force maximum"), (path.valleys, "force minimum"),
+                      (path.deflection_folds, "deflection fold")):
+        for d, f in pts:
+            click.echo(f"  {what:<16} delta = {d * 1e3:8.4f} mm   F = {f:10.5g} N")
     for name in (output, plot, plot_geometry):
         if name:
             click.echo(f"wrote {name}")
