@@ -220,27 +220,8 @@ class TabulatedLaw:
             dv = as_array(dv, f"law '{self.name}': {self.KIND.arg}", self.KIND.x_si)
             if self.extrapolate == "error":
                 self._check_range(dv)
-        breaks, coeffs = xp.asarray(self.breaks), xp.asarray(self.coeffs)
-        inside = xp.clip(dv, breaks[0], breaks[-1])
-        beyond = dv - inside  # zero inside the table
-        n = self.breaks.size - 1
-        i = xp.clip(xp.searchsorted(breaks, inside, side="right") - 1, 0, n - 1)
-        t = inside - breaks[i]
-        c0, c1, c2, c3 = coeffs[:, i]
-        p_in = ((c0 * t + c1) * t + c2) * t + c3
-        slope_in = (3 * c0 * t + 2 * c1) * t + c2
-        slope_out = slope_in * (self.extrapolate != "clip")
-        out = []
-        for order in orders:
-            if order == 0:
-                out.append(p_in + slope_out * beyond)
-            elif order == 1:
-                out.append(xp.where(beyond == 0, slope_in, slope_out))
-            else:
-                e_in = xp.asarray(self.energy_at_breaks)[i] + (
-                    ((c0 / 4 * t + c1 / 3) * t + c2 / 2) * t + c3) * t
-                out.append(e_in + p_in * beyond + 0.5 * slope_out * beyond**2)
-        return out
+        return evaluate_cubic(xp, self.breaks, self.coeffs, self.energy_at_breaks, dv, orders,
+                              hold=self.extrapolate == "clip")
 
     def _check_range(self, dv):
         lo, hi = self.breaks[0], self.breaks[-1]
@@ -331,6 +312,34 @@ class PVLaw(TabulatedLaw):
     def pressure_and_stiffness(self, dv):
         """(P [Pa], dP/d(dV) [Pa/m^3]) at ``dv`` [m^3], sharing one table look-up."""
         return self._evaluate(dv, (0, 1))
+
+
+def evaluate_cubic(xp, breaks, coeffs, energy_at_breaks, x, orders, hold=False):
+    """The piecewise cubic y = sum_k c[k] (x - b_i)^(3-k) of a law's table and its
+    derivatives at ``x`` (orders 0: y, 1: dy/dx, -1: E = int_0^x y dx'), with ``xp`` NumPy
+    or ``jax.numpy`` (traced values too); beyond the breaks it continues with the end slope
+    (``hold``: at the end value). No range check: the callers' policy."""
+    breaks, coeffs = xp.asarray(breaks), xp.asarray(coeffs)
+    inside = xp.clip(x, breaks[0], breaks[-1])
+    beyond = x - inside  # zero inside the table
+    n = breaks.shape[0] - 1
+    i = xp.clip(xp.searchsorted(breaks, inside, side="right") - 1, 0, n - 1)
+    t = inside - breaks[i]
+    c0, c1, c2, c3 = coeffs[:, i]
+    p_in = ((c0 * t + c1) * t + c2) * t + c3
+    slope_in = (3 * c0 * t + 2 * c1) * t + c2
+    slope_out = slope_in * (not hold)
+    out = []
+    for order in orders:
+        if order == 0:
+            out.append(p_in + slope_out * beyond)
+        elif order == 1:
+            out.append(xp.where(beyond == 0, slope_in, slope_out))
+        else:
+            e_in = xp.asarray(energy_at_breaks)[i] + (
+                ((c0 / 4 * t + c1 / 3) * t + c2 / 2) * t + c3) * t
+            out.append(e_in + p_in * beyond + 0.5 * slope_out * beyond**2)
+    return out
 
 
 def _dv_offset(value, kind=PV):

@@ -30,6 +30,10 @@ _UNITS = {
     "mass": {"kg": 1.0, "g": 1e-3, "mg": 1e-6},
     "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6},
     "force": {"N": 1.0, "mN": 1e-3, "kN": 1e3, "uN": 1e-6},
+    # the mechanics of a point load: speeds, spring stiffnesses and dashpots
+    "speed": {"m/s": 1.0, "mm/s": 1e-3, "cm/s": 1e-2, "km/h": 1.0 / 3.6},
+    "stiffness": {"N/m": 1.0, "N/mm": 1e3, "kN/m": 1e3, "mN/mm": 1.0},
+    "dashpot": {"N*s/m": 1.0, "kg/s": 1.0, "mN*s/mm": 1.0},
     # mass flows, and standard volumetric flows at the ISO 8778 reference density
     "mass_flow": {"kg/s": 1.0, "g/s": 1e-3, "mg/s": 1e-6, "g/min": 1e-3 / 60,
                   "kg/min": 1.0 / 60, "m3/s": RHO_ISO8778, "L/s": 1e-3 * RHO_ISO8778,

@@ -1,0 +1,533 @@
+"""The impact level: a cap on its force-deflection law F(delta), struck at its apex by an
+impactor (the paper's passive gripper, Fig. 2), and the energy balance that decides a catch.
+
+Equations (apex deflection delta [m] and its speed u [m/s]; impactor position x [m], with
+x = 0 at contact, and speed v [m/s]; impactor mass m, cap effective mass mc [kg], dashpot
+c [N s/m], actuator force Fa(t) >= 0 pushing the apex back [N]):
+
+- rigid contact, touching (x = delta, v = u): one body,
+      (m + mc) u' = -F(delta) - c u - Fa(t),
+  with the contact force N = m (F(delta) + c u + Fa) / (m + mc) (from m v' = -N).
+  At t = 0 the impactor meets the resting cap in a perfectly plastic collision:
+  u(0) = m v0 / (m + mc), losing m mc v0^2 / (2 (m + mc)).
+- apart: m v' = 0 and mc u' = -F(delta) - c u - Fa(t) (a massless cap: c u = -F - Fa; with
+  no damping either it jumps to its everted state when it snaps);
+- penalty contact (``contact_stiffness`` kc): N = kc max(x - delta, 0), m v' = -N,
+  mc u' = N - F(delta) - c u - Fa(t).
+
+Events (``kind``): ``contact`` (t = 0, and when the impactor catches the cap again: x - delta
+rises through 0; a rigid contact is then a plastic collision), ``separation`` (N falls to 0:
+the contact would pull), ``snap`` (delta passes z_down, the zero of F after its peak: beyond
+it the cap goes on into the everted state by itself), ``closed`` (delta reaches the everted
+state z_e). All are located by diffrax's root finder and the run restarts from each.
+
+Energy: m v^2/2 + mc u^2/2 + E(delta) + kc max(x - delta, 0)^2/2 + W_c + W_hit = m v0^2/2 + W_a,
+with E(delta) = int_0^delta F, W_c = int c u^2 dt (dashpot), W_hit the collisions' losses and
+W_a = -int Fa u dt the actuator's work; the run reports the residual (``energy_error_j``).
+
+The catch (:func:`threshold_speed`). With a rigid contact and no damping the pair moves as
+one body from t = 0 until z_down (F >= 0 before it, so N >= 0), so the cap snaps iff the
+kinetic energy after the collision exceeds the barrier E_b = E(z_down):
+
+    m^2 v0^2 / (2 (m + mc)) > E_b   <=>   v0 > v* = sqrt(2 E_b (m + mc)) / m,
+
+which is m v0^2/2 > E_b for a massless cap. The cap's mass raises v* by sqrt(1 + mc/m) (the
+collision's loss), damping raises it further (W_c; no closed form: see
+:func:`simulated_threshold_speed`), and a soft contact (kc) lets the impactor bounce back
+before it has given all its energy. The time to snap of that undamped case is a quadrature,
+
+    t_snap = int_0^z_down d(delta) / sqrt(u0^2 - 2 E(delta) / (m + mc)),   u0 = m v0/(m + mc),
+
+and a massless undamped cap closes at t_snap (it jumps to z_e); with mass it runs on to z_e
+ahead of the impactor (the ``closed`` event).
+
+Outside the table the law continues linearly (the cap rebounding through its rest shape takes
+delta < 0 with the stiffness F'(0)); a trajectory beyond the table's far end raises
+:class:`SolverError`.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .errors import SceneError, SolverError
+from .impact_scene import ImpactScene
+from .inputs import MAX_POINTS, as_array, as_instance, as_positive, as_times
+from .pvlaw import evaluate_cubic
+
+__all__ = ["ImpactResult", "simulate_impact", "threshold_speed", "simulated_threshold_speed",
+           "snap_time_quadrature"]
+
+EVENTS = ("separation", "contact", "snap", "closed")
+RTOL, ATOL = 1e-10, 1e-13
+MAX_SEGMENTS = 64
+_PROGRAMS = {}  # (contact model, waveform, max_steps) -> jitted segment
+
+
+def threshold_speed(barrier, impactor_mass, cap_mass=0.0):
+    """The impact speed above which a rigid, undamped impact snaps the cap [m/s]:
+    v* = sqrt(2 E_b (m + mc)) / m (module docstring); vectorised over NumPy arrays of the
+    barrier E_b [J], the impactor mass m [kg] and the cap's effective mass mc [kg]. A design
+    whose barrier is None or NaN (its force never returns to zero: it cannot snap) gets inf."""
+    e_b = np.asarray(np.nan if barrier is None else barrier, dtype=float)
+    m = np.asarray(impactor_mass, dtype=float)
+    mc = np.asarray(cap_mass, dtype=float)
+    if np.any(~(m > 0)) or np.any(~(mc >= 0)):
+        raise SceneError("threshold_speed: impactor_mass must be > 0 kg and cap_mass >= 0 kg")
+    v = np.sqrt(2.0 * e_b * (m + mc)) / m
+    return np.where(np.isnan(e_b), np.inf, v)
+
+
+def snap_time_quadrature(law, impactor_mass, speed, cap_mass=0.0, n=2000):
+    """t_snap [s] of a rigid, undamped impact on ``law`` (module docstring): n-point
+    Gauss-Legendre quadrature of 1/sqrt(u0^2 - 2E(delta)/(m + mc)) over [0, z_down] (a smooth
+    integrand when the impact clears the barrier); None when it does not snap."""
+    feats = law.features()
+    if feats.law_class != "bistable":
+        return None
+    z = _z_down(feats)
+    m, mc = float(impactor_mass), float(cap_mass)
+    u0 = m * float(speed) / (m + mc)
+    if u0**2 <= 2 * feats.energy_barrier / (m + mc):
+        return None
+    x, w = np.polynomial.legendre.leggauss(n)
+    d = 0.5 * z * (x + 1.0)
+    rate = np.sqrt(u0**2 - 2.0 * law.energy(d) / (m + mc))
+    return float(0.5 * z * np.sum(w / rate))
+
+
+def _z_down(feats):
+    """The first downward zero of F after its first peak [m] (a bistable law's)."""
+    peak = feats.peaks[0].x
+    return next(z for z in feats.zeros if z > peak)
+
+
+class ImpactResult:
+    """One impact run: ``series`` (NumPy arrays, SI: ``t``, ``delta``, ``speed`` of the
+    apex, ``impactor_x``, ``impactor_speed``, ``contact_force``, ``kinetic_energy``,
+    ``strain_energy``, ``dissipated`` (dashpot and collisions), ``actuator_work``,
+    ``actuator_force``), ``events`` (dicts: ``kind``, ``t_s``, ``delta_m``, ``speed_m_s``,
+    ``contact_force_n``), ``stats`` and the scene's name; ``final()`` is the state at t1."""
+
+    model = "impact"
+    solver = "Tsit5"
+    COLUMNS = (("t", "t_s"), ("delta", "delta_m"), ("speed", "speed_m_s"),
+               ("impactor_x", "impactor_x_m"), ("impactor_speed", "impactor_speed_m_s"),
+               ("contact_force", "contact_force_n"), ("actuator_force", "actuator_force_n"),
+               ("kinetic_energy", "kinetic_energy_j"), ("strain_energy", "strain_energy_j"),
+               ("dissipated", "dissipated_j"), ("actuator_work", "actuator_work_j"))
+
+    def __init__(self, scene, series, events, stats, at_t1=None):
+        self.scene, self.series, self.events, self.stats = scene, series, events, stats
+        self.t1 = float(series["t"][-1]) if at_t1 is None else float(at_t1["t"])
+        self._at_t1 = at_t1
+
+    def final(self):
+        """The state at t1 (SI)."""
+        s = self._at_t1 or {k: v[-1] for k, v in self.series.items()}
+        return {head: float(s[key]) for key, head in self.COLUMNS}
+
+    @property
+    def snapped(self) -> bool:
+        return any(e["kind"] == "snap" for e in self.events)
+
+    def event_time(self, kind):
+        """The time of the first event of ``kind`` [s], or None."""
+        return next((e["t_s"] for e in self.events if e["kind"] == kind), None)
+
+    def columns(self):
+        """(header, array) pairs of the series, SI units in the headers."""
+        return [(head, self.series[key]) for key, head in self.COLUMNS]
+
+    def to_csv(self, path):
+        """Write the series as CSV (SI units in the header)."""
+        from .result_table import write_csv
+
+        write_csv(path, f"scene: {self.scene}; model: impact; solver: {self.solver}",
+                  self.columns())
+
+    def to_dict(self):
+        """The JSON contract of ``metacap-sim simulate --json`` (SI)."""
+        return {"scene": self.scene, "model": self.model, "solver": self.solver,
+                "t1_s": self.t1, "stats": self.stats, "events": self.events,
+                "final": self.final()}
+
+    def summary(self):
+        """Lines for the command line: the verdict, each event, the final state."""
+        st = self.stats
+        lines = [f"  {st['verdict']}"]
+        for ev in self.events:
+            lines.append(f"  {ev['kind']:<10} at t = {ev['t_s'] * 1e3:.5g} ms: delta = "
+                         f"{ev['delta_m'] * 1e3:.4g} mm, speed {ev['speed_m_s']:.4g} m/s")
+        fin = self.final()
+        lines.append(f"  final: delta = {fin['delta_m'] * 1e3:.4g} mm, impactor "
+                     f"{fin['impactor_speed_m_s']:.4g} m/s, kinetic energy "
+                     f"{fin['kinetic_energy_j'] * 1e3:.4g} mJ")
+        return "\n".join(lines)
+
+    def plot(self, path):
+        """Draw deflection, speeds, contact force and energies against time."""
+        from .impact_figures import plot_impact
+
+        plot_impact(self, path)
+
+
+def simulate_impact(scene, t1=None, *, save_at=None, rtol=None, atol=None,
+                    max_steps=None) -> ImpactResult:
+    """Run the impact scene ``scene`` (:class:`~metacap_sim.impact_scene.ImpactScene`) from 0
+    to ``t1`` [s] (None: the scene's): diffrax Tsit5 segments between the events (module
+    docstring), float64, ``rtol``/``atol`` (default 1e-10, 1e-13 m). ``save_at``: output times
+    [s] (the event points are added); None: the solver's steps."""
+    scene = as_instance(scene, ImpactScene, "scene")
+    t_end = scene.t1 if t1 is None else as_positive(t1, "t1", "s")
+    rtol = RTOL if rtol is None else as_positive(rtol, "rtol", "")
+    atol = ATOL if atol is None else as_positive(atol, "atol", "m")
+    max_steps = 16384 if max_steps is None else int(max_steps)
+    times = None if save_at is None else as_times(save_at, t_end, limit=MAX_POINTS)
+    if scene.actuator is not None and scene.actuator.displacement is not None:
+        return _imposed(scene, t_end, times)
+    return _Run(scene, t_end, rtol, atol, max_steps, times).result()
+
+
+class _Run:
+    """The segments of one run and their bookkeeping (events, collision losses)."""
+
+    def __init__(self, scene, t1, rtol, atol, max_steps, times):
+        self.scene, self.t1, self.times = scene, t1, times
+        cap, hit, act = scene.cap, scene.impactor, scene.actuator
+        law = cap.law
+        feats = law.features()
+        self.feats = feats
+        self.z_down = _z_down(feats) if feats.law_class == "bistable" else None
+        self.z_ev = feats.everted_dv
+        self.m = hit.mass if hit else 0.0
+        self.v0 = hit.speed if hit else 0.0
+        self.mc, self.c = cap.mass, cap.damping
+        self.kc = hit.contact_stiffness if hit else None
+        self.rigid = self.kc is None
+        self.law = law
+        self.prm = {"m": self.m, "mc": self.mc, "c": self.c, "kc": self.kc or 0.0,
+                    "fa": act.force if act else 0.0, "z_down": self.z_down or 0.0,
+                    "z_ev": self.z_ev or 0.0, "breaks": law.breaks, "coeffs": law.coeffs,
+                    "e_breaks": law.energy_at_breaks}
+        self.wave = act.waveform if act else None
+        self.segment = _program(self.rigid, self.wave, max_steps)
+        self.rtol, self.atol, self.max_steps = rtol, atol, max_steps
+
+    def result(self):
+        jnp = _jnp()
+        t0 = time.perf_counter()
+        delta0 = self.z_ev if self.scene.cap.start == "everted" else 0.0
+        m, mc = self.m, self.mc
+        w_hit = 0.0
+        together = touching = m > 0
+        u0 = 0.0
+        if m > 0 and self.rigid:  # the plastic collision at t = 0
+            u0 = m * self.v0 / (m + mc)
+            w_hit = 0.5 * m * self.v0**2 - 0.5 * (m + mc) * u0**2
+        together = together and self.rigid
+        y = np.array([delta0, u0 if together else self.v0, delta0, u0, 0.0, 0.0])
+        can_snap = self.z_down is not None
+        active = np.array([touching, False, can_snap and delta0 < self.z_down,
+                           self.z_ev is not None and delta0 < self.z_ev])
+        t, parts, events, steps, compile_s = 0.0, [], [], 0, 0.0
+        if m > 0:
+            events.append(self._event("contact", 0.0, y, together, w_hit))
+        for _ in range(MAX_SEGMENTS):
+            mode = 0 if together else 1
+            out, seconds = self.segment(self.prm, self.rtol, self.atol, t, self.t1,
+                                        jnp.asarray(y), mode, touching, jnp.asarray(active))
+            compile_s += seconds
+            ts, ys, code, mask, n = (np.asarray(a) for a in out)
+            keep = np.isfinite(ts)
+            ts, ys = ts[keep], ys[keep]
+            if int(code) not in self.segment.ok:
+                raise SolverError(f"scene '{self.scene.name}': the impact run stopped at "
+                                  f"t = {float(ts[-1]):.6g} s of {self.t1:g} s (diffrax: "
+                                  f"{self.segment.message(int(code))}); try a larger max_steps "
+                                  "or a looser rtol")
+            steps += int(n)
+            parts.append((ts, ys, together, w_hit))
+            t, y = float(ts[-1]), ys[-1].copy()
+            if not mask.any() or t >= self.t1:
+                break
+            fired = [EVENTS[k] for k in (2, 3, 0, 1) if mask[k]]
+            if together and "separation" not in fired and self._pulls(t, y):
+                fired.append("separation")  # at z_down of an undamped cap: N = 0, falling
+            for kind in fired:
+                if kind in ("snap", "closed"):
+                    active[EVENTS.index(kind)] = False
+                elif kind == "separation":
+                    touching = together = False
+                    active[0], active[1] = False, m > 0
+                    if mc == 0 and self.c == 0:  # a massless, undamped cap: at equilibrium
+                        if can_snap and active[2] and y[2] >= self.z_down * (1 - 1e-9):
+                            active[2] = False
+                            events.append(self._event("snap", t, y, False, w_hit))
+                        if can_snap and not active[2] and self.z_ev is not None:
+                            released = self.law.energy(y[2]) - self.law.energy(self.z_ev)
+                            w_hit += float(released)  # lost in the jump: nothing to carry it
+                            y[2] = self.z_ev  # it jumps to the everted state
+                        y[3] = 0.0
+                else:  # contact again
+                    touching, active[0], active[1] = True, True, False
+                    if self.rigid:
+                        together = True
+                        u = (m * y[1] + mc * y[3]) / (m + mc)
+                        w_hit += 0.5 * (m * y[1]**2 + mc * y[3]**2) - 0.5 * (m + mc) * u**2
+                        y[0], y[1], y[3] = y[2], u, u
+                events.append(self._event(kind, t, y, together, w_hit))
+                if kind == "separation" and active[3] and y[2] == self.z_ev:
+                    active[3] = False
+                    events.append(self._event("closed", t, y, together, w_hit))
+        else:
+            raise SolverError(f"scene '{self.scene.name}': more than {MAX_SEGMENTS} contact "
+                              "events before t1 (a chattering contact); give the cap some "
+                              "damping or a contact_stiffness")
+        run_s = time.perf_counter() - t0 - compile_s
+        series = self._series(parts)
+        self._check_range(series)
+        stats = self._stats(series, events, steps, len(parts), run_s, compile_s)
+        if self.times is not None:
+            series = _resampled(series, self.times, [e["t_s"] for e in events])
+        return ImpactResult(self.scene.name, series, events, stats)
+
+    def _pulls(self, t, y):
+        """True when a rigid contact at rest on N = 0 turns to pulling: N <= 0 and
+        dN/dt ~ F'(delta) u < 0 (an undamped cap at z_down)."""
+        ob = self._observe(np.array([t]), y[None, :], True, 0.0)
+        f_max = float(np.max(np.abs(self.law.f)))
+        law = self.law
+        slope = float(evaluate_cubic(np, law.breaks, law.coeffs, law.energy_at_breaks,
+                                     np.array(y[2]), (1,))[0])
+        return ob["contact_force"][0] <= 1e-9 * f_max and slope * y[3] < 0
+
+    def _observe(self, ts, ys, together, w_hit):
+        """The series of one segment (NumPy) from its states."""
+        x, v, d, u, w_c, w_a = ys.T
+        xp = np
+        f, e = evaluate_cubic(xp, self.law.breaks, self.law.coeffs, self.law.energy_at_breaks,
+                              d, (0, -1))
+        fa = self.prm["fa"] * (np.asarray(self._factor(ts)))
+        m, mc, c = self.m, self.mc, self.c
+        if together:
+            speed = u
+            n = m * (f + c * u + fa) / (m + mc)
+        else:
+            speed = u if mc > 0 else (np.where(c > 0, -(f + fa) / (c or 1.0), 0.0))
+            n = self.kc * np.maximum(x - d, 0.0) if not self.rigid else np.zeros_like(ts)
+        spring = 0.5 * (self.kc or 0.0) * np.maximum(x - d, 0.0)**2
+        kinetic = 0.5 * m * v**2 + 0.5 * mc * speed**2
+        return {"t": ts, "delta": d, "speed": speed, "impactor_x": x, "impactor_speed": v,
+                "contact_force": n, "actuator_force": fa, "kinetic_energy": kinetic + spring,
+                "strain_energy": e, "dissipated": w_c + w_hit, "actuator_work": w_a}
+
+    def _factor(self, t):
+        return np.ones_like(t) if self.wave is None else self.wave.value(np.asarray(t))
+
+    def _series(self, parts):
+        pieces = [self._observe(*p) for p in parts]
+        return {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
+
+    def _event(self, kind, t, y, together, w_hit):
+        ob = self._observe(np.array([t]), y[None, :], together, w_hit)
+        return {"kind": kind, "t_s": float(t), "delta_m": float(ob["delta"][0]),
+                "speed_m_s": float(ob["speed"][0]),
+                "impactor_speed_m_s": float(ob["impactor_speed"][0]),
+                "contact_force_n": float(ob["contact_force"][0])}
+
+    def _check_range(self, series):
+        top = float(np.max(series["delta"]))
+        if top > self.law.delta_max * (1 + 1e-9):
+            raise SolverError(f"scene '{self.scene.name}': the apex reached delta = "
+                              f"{top * 1e3:.4g} mm, beyond force law '{self.law.name}' (to "
+                              f"{self.law.delta_max * 1e3:.4g} mm); extend the table or lower "
+                              "the impact speed")
+
+    def _stats(self, series, events, steps, segments, run_s, compile_s):
+        feats, m = self.feats, self.m
+        kinds = [e["kind"] for e in events]
+        total = (series["kinetic_energy"] + series["strain_energy"] + series["dissipated"]
+                 - series["actuator_work"])
+        start = 0.5 * m * self.v0**2 + float(series["strain_energy"][0]) * (
+            self.scene.cap.start == "everted")
+        stats = {"law_class": feats.law_class, "can_snap": self.z_down is not None,
+                 "snapped": "snap" in kinds, "closed": "closed" in kinds,
+                 "energy_barrier_j": feats.energy_barrier,
+                 "threshold_speed_m_s": None, "steps": steps, "segments": segments,
+                 "energy_error_j": float(np.max(np.abs(total - start))),
+                 "run_s": run_s, "compile_s": compile_s}
+        if self.z_down is None:
+            verdict = (f"cannot snap: force law '{self.law.name}' never returns to zero after "
+                       f"its peak (class {feats.law_class}), so no impact closes it")
+        else:
+            if m > 0:
+                stats["threshold_speed_m_s"] = float(threshold_speed(
+                    feats.energy_barrier, m, self.mc))
+            snap = next((e for e in events if e["kind"] == "snap"), None)
+            verdict = (f"snap at t = {snap['t_s'] * 1e3:.5g} ms" if snap else "no snap")
+            if m > 0:
+                verdict += (f" (rigid undamped threshold {stats['threshold_speed_m_s']:.4g} "
+                            f"m/s, impact {self.v0:.4g} m/s)")
+        stats["verdict"] = verdict
+        return stats
+
+
+def _resampled(series, times, event_times):
+    """The series at the output times and the event times, linear between the solver's
+    steps (which rtol makes dense)."""
+    t = series["t"]
+    want = np.unique(np.concatenate([times, np.asarray(event_times, float)]))
+    return {k: (want if k == "t" else np.interp(want, t, v)) for k, v in series.items()}
+
+
+def _imposed(scene, t1, times):
+    """A displacement actuator: the apex follows delta(t) = delta(0) - D w(t); the actuator
+    force it takes is Fa = -(F(delta) + c delta' + mc delta'') (toward the undeformed state
+    positive). No ODE: the motion is given."""
+    raise SceneError("[linear_actuator] displacement: not implemented yet")
+
+
+def simulated_threshold_speed(scene, lo=None, hi=None, rel=1e-4):
+    """The impact speed above which ``scene``'s impactor snaps its cap [m/s], by bisection on
+    runs of :func:`simulate_impact` (for damping and soft contacts, where the energy balance
+    has no closed form); inf when the law cannot snap."""
+    import dataclasses
+
+    feats = scene.cap.law.features()
+    if feats.law_class != "bistable":
+        return float("inf")
+    base = float(threshold_speed(feats.energy_barrier, scene.impactor.mass, scene.cap.mass))
+    lo = base * 0.5 if lo is None else lo
+    hi = base * 4.0 if hi is None else hi
+
+    def snaps(v):
+        hit = dataclasses.replace(scene.impactor, speed=v)
+        run = simulate_impact(dataclasses.replace(scene, impactor=hit))
+        return run.snapped
+
+    while not snaps(hi):
+        lo, hi = hi, hi * 2
+        if hi > 1e3 * base:
+            return float("inf")
+    while hi - lo > rel * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if snaps(mid) else (mid, hi)
+    return 0.5 * (lo + hi)
+
+
+def _jnp():
+    from ._jax import jax_numpy
+
+    return jax_numpy()
+
+
+def _program(rigid, wave, max_steps):
+    """The jitted segment of a contact model (rigid or penalty) and actuator waveform: one
+    diffeqsolve from t0 to t1 stopped by the first active event."""
+    key = (rigid, repr(wave), max_steps)
+    if key not in _PROGRAMS:
+        _PROGRAMS[key] = _Segment(rigid, wave, max_steps)
+    return _PROGRAMS[key]
+
+
+class _Segment:
+    def __init__(self, rigid, wave, max_steps):
+        import diffrax as dfx
+        import optimistix as optx
+
+        from ._jax import jax_module
+
+        jax, jnp = jax_module(), _jnp()
+
+        def factor(t):
+            return 1.0 if wave is None else wave.value(t)
+
+        def forces(t, y, args):
+            prm, mode, touching, active = args
+            x, v, d, u = y[0], y[1], y[2], y[3]
+            f = evaluate_cubic(jnp, prm["breaks"], prm["coeffs"], prm["e_breaks"], d, (0,))[0]
+            fa = prm["fa"] * factor(t)
+            return x, v, d, u, f, fa
+
+        def field(t, y, args):
+            prm, mode, touching, active = args
+            x, v, d, u, f, fa = forces(t, y, args)
+            m, mc, c = prm["m"], prm["mc"], prm["c"]
+            if rigid:
+                a_joint = (-f - c * u - fa) / (m + mc)
+                free = mc > 0
+                a_cap = jnp.where(free, (-f - c * u - fa) / jnp.where(free, mc, 1.0), 0.0)
+                rate = jnp.where(free, u, jnp.where(c > 0, -(f + fa) / jnp.where(c > 0, c, 1.0),
+                                                    0.0))
+                joint = mode == 0
+                dx = jnp.where(joint, u, v)
+                dv = jnp.where(joint, a_joint, 0.0)
+                dd = jnp.where(joint, u, rate)
+                du = jnp.where(joint, a_joint, a_cap)
+                speed = dd
+            else:
+                n = prm["kc"] * jnp.maximum(x - d, 0.0)
+                dx, dv = v, -n / jnp.where(m > 0, m, 1.0) * (m > 0)
+                dd, du = u, (n - f - c * u - fa) / mc
+                speed = u
+            return jnp.stack([dx, dv, dd, du, c * speed**2, -fa * speed])
+
+        def contact_force(t, y, args, **kwargs):
+            prm, mode, touching, active = args
+            x, v, d, u, f, fa = forces(t, y, args)
+            if rigid:
+                value = prm["m"] * (f + prm["c"] * u + fa) / (prm["m"] + prm["mc"])
+                on = active[0] & (mode == 0)
+            else:
+                value = x - d
+                on = active[0] & touching
+            return jnp.where(on, value, 1.0)
+
+        def gap(t, y, args, **kwargs):
+            prm, mode, touching, active = args
+            return jnp.where(active[1], y[0] - y[2], -1.0)
+
+        def snap(t, y, args, **kwargs):
+            prm, mode, touching, active = args
+            return jnp.where(active[2], y[2] - prm["z_down"], -1.0)
+
+        def closed(t, y, args, **kwargs):
+            prm, mode, touching, active = args
+            return jnp.where(active[3], y[2] - prm["z_ev"], -1.0)
+
+        term = dfx.ODETerm(field)
+        event = dfx.Event((contact_force, gap, snap, closed),
+                          root_finder=optx.Newton(rtol=1e-12, atol=1e-15),
+                          direction=(False, True, True, True))
+
+        def segment(prm, rtol, atol, t0, t1, y0, mode, touching, active):
+            sol = dfx.diffeqsolve(term, dfx.Tsit5(), t0, t1, None, y0,
+                                  args=(prm, mode, touching, active),
+                                  saveat=dfx.SaveAt(t0=True, steps=True),
+                                  stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+                                  event=event, max_steps=max_steps, throw=False)
+            return (sol.ts, sol.ys, sol.result._value, jnp.stack(sol.event_mask),
+                    sol.stats["num_steps"])
+
+        self._jit = jax.jit(segment)
+        self._seen = set()
+        self.ok = (dfx.RESULTS.successful._value, dfx.RESULTS.event_occurred._value)
+        self.message = lambda code: dfx.RESULTS._index_to_message[code].split("\n")[0]
+
+    def __call__(self, prm, rtol, atol, t0, t1, y0, mode, touching, active):
+        """(outputs, compile seconds: the first call of a table size, else 0)."""
+        jnp = _jnp()
+        args = ({k: jnp.asarray(v, dtype=float) for k, v in prm.items()}, jnp.asarray(rtol),
+                jnp.asarray(atol), jnp.asarray(t0, dtype=float), jnp.asarray(t1, dtype=float),
+                y0, jnp.asarray(mode), jnp.asarray(bool(touching)), active)
+        shape = prm["breaks"].shape
+        start = time.perf_counter()
+        out = self._jit(*args)
+        if shape in self._seen:
+            return out, 0.0
+        np.asarray(out[0])
+        self._seen.add(shape)
+        return out, time.perf_counter() - start
