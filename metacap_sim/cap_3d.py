@@ -1,0 +1,419 @@
+"""The 3-D level of the cap model: discrete radial ribs, no smearing.
+
+One sector of the cap (:mod:`metacap_sim.cap_sector`: half a rib pitch, theta in [0, pi/N],
+from the middle of a rib to the middle of the gap) is meshed with 27-node hexahedra (Q2) and
+loaded under volume control like the axisymmetric levels; :func:`solve_cap_3d` returns the
+same :class:`metacap_sim.shell.CapPath` (P-V path, peaks, valleys, volume folds, energies).
+
+Model
+-----
+Unknowns: the displacement of every node, in the directions its boundary allows. The planes
+theta = 0 and theta = alpha are mirror planes (the normal displacement is zero there: the
+sector admits the axisymmetric mode and the modes cos(k N theta) of the rib pattern, not the
+modes of lower order, nor those that alternate from rib to rib); the axis moves along itself;
+every node of the clamped edge phi = Phi is fixed.
+
+Material: an isochoric strain energy W~ (the material's :meth:`solid_energy` with no
+volumetric part: for the neo-Hookean, W~ = mu/2 (J^(-2/3) I1 - 3)), made nearly incompressible
+by a mixed Q2/P1-disc volumetric energy (the pressure field linear and discontinuous per
+element, condensed element by element):
+
+    U = int W~(F) dV + kappa/2 int (Pi J - 1)^2 dV,
+
+Pi J the L2 projection of J = det F on the element's linear functions {1, xi, eta, zeta}.
+Q2/P1-disc is inf-sup stable, so no volumetric locking as kappa/mu grows; the result
+converges to the incompressible one like mu/kappa (``bulk_ratio`` = kappa/mu, default 1000;
+the study benchmarks/metacap_reading.py checks 1000 against 10000). Gauss rule 3 x 3 x 3.
+
+Load: dV is the volume swept by the base shell's mid-surface toward its centre of curvature
+(as the axisymmetric levels take it; for an incompressible solid it equals the volume swept
+by the face the gas presses on), over the whole cap: by the divergence theorem with the origin
+at the centre of the clamped circle (the clamp plane and the mirror planes contribute nothing),
+
+    V_dome = (2 pi / alpha) * 1/3 int_S X . (dX/dphi x dX/dtheta) dphi dtheta,
+    dV = V_dome(reference) - V_dome(current),
+
+exact for the Q2 surface with 3 x 3 Gauss points. Stationarity of U - P (dV - dV_target)
+gives grad U = P grad dV; the equilibrium curve in (x, P) is traced by pseudo-arclength
+continuation (bordered Newton, SciPy's SuperLU), as in :func:`metacap_sim.shell.solve_cap`.
+
+Cost: element energies, gradients and Hessians by JAX (vmapped autodiff), one sparse LU per
+Newton iteration; about 2 000 - 20 000 unknowns.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from ._jax import jax_module, jax_numpy
+from .cap_sector import HEX_NODES, sector_mesh
+from .errors import MetacapError, SolverError
+from .shell import CapPath, classical_pressure
+from .shell_geometry import CapGeometry, NeoHookean
+
+
+def _lagrange3(x):
+    """Quadratic Lagrange polynomials on the nodes -1, 0, 1 and their derivatives."""
+    return (np.array([0.5 * x * (x - 1), 1 - x * x, 0.5 * x * (x + 1)]),
+            np.array([x - 0.5, -2 * x, x + 0.5]))
+
+
+def _gauss3():
+    x, w = np.polynomial.legendre.leggauss(3)
+    return x, w
+
+
+def _hex_basis():
+    """Shape functions (G, 27), reference gradients (G, 27, 3), linear functions
+    {1, xi, eta, zeta} (G, 4) and weights (G,) at the 27 Gauss points of the Q2 hexahedron."""
+    x, w = _gauss3()
+    N, dN, P, W = [], [], [], []
+    for a, wa in zip(x, w):
+        for b, wb in zip(x, w):
+            for c, wc in zip(x, w):
+                (na, da), (nb, db), (nc, dc) = _lagrange3(a), _lagrange3(b), _lagrange3(c)
+                N.append([na[i] * nb[j] * nc[k] for i, j, k in HEX_NODES])
+                dN.append([[da[i] * nb[j] * nc[k], na[i] * db[j] * nc[k],
+                            na[i] * nb[j] * dc[k]] for i, j, k in HEX_NODES])
+                P.append([1.0, a, b, c])
+                W.append(wa * wb * wc)
+    return np.array(N), np.array(dN), np.array(P), np.array(W)
+
+
+def _face_basis():
+    """Shape functions (G, 9) and reference gradients (G, 9, 2) of the 9-node face (node
+    3 a + b at (a - 1, b - 1)) at its 3 x 3 Gauss points, and the weights (G,)."""
+    x, w = _gauss3()
+    N, dN, W = [], [], []
+    for a, wa in zip(x, w):
+        for b, wb in zip(x, w):
+            (na, da), (nb, db) = _lagrange3(a), _lagrange3(b)
+            N.append(np.outer(na, nb).ravel())
+            dN.append(np.stack([np.outer(da, nb).ravel(), np.outer(na, db).ravel()], 1))
+            W.append(wa * wb)
+    return np.array(N), np.array(dN), np.array(W)
+
+
+class Cap3DModel:
+    """Dimensionless 3-D sector model: lengths / R, energies / (mu R^3), pressure / mu.
+    The axisymmetric levels' interface: ``q0``, ``free``, ``V0``, ``energy(q)``,
+    ``volume(q)``, ``meridian(q)``; q are the generalised displacements (one to three per
+    node, in the directions its boundary allows) and the positions are x = X + T q."""
+
+    kind = "3-D solid sector (Q2 hexahedra, Q2/P1-disc mixed)"
+    newton_iterations = 3
+
+    def __init__(self, geometry, material, *, n_phi=24, n_theta=4, shell_layers=1,
+                 rib_span=None, bulk_ratio=1000.0, sector=None):
+        if material.poisson < 0.5:
+            raise MetacapError("the 3-D cap level takes an incompressible material "
+                               "(NeoHookean, MooneyRivlin, Gent), not a compressible one")
+        if not bulk_ratio > 0:
+            raise MetacapError(f"bulk_ratio = {bulk_ratio}: must be > 0 (kappa/mu)")
+        self.g, self.mat, self.bulk_ratio = geometry, material, float(bulk_ratio)
+        self.mesh_data = m = sector_mesh(geometry, n_phi=n_phi, n_theta=n_theta,
+                                         shell_layers=shell_layers, rib_span=rib_span,
+                                         sector=sector)
+        self.mesh, self.elements, self.rib_model = m.description, n_phi, "discrete (3-D)"
+        self.description = (f"3-D nearly incompressible solid, half a rib pitch with mirror "
+                            f"planes, Q2/P1-disc, kappa/mu = {self.bulk_ratio:g}")
+        self.T = self._constraints(m)
+        self.q0 = np.zeros(self.T.shape[1])
+        self.free = np.arange(self.q0.size)
+        self._compile(m)
+        self.V0 = self.volume(self.q0)[0]
+
+    # ------------------------------------------------------------------ constraints
+    @staticmethod
+    def _constraints(m):
+        """T (3 n x dofs): each node's allowed displacement directions (clamped: none; axis:
+        e_z; theta = 0: e_x, e_z; theta = alpha: (cos alpha, sin alpha, 0), e_z)."""
+        ex, ey, ez = np.eye(3)
+        e1 = np.array([math.cos(m.alpha), math.sin(m.alpha), 0.0])
+        rows, cols, col = [], [], 0
+        vals = []
+        for i in range(m.X.shape[0]):
+            if m.clamped[i]:
+                dirs = []
+            elif m.axis[i]:
+                dirs = [ez]
+            elif m.plane0[i]:
+                dirs = [ex, ez]
+            elif m.plane1[i]:
+                dirs = [e1, ez]
+            else:
+                dirs = [ex, ey, ez]
+            for d in dirs:
+                for k in range(3):
+                    if d[k] != 0:
+                        rows.append(3 * i + k)
+                        cols.append(col)
+                        vals.append(d[k])
+                col += 1
+        return sp.csr_matrix((vals, (rows, cols)), shape=(3 * m.X.shape[0], col))
+
+    # ------------------------------------------------------------------ energy and volume
+    def _compile(self, m):
+        jax, jnp = jax_module(), jax_numpy()
+        N, dN, Pl, W = _hex_basis()
+        Xe = m.X[m.hexes]  # (E, 27, 3)
+        J0 = np.einsum("eka,gkb->egab", Xe, dN)
+        det0 = np.linalg.det(J0)
+        if np.any(det0 <= 0):
+            raise SolverError("3-D cap mesh: an element is inverted in the reference state")
+        dNX = np.einsum("gkb,egba->egka", dN, np.linalg.inv(J0))  # dN/dX
+        wd = W * det0  # (E, G)
+        M = np.einsum("eg,ga,gb->eab", wd, Pl, Pl)
+        Minv = np.linalg.inv(M)
+        mat, kappa = self.mat, self.bulk_ratio
+        Pl_j = jnp.asarray(Pl)
+
+        def element(x, dnx, w, minv):
+            F = jnp.einsum("ka,gkb->gab", x, dnx)
+            C = jnp.einsum("gka,gkb->gab", F, F)
+            I1 = jnp.trace(C, axis1=1, axis2=2)
+            I2 = 0.5 * (I1 ** 2 - jnp.sum(C * C, axis=(1, 2)))
+            J = jnp.linalg.det(F)
+            iso = jnp.sum(w * mat.solid_energy(I1, I2, J, 0.0, xp=jnp))
+            c = minv @ (Pl_j.T @ (w * J))
+            Jb = Pl_j @ c
+            return iso + 0.5 * kappa * jnp.sum(w * (Jb - 1.0) ** 2)
+
+        def parts(xe, dnx, w, minv):
+            e, g = jax.vmap(jax.value_and_grad(element))(xe, dnx, w, minv)
+            return jnp.sum(e), g, jax.vmap(jax.hessian(element))(xe, dnx, w, minv)
+
+        self._parts = jax.jit(parts)
+        self._energy_only = jax.jit(lambda xe, d, w, mi: jnp.sum(jax.vmap(element)(xe, d, w,
+                                                                                   mi)))
+        self._args = tuple(jnp.asarray(a) for a in (dNX, wd, Minv))
+        self._hex_dofs = self._dofs(m.hexes)
+        # the mid-surface volume
+        Nf, dNf, Wf = _face_basis()
+        factor = 2 * math.pi / m.alpha / 3.0
+
+        def dome(xf):
+            xs = jnp.einsum("gk,ka->ga", Nf, xf)
+            t1 = jnp.einsum("gk,ka->ga", dNf[:, :, 0], xf)
+            t2 = jnp.einsum("gk,ka->ga", dNf[:, :, 1], xf)
+            return factor * jnp.sum(Wf * jnp.sum(xs * jnp.cross(t1, t2), axis=1))
+
+        def vparts(xf):
+            v, g = jax.vmap(jax.value_and_grad(dome))(xf)
+            return -jnp.sum(v), -g, -jax.vmap(jax.hessian(dome))(xf)
+
+        self._vparts = jax.jit(vparts)
+        self._face_dofs = self._dofs(m.faces)
+
+    @staticmethod
+    def _dofs(nodes):
+        d = (3 * nodes[:, :, None] + np.arange(3)).reshape(len(nodes), -1)
+        k = d.shape[1]
+        return d, np.repeat(d, k, axis=1).ravel(), np.tile(d, (1, k)).ravel()
+
+    def positions(self, q):
+        """Current node positions / R, (n, 3)."""
+        return self.mesh_data.X + (self.T @ q).reshape(-1, 3)
+
+    def _assemble(self, value, g, h, dofs):
+        d, rows, cols = dofs
+        n = self.T.shape[0]
+        g, h = np.asarray(g).reshape(d.shape), np.asarray(h).ravel()
+        if not (math.isfinite(float(value)) and np.all(np.isfinite(g))
+                and np.all(np.isfinite(h))):
+            raise FloatingPointError("non-finite energy")
+        grad = np.bincount(d.ravel(), g.ravel(), minlength=n)
+        H = sp.csr_matrix((h, (rows, cols)), shape=(n, n))
+        T = self.T
+        return float(value), T.T @ grad, (T.T @ H @ T).tocsr()
+
+    def energy(self, q, derivatives=True):
+        """Strain energy U(q) [mu R^3] (whole cap: the sector's times 2 pi/alpha) and,
+        optionally, its gradient and sparse Hessian in q."""
+        xe = self.positions(q)[self.mesh_data.hexes]
+        f = 2 * math.pi / self.mesh_data.alpha
+        if not derivatives:
+            U = f * float(self._energy_only(xe, *self._args))
+            if not math.isfinite(U):
+                raise FloatingPointError("non-finite energy")
+            return U, None, None
+        U, g, h = self._parts(xe, *self._args)
+        U, g, H = self._assemble(U, g, h, self._hex_dofs)
+        return f * U, f * g, f * H
+
+    def volume(self, q, derivatives=False):
+        """Chamber-side volume -V_dome [R^3] (so dV = V - V0) and, optionally, its gradient
+        and sparse Hessian in q."""
+        xf = self.positions(q)[self.mesh_data.faces]
+        v, g, h = self._vparts(xf)
+        if not derivatives:
+            return float(v), None, None
+        return self._assemble(v, g, h, self._face_dofs)
+
+    def meridian(self, q):
+        """The base shell's mid-surface (r, z) at theta = 0 (through a rib), pole to edge."""
+        x = self.positions(q)[self.mesh_data.meridian]
+        return np.hypot(x[:, 0], x[:, 1]), x[:, 2] + math.cos(self.g.angle)
+
+
+def _bordered(K, gv, w):
+    """[[K, -gv], [w]] as a CSC matrix."""
+    n = gv.size
+    return sp.bmat([[K, -gv[:, None]], [w[None, :n], w[None, n:]]], format="csc")
+
+
+def _extremum(s, f, dfds, i):
+    """(s, f) at the extremum of the cubic Hermite interpolant of f between points i, i + 1
+    (values f, slopes dfds in the arc length s)."""
+    h = s[i + 1] - s[i]
+    f0, f1, d0, d1 = f[i], f[i + 1], dfds[i] * h, dfds[i + 1] * h
+    # f(u) = f0 + d0 u + b u^2 + a u^3 on u in [0, 1]
+    b, a = 3 * (f1 - f0) - 2 * d0 - d1, d0 + d1 - 2 * (f1 - f0)
+    roots = np.roots([3 * a, 2 * b, d0]) if abs(a) + abs(b) > 0 else np.array([0.5])
+    roots = roots[np.isreal(roots)].real
+    roots = roots[(roots >= -1e-9) & (roots <= 1 + 1e-9)]
+    return float(roots[np.argmin(np.abs(roots - 0.5))]) if roots.size else 0.5
+
+
+def _hermite(u, f0, f1, d0, d1):
+    return ((2 * u ** 3 - 3 * u ** 2 + 1) * f0 + (u ** 3 - 2 * u ** 2 + u) * d0
+            + (-2 * u ** 3 + 3 * u ** 2) * f1 + (u ** 3 - u ** 2) * d1)
+
+
+def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: int = 24,
+                 n_theta: int = 4, shell_layers: int = 1, rib_span=None,
+                 bulk_ratio: float = 1000.0, dv_max: float | None = None,
+                 stop_after_first_peak: bool = False, max_steps: int = 400,
+                 step: float = 0.05, max_step: float = 0.5, min_step: float = 1e-6,
+                 points: int = 60, tol: float = 1e-8, sector=None) -> CapPath:
+    """Trace the volume-controlled equilibrium path of a clamped (ribbed) cap with the 3-D
+    sector model (:class:`Cap3DModel`; mesh options of :func:`metacap_sim.cap_sector.
+    sector_mesh`). The path runs from the undeformed state until dV reaches ``dv_max``
+    [m^3] (default 2.4 x the cap volume: past eversion), or (``stop_after_first_peak``) a
+    few steps past the first pressure maximum. ``step``/``max_step``: initial and largest
+    arclength step in the scaled (x, P) metric; ``points``: at least this many steps over
+    [0, dv_max]. Returns a :class:`metacap_sim.shell.CapPath` (dV [m^3], P [Pa], strain
+    energy [J]; peaks, valleys and volume folds by cubic Hermite interpolation). Raises
+    SolverError if the continuation stalls."""
+    geometry = geometry or CapGeometry()
+    material = material or NeoHookean()
+    t_start = time.perf_counter()
+    fe = Cap3DModel(geometry, material, n_phi=n_phi, n_theta=n_theta,
+                    shell_layers=shell_layers, rib_span=rib_span, bulk_ratio=bulk_ratio,
+                    sector=sector)
+    R, Ms = geometry.radius, material.scale
+    nf = fe.q0.size
+    dv_target = (2.4 * geometry.cap_volume if dv_max is None else dv_max) / R ** 3
+    xs = max(geometry.rise / R / 20.0, 1e-6)
+    ps = classical_pressure(material.youngs, material.poisson, geometry.thickness, R) / Ms
+    scale = np.concatenate([np.full(nf, 1.0 / (xs * math.sqrt(nf))), [1.0 / ps]])
+
+    def system(y):
+        q, P = y[:-1], y[-1]
+        U, gU, HU = fe.energy(q)
+        V, gV, HV = fe.volume(q, derivatives=True)
+        return U, V, gU - P * gV, (HU - P * HV).tocsc(), gV
+
+    y = np.zeros(nf + 1)
+    U, V, F, K, gv = system(y)
+    tau = np.concatenate([splu(K).solve(gv), [1.0]])
+    tau /= np.linalg.norm(tau * scale)
+    Ys, Ts, Us, Vs, dVds = [y.copy()], [tau.copy()], [U], [V], [gv @ tau[:-1]]
+    ds, stop, n_steps, peak_at = step, "dv_max", 0, None
+    while True:
+        if n_steps >= max_steps:
+            stop = "max_steps"
+            break
+        ds_use = min(ds, max_step)
+        if abs(dVds[-1]) > 0:
+            ds_use = min(ds_use, dv_target / points / abs(dVds[-1]))
+        pmax = max(ps, np.max(np.abs(np.array(Ys)[:, -1])))
+        if abs(tau[-1]) > 0:
+            ds_use = min(ds_use, 0.05 * pmax / abs(tau[-1]))
+        while True:
+            y_pred = y + ds_use * tau
+            yk, w = y_pred.copy(), tau * scale ** 2
+            try:
+                for it in range(10):
+                    U, V, F, K, gv = system(yk)
+                    lu = splu(_bordered(K, gv, w))
+                    d = lu.solve(-np.concatenate([F, [w @ (yk - y_pred)]]))
+                    if not np.all(np.isfinite(d)):
+                        raise FloatingPointError("nan")
+                    yk = yk + d
+                    if np.max(np.abs(d * scale)) * math.sqrt(nf) < tol * max(1.0, ds_use):
+                        break
+                else:
+                    raise FloatingPointError("no convergence")
+                rhs = np.zeros(nf + 1)
+                rhs[-1] = 1.0
+                tau_new = lu.solve(rhs)
+                tau_new /= np.linalg.norm(tau_new * scale)
+                if tau_new @ w < 0:
+                    tau_new = -tau_new
+                if tau_new @ w < 0.5 and ds_use > 10 * min_step:
+                    raise FloatingPointError("sharp turn")
+                break
+            except (FloatingPointError, RuntimeError, ValueError):
+                ds_use *= 0.35
+                if ds_use < min_step:
+                    raise SolverError(f"3-D cap continuation stalled at dV = "
+                                      f"{(Vs[-1] - fe.V0) * R ** 3:.4g} m^3, P = "
+                                      f"{y[-1] * Ms:.4g} Pa after {n_steps} steps") from None
+        n_steps += 1
+        ds = ds_use * (1.6 if it <= fe.newton_iterations else (1.0 if it <= 5 else 0.6))
+        y, tau = yk, tau_new
+        V, gv = fe.volume(y[:-1], derivatives=True)[:2]
+        Ys.append(y.copy())
+        Ts.append(tau.copy())
+        Us.append(fe.energy(y[:-1], False)[0])
+        Vs.append(V)
+        dVds.append(gv @ tau[:-1])
+        if peak_at is None and Ts[-2][-1] > 0 >= tau[-1]:
+            peak_at = n_steps
+        if stop_after_first_peak and peak_at is not None and n_steps >= peak_at + 3:
+            stop = "first_peak"
+            break
+        if V - fe.V0 >= dv_target:
+            break
+        if V - fe.V0 < -0.5 * dv_target:
+            stop = "dv_negative"
+            break
+    Ys, Ts = np.array(Ys), np.array(Ts)
+    dv, p = np.array(Vs) - fe.V0, Ys[:, -1]
+    slopes = {"dv": np.array(dVds), "p": Ts[:, -1]}
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(Ys, axis=0) * scale, axis=1))])
+
+    def locate(key, sign):
+        f, d = (dv if key == "dv" else p), slopes[key]
+        out = []
+        for i in range(s.size - 1):
+            if sign * d[i] > 0 >= sign * d[i + 1]:
+                h = s[i + 1] - s[i]
+                u = _extremum(s, f, d, i)
+                vals = [_hermite(u, a[i], a[i + 1], b[i] * h, b[i + 1] * h)
+                        for a, b in ((dv, slopes["dv"]), (p, slopes["p"]))]
+                out.append((float(vals[0] * R ** 3), float(vals[1] * Ms)))
+        return out
+
+    shapes = [fe.meridian(yy[:-1]) for yy in Ys]
+    solve_s = time.perf_counter() - t_start
+    meta = {"source": "metacap_sim.cap_3d: 3-D sector, volume control, pseudo-arclength "
+                      "continuation"}
+    meta.update(geometry.to_metadata())
+    meta.update(material.describe())
+    meta.update({"model": fe.description, "rib_model": fe.rib_model, "mesh": fe.mesh,
+                 "solve_s": f"{solve_s:.3g}"})
+    folds = locate("dv", +1)
+    meta["volume_folds"] = str(len(folds))
+    return CapPath(geometry=geometry, material=material, elements=n_phi,
+                   dv=dv * R ** 3, p=p * Ms, energy=np.array(Us) * Ms * R ** 3,
+                   r=np.array([a for a, _ in shapes]) * R,
+                   z=np.array([b for _, b in shapes]) * R,
+                   peaks=locate("p", +1), valleys=locate("p", -1), volume_folds=folds,
+                   solve_s=solve_s, steps=n_steps, stop_reason=stop, metadata=meta)
