@@ -387,6 +387,68 @@ def test_inertial_snap_is_timed_on_the_dense_output():
     assert ev["overshoot_m3"] == rel(ref["overshoot_m3"], 1e-5)
 
 
+# one-chamber engine's inertial snap of the swimmer (cap and fins on one chamber of air under
+# the energy equation, t1 = 1.6 s, default tolerances), recorded before that engine was retired
+INERTIAL_SWIMMER_ENERGY = {"t_s": 1.443181144008907, "dv_before_m3": 4.439841402901718e-06,
+                           "dv_after_m3": 1.6160568877733726e-05, "t10_s": 1.4611635093103446,
+                           "t90_s": 1.4691752002036111, "p_gauge_pa": 17013.725841607826,
+                           "cap_dv_m3": 1.6427867407191132e-05,
+                           "actuator_dv_m3": 5.695614841926921e-06,
+                           "temperature_k": 298.29233189807985}
+
+
+def test_inertial_cap_with_an_actuator_on_its_gas():
+    """An inertial cap and the fins on one chamber: the pressure is the root of
+    p (V0 + x + y(p - P0))^gamma = C, the volume rate dx/dt + y' dp/dt enters the energy
+    balance; the snap and the state at t1 as the one-chamber engine found them (to the
+    tolerances of two Kvaerno5 solves at rtol 1e-7)."""
+    import dataclasses
+
+    scene = load_scene("swimmer")
+    scene = dataclasses.replace(scene, chamber=dataclasses.replace(scene.chamber, gas="energy"))
+    res = simulate_network(Network.from_scene(scene), 1.6, model="inertial")
+    (ev,) = res.events
+    ref = INERTIAL_SWIMMER_ENERGY
+    for key in ("t_s", "t10_s", "t90_s"):
+        assert ev[key] == rel(ref[key], 1e-5)
+    assert ev["dv_before_m3"] == rel(ref["dv_before_m3"], 1e-9)
+    assert ev["dv_after_m3"] == rel(ref["dv_after_m3"], 1e-9)
+    final = res.final()
+    for key in ("p_gauge_pa", "cap_dv_m3", "actuator_dv_m3", "temperature_k"):
+        assert final[key] == rel(ref[key], 1e-5)
+    # the actuator sits on its law at the gas pressure, the gas at its content
+    fins = res.elements["actuator"]["dv"]
+    assert scene.actuator.law.pressure(fins[-1]) == rel(res.nodes["chamber"]["p_gauge"][-1],
+                                                        1e-6)
+
+
+def test_polytropic_node_is_a_closed_mass_with_the_algebraic_snap():
+    """A polytropic node (p V^n fixed, n = 1.4): its branch tables put the stability limit
+    and the landing where the algebraic snap of the same gas does; a flow into it is
+    refused in one line naming the remedies."""
+    import dataclasses
+
+    from metacap_sim.gas import make_gas
+    from metacap_sim.network.model import NetworkModel
+    from metacap_sim.snap import predict_snap
+
+    scene = load_scene("gripper_10mL")
+    poly = dataclasses.replace(scene, chamber=dataclasses.replace(scene.chamber,
+                                                                   gas="polytropic", n=1.4))
+    with pytest.raises(SceneError) as err:
+        Network.from_scene(poly)
+    message = str(err.value)
+    assert "\n" not in message and "pump" in message and "closed" in message
+    assert "'isothermal'" in message and "'energy'" in message
+    net = Network.from_scene(dataclasses.replace(poly, sources={}))
+    assert net.parameters()["chamber.n"] == 1.4
+    mdl = NetworkModel(net)
+    (cap,) = mdl.setup(net.parameters())["caps"]
+    ref = predict_snap(scene.cap.law, scene.chamber.volume, gas=make_gas("polytropic", n=1.4))
+    assert float(cap["x_a"]) == rel(ref.onset_dv[0], 1e-10)
+    assert float(mdl.branch_volume(cap, cap["c_top"], 1)) == rel(ref.post_dv[0], 1e-10)
+
+
 # ============================================================================ output times
 def test_save_at_keeps_the_snap_and_does_not_recompile(gripper, gripper_network_run):
     _, net = gripper

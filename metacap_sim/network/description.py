@@ -30,7 +30,7 @@ from ..inputs import as_choice, as_instance, as_number, as_positive
 from ..units import P_ATM, T_REF
 
 AMBIENT = "ambient"
-NODE_GASES = ("isothermal", "adiabatic", "energy")
+NODE_GASES = ("isothermal", "adiabatic", "energy", "polytropic")
 NETWORK_MODELS = ("hybrid", "inertial")
 SYRINGE_STROKE = 0.99  # a syringe's default stroke, as a fraction of its volume
 
@@ -38,8 +38,9 @@ SYRINGE_STROKE = 0.99  # a syringe's default stroke, as a fraction of its volume
 @dataclass(frozen=True)
 class Node:
     """A chamber: rigid volume ``volume`` [m^3]; ``gas`` ``isothermal`` (T fixed),
-    ``adiabatic`` (energy equation, no heat transfer) or ``energy`` (with wall heat transfer
-    ``heat_transfer`` = hA [W/K] to a wall at ``wall_temperature`` [K]); initial gauge
+    ``adiabatic`` (energy equation, no heat transfer), ``energy`` (with wall heat transfer
+    ``heat_transfer`` = hA [W/K] to a wall at ``wall_temperature`` [K]) or ``polytropic``
+    (a closed mass, p V^n fixed, with the index ``n`` >= 1: no source or edge); initial gauge
     ``pressure`` [Pa], ``temperature`` [K] and ``species`` (``air`` or ``co2``); ``caps`` and
     ``actuators``: tuples of (name, Cap) and (name, Actuator) on its gas.
 
@@ -64,9 +65,17 @@ class Node:
     actuators: tuple = ()
     rate: float | None = None
     stroke: float | None = None
+    n: float | None = None
 
     def __post_init__(self):
         where = f"[components.{self.name}]"
+        if (self.n is None) != (self.gas != "polytropic"):
+            raise SceneError(f"{where} n: a polytropic node needs its index n, and only a "
+                             "polytropic node has one")
+        if self.n is not None:
+            object.__setattr__(self, "n", as_number(self.n, f"{where} n", ""))
+            if not (math.isfinite(self.n) and self.n >= 1):
+                raise SceneError(f"{where} n = {self.n}: the polytropic index must be >= 1")
         for key, unit in (("volume", "m^3"), ("temperature", "K"), ("wall_temperature", "K")):
             object.__setattr__(self, key, as_positive(getattr(self, key), f"{where} {key}",
                                                       unit))
@@ -213,6 +222,14 @@ class Network:
                                      f"must lie inside the cap's table, between 0 and "
                                      f"{law.dv_max * 1e6:.6g} mL")
                 object.__setattr__(edge, "gate", (cap, x_open))
+        closed = {n.name for n in self.nodes if n.gas == "polytropic"}
+        for name in [e.name for e in self.edges if {e.a, e.b} & closed] + [
+                f.name for f in self.sources if f.node in closed]:
+            raise SceneError(f"[components.{name}]: gas 'polytropic' is the law of a closed "
+                             "mass of gas (the algebraic snap), and a flow would carry gas at "
+                             "the chamber's compressed temperature; give that chamber gas "
+                             "'isothermal', or 'energy' (the energy equation, at every model "
+                             "level of metacap_sim.simulate)")
         for feed in self.sources:
             as_instance(feed, (Feed,), "[network] sources")
             as_instance(feed.device, (Pump, ConstantMassFlow, RegulatedSupply),
@@ -303,15 +320,13 @@ class Network:
     def from_scene(cls, scene, gas=None):
         """The one-chamber :class:`~metacap_sim.scene.Scene` as a network (node ``chamber``,
         cap ``cap``, actuator ``actuator``, its sources and vents); ``gas`` overrides the
-        chamber's gas model (``polytropic`` has no network equivalent)."""
+        chamber's gas model (``polytropic``: a closed node of index ``chamber.n``)."""
         ch = scene.chamber
         gas = ch.gas if gas is None else gas
-        if gas == "polytropic":
-            raise SceneError("chamber gas 'polytropic' describes a closed mass only; a network "
-                             "node takes 'isothermal', 'adiabatic' or 'energy'")
         node = Node("chamber", ch.volume, gas=gas, pressure=ch.pressure,
                     temperature=ch.temperature, heat_transfer=ch.heat_transfer,
                     wall_temperature=ch.wall_temperature, caps=(("cap", scene.cap),),
+                    n=ch.n if gas == "polytropic" else None,
                     actuators=(("actuator", scene.actuator),) if scene.actuator else ())
         edges = tuple(Edge(name, "chamber", AMBIENT, device,
                            gate=("cap", scene.gates[name]) if name in scene.gates else None)

@@ -65,13 +65,6 @@ class NetworkModel:
 
         self.net = net
         self.level = level
-        if level == "inertial":
-            for node in net.nodes:
-                if node.caps and node.actuators:
-                    raise SceneError(f"[components.{node.name}]: the inertial model takes no "
-                                     "actuator on a chamber with a cap (its volume would need "
-                                     "a root finder); put the actuator behind a channel, or "
-                                     "use the hybrid model")
         self.species = SPECIES
         self.R, self.gamma_i, self.cp, self.mu = species_arrays()
         self.names = [n.name for n in net.nodes]
@@ -93,11 +86,43 @@ class NetworkModel:
                       for f in net.sources]
 
     # ---------------------------------------------------------------- node gas
-    def exponent(self, j):
-        """n of the content C = p V^n: 1 (isothermal) or the node gas's gamma."""
+    def exponent(self, j, prm=None):
+        """n of the content C = p V^n: 1 (isothermal), the index ``n`` of a polytropic node
+        (from ``prm``: a traced number) or the node gas's gamma (adiabatic, energy)."""
         node = self.net.nodes[j]
+        if node.gas == "polytropic":
+            return prm[f"{node.name}.n"]
         return 1.0 if node.gas == "isothermal" else float(
             self.gamma_i[self.species.index(node.species)])
+
+    def inertial_state(self, j, prm, c, x, xp):
+        """(p [Pa abs], V [m^3]) of node j holding the content ``c`` with its inertial cap at
+        x [m^3]: p = c / V^n with V = V0 + x + sum_k y_k(p - P0), the actuators on the same
+        gas quasi-static on their laws. With actuators p is the root of the increasing
+
+            f(p) = p (V0 + x + y(p - P0))^n - c,   bracketed by c/(V0 + x + y_max)^n <= p
+            <= c/(V0 + x)^n   (y_max: the actuators' table ends),
+
+        found by :func:`~metacap_sim.numerics.jax_root` (its derivative the implicit one)."""
+        n = self.exponent(j, prm)
+        v_cap = prm[f"{self.names[j]}.volume"] + x
+        node = self.net.nodes[j]
+        if not node.actuators:
+            return c / v_cap ** n, v_cap
+        y_max = sum(act.law.dv_max for _, act in node.actuators)
+
+        def excess(p):
+            return gas_content(p, v_cap + self.actuator_volume(j, p - prm["p0"], xp), n) - c
+
+        p = jax_root(excess, c / (v_cap + y_max) ** n, c / v_cap ** n)
+        return p, v_cap + self.actuator_volume(j, p - prm["p0"], xp)
+
+    def actuator_compliance(self, j, p_gauge):
+        """dy/dP [m^3/Pa] of node j's actuators at gauge pressure ``p_gauge``: sum_k
+        1/P_a,k'(y_k) (0 below ambient, where they rest on their stops)."""
+        jax, jnp = jax_module(), jax_numpy()
+        return jax.jvp(lambda q: self.actuator_volume(j, q, jnp), (p_gauge,),
+                       (jnp.ones_like(p_gauge),))[1]
 
     def actuator_volume(self, j, p_gauge, xp):
         """Sum of the actuator volumes y_k(P) [m^3] of node j at gauge pressure P (0 for
@@ -114,7 +139,7 @@ class NetworkModel:
         p_gauge = law.pressure(x)
         volume = prm[f"{self.names[j]}.volume"] + x + self.actuator_volume(j, p_gauge, xp)
         p = prm["p0"] + p_gauge
-        return p, volume, gas_content(p, volume, self.exponent(j))
+        return p, volume, gas_content(p, volume, self.exponent(j, prm))
 
     def syringe(self, j, prm, t, xp):
         """(V [m^3], dV/dt [m^3/s]) of the syringe node j at time t [s]: the plunger sweeps
@@ -131,7 +156,7 @@ class NetworkModel:
     def pressure_curve(self, j, prm, p_gauge, xp):
         """(V [m^3], C) of a node without a cap at gauge pressure ``p_gauge``."""
         volume = prm[f"{self.names[j]}.volume"] + self.actuator_volume(j, p_gauge, xp)
-        return volume, gas_content(prm["p0"] + p_gauge, volume, self.exponent(j))
+        return volume, gas_content(prm["p0"] + p_gauge, volume, self.exponent(j, prm))
 
     # ---------------------------------------------------------------- setup (per prm)
     def setup(self, prm):
@@ -195,13 +220,18 @@ class NetworkModel:
     def _cap_dynamics(self, k, j, name, law, prm, tab, jnp):
         """Inertance M [Pa s^2/m^3], damping c [Pa s/m^3] and the linear frequency omega
         [1/s] of cap k at its start: c = 2 zeta sqrt(k0 M) unless given, with the stiffness
-        against the node's gas k0 = P'(x0) + n p0 / V0 (see :class:`~metacap_sim.scene.Cap`);
+        against the node's gas and actuators k0 = P'(x0) + 1 / (V0 / (n p0) + sum_k dy_k/dP)
+        (see :class:`~metacap_sim.scene.Cap`);
         and the quasi-static landings [m^3] from its stability limits (the equilibrium on the
         other branch at the content of the fold), the inertial snap's reference."""
         cap = dict(self.net.nodes[j].caps)[name]
         ref, x0 = tab["nodes"][j], tab["caps"][k]["x0"]
         inertance = prm.get(f"{name}.inertance", cap.default_inertance())
-        stiffness = law.stiffness(x0) + self.exponent(j) * ref["p0"] / ref["v0"]
+        # the gas (bulk modulus n p) and the actuators are compliances in parallel behind it
+        compliance = ref["v0"] / (self.exponent(j, prm) * ref["p0"])
+        if self.net.nodes[j].actuators:
+            compliance = compliance + self.actuator_compliance(j, ref["p0"] - prm["p0"])
+        stiffness = law.stiffness(x0) + 1.0 / compliance
         stiffness = jnp.maximum(stiffness, 1e-30)
         damping = prm.get(f"{name}.damping", 2.0 * prm[f"{name}.damping_ratio"]
                           * jnp.sqrt(stiffness * inertance))
@@ -285,12 +315,11 @@ class NetworkModel:
         for j, node in enumerate(self.net.nodes):
             ref = tab["nodes"][j]
             c = y["c"][j] * ref["c0"]
-            n = self.exponent(j)
+            n = self.exponent(j, prm)
             if j in self.cap_of_node and self.level == "inertial":
                 k = self.cap_of_node[j]
                 xk = y["x"][k] * self.caps[k][2].dv_max
-                vj = prm[f"{node.name}.volume"] + xk
-                pj = c / vj ** n
+                pj, vj = self.inertial_state(j, prm, c, xk, jnp)
                 x.append(xk)
             elif j in self.cap_of_node:
                 xk = self.branch_volume(tab["caps"][self.cap_of_node[j]], c,
@@ -394,6 +423,8 @@ class NetworkModel:
             ref = tab["nodes"][j]
             if node.gas == "isothermal":
                 rate = ob["temperature"][j] * (dm[j] @ r)
+            elif node.gas == "polytropic":  # a closed mass: p V^n stays
+                rate = 0.0 * ref["c0"]
             else:
                 wall = (prm[f"{node.name}.heat_transfer"]
                         * (prm[f"{node.name}.wall_temperature"] - ob["temperature"][j]))
@@ -401,8 +432,11 @@ class NetworkModel:
                 volume_rate = rates[k] if rates is not None and k is not None else None
                 if node.rate is not None:
                     volume_rate = self.syringe(j, prm, t, jnp)[1]
-                rate = self.content_rate(j, ob["p"][j], ob["volume"][j], ob["masses"][j],
-                                         dm[j], heat[j] + wall, volume_rate, r, cv)
+                args = (j, ob["p"][j], ob["volume"][j], ob["masses"][j], dm[j], heat[j] + wall)
+                if volume_rate is not None and node.actuators:
+                    volume_rate = self.inertial_volume_rate(args, volume_rate,
+                                                            ob["p"][j] - prm["p0"], r, cv)
+                rate = self.content_rate(*args, volume_rate, r, cv)
             dc.append(rate / ref["c0"])
         m0 = jnp.stack([tab["nodes"][j]["m0"] for j in range(n_nodes)])
         d0 = jnp.stack([tab["nodes"][j]["m0"] for _, j, _ in self.feeds]) if self.feeds \
@@ -436,6 +470,22 @@ class NetworkModel:
         if volume_rate is not None:
             rate = rate + (n - 1.0 - g) * p * volume_rate
         return volume ** (n - 1.0) * rate
+
+    def inertial_volume_rate(self, args, cap_rate, p_gauge, r, cv):
+        """dV/dt [m^3/s] of a node with an inertial cap (rate ``cap_rate`` = dx/dt) and
+        actuators on its gas, V = V0 + x + y(P): dV/dt = dx/dt + y'(P) dp/dt, with dp/dt from
+        C = p V^n and the content rate, which is linear in dV/dt, dC/dt = A + B dV/dt
+        (:meth:`content_rate` of ``args``; ``p_gauge`` = p - P0 [Pa]):
+
+            dC/dt = V^n dp/dt + n p V^(n-1) dV/dt
+            =>  dV/dt = (dx/dt + y' A / V^n) / (1 + y' (n p V^(n-1) - B) / V^n)."""
+        j, p, volume = args[:3]
+        n = self.exponent(j)
+        a = self.content_rate(*args, 0.0 * p, r, cv)
+        b = self.content_rate(*args, 1.0 + 0.0 * p, r, cv) - a
+        comp = self.actuator_compliance(j, p_gauge)
+        vn = volume ** n
+        return (cap_rate + comp * a / vn) / (1.0 + comp * (n * p * volume ** (n - 1.0) - b) / vn)
 
     def cap_motion(self, y, ob, prm, tab):
         """Scaled d(x, v)/dt of the inertial caps: M dv/dt + c v = (p - P0) - P_c(x)."""
