@@ -262,8 +262,9 @@ class Network:
             prm.update(_numbers(edge.device, edge.name))
             if edge.gate is not None:
                 prm[f"{edge.name}.opens_above"] = edge.gate[1]
-        for feed in self.sources:  # a source's ambient reference is the network's p0
-            prm.update(_numbers(feed.device, feed.name, skip=("p0",)))
+        for feed in self.sources:  # a source's ambient reference is the network's p0, its
+            # gas constant that of its species: neither is a number of the scene file
+            prm.update(_numbers(feed.device, feed.name, skip=("p0", "gas_constant")))
         return {k: float(v) for k, v in prm.items()}
 
     def with_parameter(self, path, value):
