@@ -150,52 +150,148 @@ def iso6358_mass_flow(p_up, p_down, c, b=0.5, m=0.5, temperature=T_REF, laminar_
     return xp.where(forward, q, -q)
 
 
+TUBE_BALANCES = ("fanno", "friction")
+RE_LAMINAR = 2300.0  # Poiseuille friction up to here
+RE_TURBULENT = 4000.0  # Blasius friction from here
+RE_BLASIUS_MAX = 1e5  # the top of Blasius' range (Tube.validity)
+BLASIUS = 0.3164  # f = 0.3164 Re^(-1/4)
+ACCELERATION_SHARE = 0.01  # Tube.validity of "friction": largest ln(p1/p2) / (f L/(2D))
+_F_LAMINAR = 64.0 / RE_LAMINAR
+_SLOPE_TRANSITION = (math.log(BLASIUS * RE_TURBULENT**-0.25 / _F_LAMINAR)
+                     / math.log(RE_TURBULENT / RE_LAMINAR))
+_NEWTON_STEPS = 12  # Tube's Newton steps on ln G (1e-14 from its start guess; tests hold it)
+
+
+def darcy_friction(reynolds):
+    """Darcy friction factor f [-] of a smooth round tube at the Reynolds number Re [-], and
+    its log slope sigma = d ln f / d ln Re [-]: Poiseuille f = 64/Re up to Re = 2300,
+    Blasius f = 0.3164 Re^(-1/4) from Re = 4000, and between them the straight line in
+    log-log from 64/2300 = 0.0278 to 0.0398 (sigma = 0.646: the friction rises through the
+    intermittent range, as measured transitions do). Returns (f, sigma)."""
+    xp = _xp(reynolds)
+    laminar, turbulent = reynolds <= RE_LAMINAR, reynolds >= RE_TURBULENT
+    f = xp.where(laminar, 64.0 / xp.maximum(reynolds, 1e-300),
+                 xp.where(turbulent, BLASIUS * xp.maximum(reynolds, RE_TURBULENT) ** -0.25,
+                          _F_LAMINAR * (xp.clip(reynolds, RE_LAMINAR, RE_TURBULENT)
+                                        / RE_LAMINAR) ** _SLOPE_TRANSITION))
+    return f, xp.where(laminar, -1.0, xp.where(turbulent, -0.25, _SLOPE_TRANSITION))
+
+
 @dataclass(frozen=True)
 class Tube:
     """A round tube of ``length`` L [m] and inner ``diameter`` D [m] between two volumes:
-    isothermal compressible flow of the upstream gas (T, R, mu), smooth wall.
+    isothermal compressible flow of the upstream gas (T, R, mu), smooth wall, mass flux
+    G = 4 q / (pi D^2) [kg/(m^2 s)], Re = G D / mu, isothermal sound speed a = sqrt(R T).
 
-    With G = 4 q / (pi D^2) [kg/(m^2 s)], Re = G D / mu and the isothermal momentum balance
-    (the acceleration term G^2 ln(p1/p2) neglected: long tubes, f L/D >> ln(p1/p2))
+    Momentum along the tube at constant G (rho = p / (R T), u = G / rho):
+        dp/dx + G du/dx = -f G^2 / (2 D rho)
+    so that dp/dx = -(f G^2 R T / (2 D p)) / (1 - (G a / p)^2); from p1 at the inlet to p2 at
+    the exit this integrates to the isothermal Fanno balance (``balance = "fanno"``):
 
-        (p1^2 - p2^2) / (2 R T) = f (L/D) G^2 / 2
+        (p1^2 - p2^2) / (2 R T) = G^2 (f L / (2 D) + ln(p1 / p2))
 
-    laminar flow, f = 64/Re (Hagen-Poiseuille), gives
-        q_lam = pi D^4 (p1^2 - p2^2) / (256 mu L R T)                          [kg/s]
-    and turbulent flow, f = 0.316 Re^(-1/4) (Blasius), gives
-        G_turb = ((p1^2 - p2^2) D^(5/4) / (0.316 R T L mu^(1/4)))^(4/7)
-        q_turb = pi D^2 G_turb / 4                                             [kg/s]
+    with the Darcy friction factor f(Re) of :func:`darcy_friction` (Poiseuille up to
+    Re 2300, Blasius from 4000, log-linear between). Laminar flow, f = 64/Re, gives the
+    quadratic G/k + G^2 ln(p1/p2) = s, s = (p1^2 - p2^2)/(2 R T), k = D^2/(32 mu L):
+        G = 2 k s / (1 + sqrt(1 + 4 k^2 s ln(p1/p2)))
+    which is exact Poiseuille, q = pi D^4 (p1^2 - p2^2) / (256 mu L R T) [kg/s], where the
+    acceleration term ln(p1/p2) is small against f L/(2D). Above Re 2300 the balance is
+    solved by Newton steps on ln G (its residual rises with slope >= 1 in ln G), with
+    implicit-function derivatives under JAX.
 
-    The tube takes the larger friction of the two, smoothly:
-        q = (q_lam^-k + q_turb^-k)^(-1/k),  k = 8
-    exact Poiseuille as dp -> 0 (finite slope there; relative deviation ~ (Re/1190)^(24/7)/8),
-    Blasius at large dp. The two frictions meet at Re = (64/0.316)^(4/3) = 1190, where the
-    blend is 2^(-1/8) = 0.917 of either (the largest departure from the sharp minimum).
-    No choked limit: valid while the exit velocity G R T / p2 stays below the isothermal sonic
-    speed sqrt(R T).
+    Choking: dp/dx is singular where the speed reaches a (G a = p), so the exit pressure is
+    p_e = max(p2, G a): below p2* = G a the flow is held at the choked value, where the
+    balance with p2 = p_e = G a reads f L / D = (1 - M1^2)/M1^2 + ln M1^2, M1 = G a / p1
+    (isothermal Fanno). q is continuous and, since dG/dp2 = 0 there, smooth at the onset.
+
+    ``balance = "friction"`` drops ln(p1/p2) (the long-tube law, valid while
+    f L/(2D) >> ln(p1/p2); no choked limit). The inlet's dynamic head (an entrance loss of
+    order G^2/(2 rho)) is not modelled. :meth:`validity` reports where a run leaves the law.
     """
 
     length: float
     diameter: float
+    balance: str = "fanno"
 
     def __post_init__(self):
         _check(self, "length", "tube length", lambda v: v > 0, "must be > 0 m")
         _check(self, "diameter", "tube diameter", lambda v: v > 0, "must be > 0 m")
+        if self.balance not in TUBE_BALANCES:
+            raise SceneError(f"tube balance = {show(self.balance)}: choose 'fanno' (with the "
+                             "acceleration term) or 'friction'")
 
     def edge_flow(self, p_a, p_b, gas_a, gas_b):
         """Signed mass flow [kg/s] from node a to node b (absolute Pa; GasProperties of each
-        side, the upstream one used) by the blended law of the class docstring."""
+        side, the upstream one used) by the law of the class docstring."""
         xp = _xp(p_a, p_b, *gas_a, *gas_b, self.length, self.diameter)
-        up = _upstream(xp, p_a >= p_b, gas_a, gas_b)
-        d, length, mu = self.diameter, self.length, up.viscosity
-        # s = (p1^2 - p2^2)/(2 R T) signed; q_lam = a s, q_turb = b |s|^(4/7)
-        s = (p_a - p_b) * (p_a + p_b) / (2.0 * up.gas_constant * up.temperature)
-        a = np.pi * d**4 / (128.0 * mu * length)
-        b = np.pi * d**2 / 4.0 * (2.0 * d**1.25 / (0.316 * length * mu**0.25)) ** (4.0 / 7.0)
-        # (q_lam/q_turb)^k = (a/b)^k |s|^(3k/7), written as one power so its slope at s = 0
-        # is 0 rather than 0 * inf
-        ratio_k = (a / b) ** _TUBE_BLEND * xp.abs(s) ** (3.0 * _TUBE_BLEND / 7.0)
-        return a * s * (1.0 + ratio_k) ** (-1.0 / _TUBE_BLEND)
+        forward = p_a >= p_b
+        up = _upstream(xp, forward, gas_a, gas_b)
+        hi, lo = xp.where(forward, p_a, p_b), xp.where(forward, p_b, p_a)
+        q = self.mass_flux(hi, lo, up.gas_constant * up.temperature, up.viscosity) \
+            * (np.pi * self.diameter**2 / 4.0)
+        return xp.where(forward, q, -q)
+
+    def mass_flux(self, p1, p2, rt, viscosity):
+        """Mass flux G [kg/(m^2 s)] >= 0 from the inlet at ``p1`` to the exit side at ``p2``
+        (absolute Pa, p1 >= p2 > 0) of a gas of R T = ``rt`` [J/kg] and ``viscosity`` [Pa s],
+        by the class docstring's balance."""
+        xp = _xp(p1, p2, rt, viscosity, self.length, self.diameter)
+        d, mu = self.diameter, viscosity
+        fanno = self.balance == "fanno"
+        k = d * d / (32.0 * mu * self.length)
+        g_lam = self._laminar(xp, p1, p2, rt, k, fanno)
+        laminar = g_lam * d / mu <= RE_LAMINAR
+        if fanno:
+            laminar = laminar & (g_lam * xp.sqrt(rt) <= p2)
+        # the other states by Newton; laminar ones solve a stand-in (p1 = 2 p2), so no NaN
+        # of theirs reaches a gradient through the branch not taken
+        hi = xp.where(laminar, 2.0 * p2, p1)
+        s = (hi - p2) * (hi + p2) / (2.0 * rt)
+        c = self.length / (2.0 * d)
+        guess = xp.minimum(self._laminar(xp, hi, p2, rt, k, fanno),
+                           (s * (d / mu) ** 0.25 / (BLASIUS * c)) ** (4.0 / 7.0))
+        if fanno:
+            guess = xp.minimum(xp.minimum(guess, xp.sqrt(s / xp.log(hi / p2))),
+                               0.999 * hi / xp.sqrt(rt))
+        x = xp.log(guess)
+        for _ in range(_NEWTON_STEPS):
+            r, slope = self._residual(xp, x, hi, p2, rt, mu, fanno)
+            x = x - xp.clip(r / slope, -1.0, 1.0)
+        if xp is not np:  # implicit-function derivative: x* - r(x*)/r'(x*), r' held
+            from ._jax import jax_module
+
+            lax = jax_module().lax
+            x = lax.stop_gradient(x)
+            r, slope = self._residual(xp, x, hi, p2, rt, mu, fanno)
+            x = x - r / lax.stop_gradient(slope)
+        return xp.where(laminar, g_lam, xp.exp(x))
+
+    def _laminar(self, xp, p1, p2, rt, k, fanno):
+        """G [kg/(m^2 s)] of Poiseuille friction with (``fanno``) or without the acceleration
+        term: the root 2 k s / (1 + sqrt(1 + 4 k^2 s ln(p1/p2))) of G/k + G^2 ln(p1/p2) = s."""
+        s = (p1 - p2) * (p1 + p2) / (2.0 * rt)
+        if not fanno:
+            return k * s
+        return 2.0 * k * s / (1.0 + xp.sqrt(1.0 + 4.0 * k * k * s * xp.log(p1 / p2)))
+
+    def _residual(self, xp, x, p1, p2, rt, mu, fanno):
+        """(r, dr/dx) of the balance in x = ln G: r = ln(G^2 (f L/(2D) + ln(p1/p_e)))
+        - ln((p1^2 - p_e^2)/(2 R T)), exit pressure p_e = max(p2, G a) (``fanno``) or p2."""
+        g = xp.exp(x)
+        f, sigma = darcy_friction(g * self.diameter / mu)
+        cf = f * self.length / (2.0 * self.diameter)
+        if fanno:
+            sonic = g * xp.sqrt(rt)
+            choked = sonic > p2
+            p_e = xp.where(choked, sonic, p2)
+            accel, accel_slope = xp.log(p1 / p_e), xp.where(choked, -1.0, 0.0)
+        else:
+            choked, p_e, accel, accel_slope = False, p2, 0.0, 0.0
+        gap = (p1 - p_e) * (p1 + p_e)
+        r = 2.0 * x + xp.log(cf + accel) - xp.log(gap / (2.0 * rt))
+        slope = (2.0 + (cf * sigma + accel_slope) / (cf + accel)
+                 + xp.where(choked, 2.0 * p_e * p_e / gap, 0.0))
+        return r, slope
 
     def reynolds(self, p_a, p_b, gas_a, gas_b):
         """Reynolds number Re = 4 |q| / (pi D mu) [-] of the flow, mu of the upstream side."""
@@ -204,8 +300,53 @@ class Tube:
         return 4.0 * xp.abs(self.edge_flow(p_a, p_b, gas_a, gas_b)) / (np.pi * self.diameter
                                                                         * mu)
 
+    def validity(self, t, p_a, p_b, q, gas_a, gas_b, name="tube"):
+        """The first state of a run outside this law's validity, or None. ``t`` [s], the
+        absolute pressures ``p_a``, ``p_b`` [Pa] of the tube's two ends and its signed mass
+        flow ``q`` [kg/s] (a to b) are arrays over the run's saved points; ``gas_a``,
+        ``gas_b`` GasProperties of the two sides (scalars or arrays like ``t``). A state is
+        outside when
 
-_TUBE_BLEND = 8.0  # k of Tube's blend of laminar and turbulent flow
+        - the exit speed reaches the isothermal sound speed, G R T / p_e >= sqrt(R T): the
+          exit is choked, where real flow is no longer isothermal;
+        - Re > 1e5, above Blasius' range;
+        - (``balance = "friction"``) ln(p1/p2) > 0.01 f L/(2D): the acceleration term the
+          long-tube law drops changes the flow by more than about 1 %.
+
+        Returns (t_s, reason): the earliest such time and a one-line reason that names the
+        tube ``name``, the condition and the state (NumPy; the engine turns it into a
+        warning)."""
+        t, p_a, p_b, q = (np.atleast_1d(np.asarray(v, float)) for v in (t, p_a, p_b, q))
+        forward = q >= 0
+        up = _upstream(np, forward, GasProperties(*(np.asarray(v, float) for v in gas_a)),
+                       GasProperties(*(np.asarray(v, float) for v in gas_b)))
+        p1, p2 = np.where(forward, p_a, p_b), np.where(forward, p_b, p_a)
+        g = np.abs(q) / (np.pi * self.diameter**2 / 4.0)
+        rt = up.gas_constant * up.temperature
+        re = g * self.diameter / up.viscosity
+        mach = g * np.sqrt(rt) / p2
+        if self.balance == "fanno":
+            mach = np.minimum(mach, 1.0)  # the exit at the sonic pressure once choked
+        cf = darcy_friction(re)[0] * self.length / (2.0 * self.diameter)
+        share = np.log(p1 / p2) / cf
+        checks = [(mach >= 1.0 - 1e-9, lambda i: f"exit speed reaches the isothermal sound "
+                   f"speed sqrt(R T) (choked exit, M = {g[i] * np.sqrt(rt[i]) / p2[i]:.3g} "
+                   f"at p1 = {p1[i]:.6g} Pa, p2 = {p2[i]:.6g} Pa)"),
+                  (re > RE_BLASIUS_MAX, lambda i: f"Re = {re[i]:.3g} beyond Blasius' range "
+                   f"(Re <= {RE_BLASIUS_MAX:.0e})")]
+        if self.balance == "friction":
+            checks.append((share > ACCELERATION_SHARE, lambda i: f"ln(p1/p2) = "
+                           f"{np.log(p1[i] / p2[i]):.3g} against f L/(2D) = {cf[i]:.3g}: the "
+                           "long-tube law needs f L/(2D) >> ln(p1/p2) (use balance 'fanno')"))
+        first = None
+        for bad, why in checks:
+            hits = np.flatnonzero(bad)
+            if hits.size and (first is None or t[hits[0]] < t[first[0]]):
+                first = (hits[0], why)
+        if first is None:
+            return None
+        i, why = first
+        return float(t[i]), f"tube '{name}' leaves its law at t = {t[i]:.6g} s: {why(i)}"
 
 
 @dataclass(frozen=True)
