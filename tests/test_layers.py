@@ -29,7 +29,7 @@ LAYERS = {
              "shell_geometry", "shell", "cap_solid", "cap_modes", "cap_load", "force_law"],
     "physics": ["gas", "flow", "waveform", "chamber"],
     "scene": ["scene", "network.description", "network.scene_file", "network.tables",
-              "network.events",
+              "network.events", "network.peers",
               "network.model", "network.results", "impact_scene"],
     "levels": ["snap", "path_snap", "coupling", "quasistatic", "dynamics", "network.solve",
                "network", "impact"],

@@ -449,6 +449,31 @@ def test_polytropic_node_is_a_closed_mass_with_the_algebraic_snap():
     assert float(mdl.branch_volume(cap, cap["c_top"], 1)) == rel(ref.post_dv[0], 1e-10)
 
 
+def test_scipy_peer_on_the_network_equations_finds_the_quadrature_snap():
+    """solve_ivp (DOP853) on the flat network equations of gripper_90mL (network/peers.py),
+    stopped by the fold event, snaps when the quadrature level does; the pressure at the
+    event is the stability limit's."""
+    from scipy.integrate import solve_ivp
+
+    from metacap_sim.network.peers import flat_problem
+    from metacap_sim.quasistatic import simulate_quasistatic
+
+    scene = load_scene("gripper_90mL")
+    prob = flat_problem(scene)
+    assert prob.model == "hybrid" and prob.x_index is None
+
+    def fold(t, y):
+        return prob.event(t, y, 0)
+
+    fold.terminal, fold.direction = True, -1
+    sol = solve_ivp(lambda t, y: prob.f(t, y, 0), (0.0, scene.t1), prob.y0, method="DOP853",
+                    rtol=1e-11, atol=1e-13, events=fold)
+    (snap,) = [e for e in simulate_quasistatic(scene).events if e["kind"] == "snap"]
+    assert sol.status == 1 and sol.t_events[0][0] == rel(snap["t_s"], 1e-8)
+    p_event = prob.pressure(sol.y_events[0])[0] - prob.prm["p0"]
+    assert p_event == rel(snap["p_pa"], 1e-7)
+
+
 # ============================================================================ output times
 def test_save_at_keeps_the_snap_and_does_not_recompile(gripper, gripper_network_run):
     _, net = gripper
