@@ -35,7 +35,8 @@ from .interpolation import INTERPOLATIONS
 from .loaders import check_options, read_law_table
 from .pvlaw import LawKind, TabulatedLaw
 
-__all__ = ["FORCE", "ForceLaw", "as_force_law", "load_force_law"]
+__all__ = ["FORCE", "ForceLaw", "as_force_law", "get_force_law", "load_force_law",
+           "shipped_force_law_names"]
 
 FORCE = LawKind(
     short="force", x="delta", y="F", x_word="deflection", y_word="force", x_si="m", y_si="N",
@@ -125,12 +126,41 @@ def load_force_law(path, length_unit=None, force_unit=None, *, name=None,
                                 lines=lines, **options)
 
 
+def shipped_force_law_names() -> list[str]:
+    """Names of the shipped force laws (``data/force_laws/``), sorted."""
+    from .library import data_dir
+
+    return sorted(p.stem for p in (data_dir() / "force_laws").glob("*.csv"))
+
+
+def get_force_law(name_or_path, **options) -> ForceLaw:
+    """A shipped force law by name (``passive_gripper_flex80``) or a force table by path;
+    an unknown name that is no file gets the closest shipped names. Keyword options go to
+    :func:`load_force_law`."""
+    import difflib
+
+    from .errors import PVLawError
+    from .library import data_dir
+
+    text = str(name_or_path)
+    shipped = data_dir() / "force_laws" / f"{text}.csv"
+    if shipped.is_file():
+        return load_force_law(shipped, **options)
+    if Path(text).exists() or Path(text).suffix:
+        return load_force_law(text, **options)
+    names = shipped_force_law_names()
+    close = difflib.get_close_matches(text, names, n=1)
+    hint = f" (did you mean '{close[0]}'?)" if close else ""
+    raise PVLawError(f"unknown force law '{text}'{hint}: not a shipped force law nor a file; "
+                     f"shipped: {', '.join(names)}")
+
+
 def as_force_law(law, where="force_law") -> ForceLaw:
-    """``law`` if it is a :class:`ForceLaw`, else a file name or path loaded as one; anything
-    else raises InputTypeError naming ``where``."""
+    """``law`` if it is a :class:`ForceLaw`, else a shipped name or a path loaded as one
+    (:func:`get_force_law`); anything else raises InputTypeError naming ``where``."""
     if isinstance(law, ForceLaw):
         return law
     if isinstance(law, str) or hasattr(law, "__fspath__"):
-        return load_force_law(law)
+        return get_force_law(law)
     raise InputTypeError(f"{where}: expected a ForceLaw or the path of a force table "
                      f"('delta [mm],F [N]'), got {type(law).__name__}")

@@ -500,7 +500,7 @@ class _Segment:
 
         term = dfx.ODETerm(field)
         event = dfx.Event((contact_force, gap, snap, closed),
-                          root_finder=optx.Newton(rtol=1e-12, atol=1e-15),
+                          root_finder=optx.Newton(rtol=1e-10, atol=1e-14),
                           direction=(False, True, True, True))
 
         def segment(prm, rtol, atol, t0, t1, y0, mode, touching, active):

@@ -15,7 +15,8 @@ Scene file (units written out; every key's meaning below)::
 
     [components.cap]
     type = "cap"
-    force_law = "passive_gripper_cap.csv"   # delta [mm],F [N] (beside the scene, or a path)
+    force_law = "cap.csv"            # delta [mm],F [N]: a shipped name, or a path (beside the
+                                     # scene file first, then the current directory)
     mass = "1 g"                     # mc: the cap's effective (modal) mass [kg] >= 0
     damping = "0.2 N*s/m"            # c [N s/m] >= 0
     # start = "everted"              # the initial state: undeformed (default) or everted
@@ -33,7 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import MetacapError, SceneError
-from .force_law import ForceLaw, load_force_law
+from .force_law import as_force_law, get_force_law, shipped_force_law_names
 from .inputs import as_choice, as_instance, as_number
 from .units import parse_quantity
 from .waveform import TableWaveform, Waveform, waveform_from_toml
@@ -95,10 +96,7 @@ class ForceCap:
     start: str = "undeformed"
 
     def __post_init__(self):
-        law = self.law
-        if isinstance(law, (str, Path)):
-            law = load_force_law(law)
-        object.__setattr__(self, "law", as_instance(law, ForceLaw, "[cap] force_law"))
+        object.__setattr__(self, "law", as_force_law(self.law, "[cap] force_law"))
         object.__setattr__(self, "mass", _checked(self.mass, "[cap] mass", "kg"))
         object.__setattr__(self, "damping", _checked(self.damping, "[cap] damping", "N s/m"))
         object.__setattr__(self, "start", as_choice(self.start, STARTS, "[cap] start"))
@@ -189,8 +187,10 @@ def force_law_files(data, folder):
 
 
 def _law_path(text, folder):
+    """A scene's force law: a shipped name as is, else a path beside the scene file (when it
+    exists there), else as written (the current directory)."""
     path = Path(text)
-    if path.is_absolute() or folder is None:
+    if text in shipped_force_law_names() or path.is_absolute() or folder is None:
         return path
     beside = Path(folder) / path
     return beside if beside.exists() else path
@@ -260,7 +260,7 @@ def _component(ctype, cname, table, folder):
             raise SceneError(f"force_law: expected a file path, got {law_text!r}")
         options = {} if "interpolation" not in table else {"interpolation":
                                                             table["interpolation"]}
-        law = load_force_law(_law_path(law_text, folder), **options)
+        law = get_force_law(_law_path(law_text, folder), **options)
         return ForceCap(law, start=table.get("start", "undeformed"), **values)
     except MetacapError as err:
         raise SceneError(f"{where}: {err}") from None

@@ -185,7 +185,12 @@ def network_from_dict(data, name, folder, p0, t1, model):
 def scene_from_dict(data, name="scene", folder=None):
     """Build a :class:`~metacap_sim.scene.Scene` or a :class:`Network` from the parsed TOML
     document ``data``; relative law paths are looked for in ``folder`` (the scene file's),
-    then in the current directory."""
+    then in the current directory. An impact scene (an impactor, a linear actuator or a cap
+    with a ``force_law``) is read as an :class:`~metacap_sim.impact_scene.ImpactScene`."""
+    from ..impact_scene import impact_scene_from_dict, is_impact_document
+
+    if is_impact_document(data):
+        return impact_scene_from_dict(data, name, folder)
     for key in data:
         if key not in TOP_KEYS:
             raise SceneError(f"scene '{name}': unknown top-level key '{key}'"
@@ -238,13 +243,16 @@ def load_scene(name_or_path):
 def scene_files(name_or_path) -> list[Path]:
     """The files :func:`load_scene` reads: the TOML file, the law files and the sources' time
     tables it names."""
+    from ..impact_scene import force_law_files
     from ..waveform import source_tables
 
     path = _scene_path(name_or_path)
-    comps = _read_toml(path).get("components")
+    data = _read_toml(path)
+    comps = data.get("components")
     tables = [t for t in (comps.values() if isinstance(comps, dict) else ())
               if isinstance(t, dict)]
     laws = [table["law"] for table in tables if isinstance(table.get("law"), str)]
     located = (Path(_law_location(law, path.parent)[0]) for law in laws)
     return ([path] + [p for p in located if p.is_file()]
-            + [p for table in tables for p in source_tables(table, path.parent)])
+            + [p for table in tables for p in source_tables(table, path.parent)]
+            + force_law_files(data, path.parent))
