@@ -232,7 +232,7 @@ class _Run:
         can_snap = self.z_down is not None
         active = np.array([touching, False, can_snap and delta0 < self.z_down,
                            self.z_ev is not None and delta0 < self.z_ev])
-        t, parts, events, steps, compile_s = 0.0, [], [], 0, 0.0
+        t, parts, events, steps, rejected, compile_s = 0.0, [], [], 0, 0, 0.0
         if m > 0:
             events.append(self._event("contact", 0.0, y, together, w_hit))
         for _ in range(MAX_SEGMENTS):
@@ -248,7 +248,7 @@ class _Run:
                                   f"t = {float(ts[-1]):.6g} s of {self.t1:g} s (diffrax: "
                                   f"{self.segment.message(int(code))}); try a larger max_steps "
                                   "or a looser rtol")
-            steps += int(n)
+            steps, rejected = steps + int(n[0]), rejected + int(n[1])
             parts.append((ts, ys, together, w_hit))
             t, y = float(ts[-1]), ys[-1].copy()
             if not mask.any() or t >= self.t1:
@@ -289,7 +289,7 @@ class _Run:
         run_s = time.perf_counter() - t0 - compile_s
         series = self._series(parts)
         self._check_range(series)
-        stats = self._stats(series, events, steps, len(parts), run_s, compile_s)
+        stats = self._stats(series, events, (steps, rejected), len(parts), run_s, compile_s)
         if self.times is not None:
             series = _resampled(series, self.times, [e["t_s"] for e in events])
         return ImpactResult(self.scene.name, series, events, stats)
@@ -356,7 +356,8 @@ class _Run:
         stats = {"law_class": feats.law_class, "can_snap": self.z_down is not None,
                  "snapped": "snap" in kinds, "closed": "closed" in kinds,
                  "energy_barrier_j": feats.energy_barrier,
-                 "threshold_speed_m_s": None, "steps": steps, "segments": segments,
+                 "threshold_speed_m_s": None, "steps": steps[0], "rejected_steps": steps[1],
+                 "segments": segments,
                  "energy_error_j": float(np.max(np.abs(total - start))),
                  "run_s": run_s, "compile_s": compile_s}
         if self.z_down is None:
@@ -510,7 +511,7 @@ class _Segment:
                                   stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
                                   event=event, max_steps=max_steps, throw=False)
             return (sol.ts, sol.ys, sol.result._value, jnp.stack(sol.event_mask),
-                    sol.stats["num_steps"])
+                    jnp.stack([sol.stats["num_steps"], sol.stats["num_rejected_steps"]]))
 
         self._jit = jax.jit(segment)
         self._seen = set()

@@ -50,7 +50,7 @@ def simulate(scene, t1, model, solver, rtol, atol, max_steps, dt, times, csv_pat
     if csv_path:
         result.to_csv(csv_path)
     if plot_path:
-        result.plot(plot_path) if hasattr(result, "nodes") else _plot(result, plot_path)
+        result.plot(plot_path) if hasattr(result, "plot") else _plot(result, plot_path)
     if as_json:
         doc = result.to_dict()
         if save_at is not None:  # the series the user asked for: every column at those times
@@ -65,6 +65,9 @@ def simulate(scene, t1, model, solver, rtol, atol, max_steps, dt, times, csv_pat
         cost += f"compile {st['compile_s']:.2f} s, "
     click.echo(f"scene {result.scene}: {result.model} model ({st['model_choice']}), "
                f"{result.solver}, t1 = {result.t1:g} s; {cost}run {st['run_s'] * 1e3:.1f} ms")
+    if hasattr(result, "summary"):  # an impact run says its own verdict and events
+        click.echo(result.summary())
+        return
     if hasattr(result, "nodes"):
         _network_summary(result, loaded)
         return
