@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import MetacapError
+from .errors import MetacapError, SolverError
 from .shell import arc_scale, build_model, meridians, trace_path
 from .shell_geometry import CapGeometry, NeoHookean
 
@@ -145,6 +145,20 @@ class ApexPath:
         keep[1:] = self.delta[1:] > running[:-1]
         return np.flatnonzero(keep)
 
+    def law(self, name="cap", **options):
+        """The deflection-controlled force law as a :class:`metacap_sim.force_law.ForceLaw`
+        (delta strictly increasing; at a deflection fold it jumps to the later branch, and is
+        then interpolated ``pchip`` by default, which does not overshoot the jump)."""
+        from .force_law import ForceLaw
+
+        idx = self.control_indices()
+        meta = dict(self.metadata)
+        meta["law"] = "deflection-controlled apex load" + (" (jumps at the deflection folds)"
+                                                            if self.folds else "")
+        options.setdefault("interpolation", "pchip" if self.folds else "auto")
+        return ForceLaw.from_arrays(self.delta[idx], self.force[idx], name=name,
+                                    metadata=meta, **options)
+
     def energy_check(self):
         """(int F d(delta) along the path [J] by the trapezoid rule, strain energy [J]): equal
         to the accuracy of the rule on an equilibrium path."""
@@ -224,10 +238,17 @@ def apex_load_curve(geometry: CapGeometry | None = None, material=None, *,
         return None
 
     fN, mm = Ms * R * R, 1e3 * R
-    trace = trace_path(
-        fe, measure, arc_scale(fe, geometry, fs), dm_step=d_target / points, load_scale=fs,
-        stop=stop, describe=lambda d, F: f"delta = {d * mm:.4g} mm, F = {F * fN:.4g} N",
-        step=step, max_step=max_step, min_step=min_step, tol=tol, max_steps=max_steps)
+    try:
+        trace = trace_path(
+            fe, measure, arc_scale(fe, geometry, fs), dm_step=d_target / points,
+            load_scale=fs, stop=stop,
+            describe=lambda d, F: f"delta = {d * mm:.4g} mm, F = {F * fN:.4g} N",
+            step=step, max_step=max_step, min_step=min_step, tol=tol, max_steps=max_steps)
+    except SolverError as err:
+        if load_radius > 0:
+            raise
+        raise SolverError(f"{err} (a point load kinks the pole of a thick shell: spread it "
+                          "over a load radius of about the thickness)") from None
     peaks, valleys, folds = ([(d * R, F * fN) for d, F in pts] for pts in trace.landmarks())
     r_s, z_s = meridians(fe, trace.y if keep_shapes else trace.y[:0])
     solve_s = time.perf_counter() - t_start
@@ -257,6 +278,8 @@ def write_force_csv(path: ApexPath, filename, *, full_path=False):
     meta["table"] = ("apex-load equilibrium path in arc-length order" if full_path else
                      "deflection-controlled apex load" + (" (jumps at deflection folds)"
                                                           if path.folds else ""))
+    if path.folds and not full_path:  # load_force_law takes it as its default
+        meta["interpolation"] = "pchip"
     meta["initial_stiffness"] = f"{path.initial_stiffness:.6g} N/m"
     for key, pts in (("force_peaks", path.peaks), ("force_valleys", path.valleys),
                      ("deflection_fold_points", path.deflection_folds)):

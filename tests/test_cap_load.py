@@ -16,6 +16,7 @@ from metacap_sim.cap_load import (
     apex_weights,
     reissner_stiffness,
 )
+from metacap_sim.force_law import load_force_law
 from metacap_sim.shell import DEG, CapGeometry, CompressibleNeoHookean, NeoHookean, build_model
 
 # many bending lengths wide: a / (sqrt(R t) / (12 (1 - nu^2))^(1/4)) = 8.7 (nu = 1/2)
@@ -116,10 +117,13 @@ def test_cli_writes_the_force_law_and_reports_its_features(run_cli, tmp_path):
     k_r = reissner_stiffness(3 * 0.36e6, 0.5, 0.3e-3, 0.03)
     assert report["initial_stiffness_n_per_m"] == pytest.approx(k_r, rel=0.05)
     lines = out.read_text().splitlines()
-    header = lines.index("delta [mm],F [N]")
-    table = np.array([[float(x) for x in row.split(",")] for row in lines[header + 1:]])
-    assert table[0].tolist() == [0.0, 0.0] and np.all(np.diff(table[:, 0]) > 0)
-    assert table[-1, 0] == pytest.approx(0.3, rel=0.05)
+    assert "delta [mm],F [N]" in lines
+    law = load_force_law(out)
+    assert law.delta[0] == 0 and law.delta_max == pytest.approx(0.3e-3, rel=0.05)
+    feats = law.features().to_dict()
+    assert feats["class"] == report["class"] == "monotone"  # 0.3 mm: before the peak
+    assert feats["initial_stiffness_n_per_m"] == pytest.approx(
+        report["initial_stiffness_n_per_m"], rel=1e-6)
 
 
 @pytest.mark.parametrize("extra, message", [

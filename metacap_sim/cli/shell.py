@@ -319,12 +319,15 @@ def _apex(geometry, material, *, level, rib_model, elements, delta_max, load_rad
         plot_apex_load(path, plot)
     k_r = reissner_stiffness(material.youngs, material.poisson, geometry.thickness,
                              geometry.radius)
-    feats = {"initial_stiffness_n_per_m": path.initial_stiffness,
-             "peaks": [{"delta_m": d, "force_n": f} for d, f in path.peaks],
-             "valleys": [{"delta_m": d, "force_n": f} for d, f in path.valleys],
-             "class": None, "energy_barrier_j": None}
+    try:
+        feats = path.law().features()
+    except MetacapError as err:
+        warnings.warn(f"no force-law features (class, energies null): {err}", MetacapWarning)
+        feats = None
     if as_json:
-        out = dict(feats)
+        out = (feats.to_dict() if feats else
+               dict.fromkeys(("law", "class", "peaks", "valleys", "energy_barrier_j"))
+               | {"initial_stiffness_n_per_m": path.initial_stiffness})
         out.update({"load": "apex", "load_radius_m": path.load_radius,
                     "reissner_stiffness_n_per_m": k_r,
                     "deflection_folds": [{"delta_m": d, "force_n": f}
@@ -343,6 +346,8 @@ def _apex(geometry, material, *, level, rib_model, elements, delta_max, load_rad
     click.echo(f"cap ({level}, apex load): {path.metadata['mesh']}, {path.steps} steps, "
                f"{path.solve_s:.2f} s; initial stiffness {path.initial_stiffness:.5g} N/m "
                f"(thin shallow sphere, Reissner: {k_r:.5g} N/m)")
+    click.echo(f"  class: {feats.law_class if feats else '-'}   E_b [mJ]: "
+               f"{fmt(feats.energy_barrier if feats else None, 1e3)}")
     for pts, what in ((path.peaks, "force maximum"), (path.valleys, "force minimum"),
                       (path.deflection_folds, "deflection fold")):
         for d, f in pts:
