@@ -235,7 +235,7 @@ def plot_apex_load(path: ApexPath, filename=None, *, shapes=7, reference_stiffne
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.4))
     d_mm, f = path.delta * 1e3, path.force
     ax.plot(d_mm, f, "-", lw=1.4, label="equilibrium path")
-    d_lin = np.array([0.0, 0.25 * d_mm.max()])
+    d_lin = np.array([0.0, min(0.25 * d_mm.max(), 0.6e3 * f.max() / path.initial_stiffness)])
     ax.plot(d_lin, path.initial_stiffness * d_lin * 1e-3, ":", color="k", lw=1,
             label=f"initial stiffness {path.initial_stiffness:.4g} N/m")
     if reference_stiffness is not None:

@@ -17,6 +17,7 @@ from metacap_sim.cap_load import (
     reissner_stiffness,
 )
 from metacap_sim.force_law import load_force_law
+from metacap_sim.plotting import plot_apex_load
 from metacap_sim.shell import DEG, CapGeometry, CompressibleNeoHookean, NeoHookean, build_model
 
 # many bending lengths wide: a / (sqrt(R t) / (12 (1 - nu^2))^(1/4)) = 8.7 (nu = 1/2)
@@ -47,6 +48,18 @@ def test_point_load_stiffness_is_reissners_with_its_convergence_order(material):
     assert 1.25 < order < 2.0
     assert np.all(np.abs(k / k_r - 1) < 0.03)
     assert abs(k_inf / k_r - 1) < 0.03
+
+
+def test_residual_to_reissner_vanishes_as_the_shell_thins():
+    """What is left against Reissner at t/R = 0.01 (+1.9 %, incompressible) is the thin-shell
+    model's own error, not the mesh's: it falls faster than t/R (+0.75 % at t/R = 0.005)."""
+    material = MATERIALS[0]
+    gap = []
+    for t in (0.3e-3, 0.15e-3):
+        cap = CapGeometry.plain(radius=0.030, angle=30 * DEG, thickness=t)
+        k_r = reissner_stiffness(material.youngs, material.poisson, t, cap.radius)
+        gap.append(initial_stiffness(cap, material, 960) / k_r - 1)
+    assert 0 < gap[1] < 0.5 * gap[0]
 
 
 def test_first_step_follows_the_initial_stiffness():
@@ -90,6 +103,15 @@ def test_large_deflection_path_balances_work_and_energy():
     assert np.max(np.abs(work - energy)) < 1e-3 * energy[-1]
     delta, force = path  # unpacks as SI arrays
     assert delta is path.delta and force is path.force
+
+
+def test_figure_of_the_inverted_dimple(tmp_path):
+    path = apex_load_curve(THIN, MATERIALS[0], elements=20, delta_max=2e-3, points=10)
+    fig = plot_apex_load(path, reference_stiffness=8.0)
+    assert len(fig.axes) == 2 and len(fig.axes[1].lines) == 7
+    pytest.importorskip("matplotlib.pyplot").close(fig)
+    plot_apex_load(path, tmp_path / "dimple.png")
+    assert (tmp_path / "dimple.png").stat().st_size > 0
 
 
 @pytest.mark.parametrize("options, message", [

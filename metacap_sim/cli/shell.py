@@ -164,7 +164,9 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
         output, as_json, plot, plot_geometry, max_mode, load, delta_max, load_radius):
     """Compute the P-V law of a clamped, ribbed spherical cap (the metacap of Fig. 1c by
     default) with the axisymmetric shell model of metacap_sim.shell, under volume control
-    with arc-length continuation, and write it as a law CSV (`shell` is the same command)."""
+    with arc-length continuation, and write it as a law CSV (`shell` is the same command).
+    With --load apex: its force law F(delta) under an apex load instead (deflection
+    control), written as 'delta [mm],F [N]'."""
     from ..cap_solid import RIB_MODELS as SOLID_RIBS
     from ..shell import RIB_MODELS as SHELL_RIBS
     from ..shell import (
