@@ -1,30 +1,60 @@
-"""The gas content along a law and the stability law: written once, used by every level.
+"""The gas content law of a cap on a chamber: written once, in NumPy and JAX, used by every level.
 
-A chamber of gas volume V(x) (rigid V0, plus the cap's volume change x, plus actuators on the
-same gas) holds its gas at the absolute pressure p(x) = P0 + P(x) while the cap sits on its law.
-Along such a path a gas following p V^n = const (n = 1: isothermal; n = gamma: adiabatic)
-has the **content**
+Definitions (SI; DESIGN.md section 1). A cap sits on its law at the volume change x [m^3]
+with the gauge pressure P(x) [Pa] and the slope P'(x) [Pa/m^3]; the gas is at the absolute
+pressure p = P0 + P(x) [Pa] in the gas volume V(x) = V0 + x (+ y(P(x)) of actuators on the
+same gas) [m^3]. A gas that follows p V^n = const (n = 1: isothermal; n = gamma: adiabatic)
+has along that path the **content**
 
-    C(x) = p V^n                                  [Pa m^(3n)]
+    C(x) = p V^n = (P0 + P(x)) (V0 + x)^n                       [Pa m^(3n)]
 
-(for n = 1, C = m R T: the gas mass times R T). A closed chamber is stable where C rises with
-x; its slope is
+(n = 1: C = p V = m R T [J], so the gas mass is C/(R T) [kg]). A closed chamber keeps C, so
+it is stable where C rises with x; the slope is
 
-    dC/dx = V^(n-1) (P'(x) V + n p dV/dx),
+    dC/dx = V^(n-1) (P'(x) V + n p dV/dx)                       [Pa m^(3n-3)]
 
 and for a bare cap (dV/dx = 1) the sign of the bracket is DESIGN.md's stability law
 
-    g(x) = P'(x) (V0 + x) + K(p),   K = n p  (the gas's bulk modulus; any gas: K = -V dp/dV).
+    g(x) = P'(x) (V0 + x) + K(p)          [Pa],  K = n p  (the gas's bulk modulus -V dp/dV).
 
-The algebraic snap (:mod:`metacap_sim.snap`), the valve's quadrature
-(:mod:`metacap_sim.valve`), the one-chamber hybrid model (:mod:`metacap_sim.chamber`) and the
-network model (:mod:`metacap_sim.network.model`) all use these functions. They work on floats,
-NumPy and JAX arrays.
+- **Critical V0**: where P' < 0, g < 0 reads V0 > h(x) = -x - K (dV/dx) / P'(x) [m^3]; the snap
+  exists only for V0 > V0* = min h (the critical chamber volume).
+- **Unstable interval** [x_a, x_b]: the first interval where dC/dx < 0; x_a (the first maximum
+  of C) is the stability onset, x_b (the minimum after it) the end of the unstable branch.
+- **Landing at fixed content**: during the snap the gas keeps C_s = C(x_s), so its pressure is
+  p_gas(V) = C_s / V^n = p_s (V_s / V)^n and the cap is driven by D(x) = p_gas(V(x)) - p(x).
+  The landing is the first x beyond the onset where D goes from + to -: for a bare cap
+  D = (C_s - C(x)) / V^n, so it is the first x beyond the onset where C returns to C_s rising
+  (for one unstable interval: the root of C(x) = C_s beyond x_b).
+- **Actuator inverse**: the volume y(P) [m^3] of a monotone actuator law P_a(y) at the gauge
+  pressure P: the root of P_a(y) = P.
+
+Users: the algebraic snap (:mod:`metacap_sim.snap`), the snap on a path
+(:mod:`metacap_sim.path_snap`), the coupling (:mod:`metacap_sim.coupling`), the valve
+(:mod:`metacap_sim.valve`) and the quadrature (:mod:`metacap_sim.quasistatic`). The
+functions take floats, NumPy arrays or JAX arrays (the array module follows the inputs, or
+``xp`` where a function builds arrays of its own), under ``jax.jit`` too.
 """
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import ppoly
+from ._jax import is_jax_array
+from .numerics import find_root, jax_root, law_grid
+
+
+def _xp(*values):
+    if any(is_jax_array(v) for v in values):
+        from ._jax import jax_numpy
+
+        return jax_numpy()
+    return np
 
 
 def gas_content(p_abs, volume, n=1.0):
-    """C = p V^n [Pa m^(3n)] of gas at absolute pressure ``p_abs`` [Pa] in ``volume``
+    """C = p V^n [Pa m^(3n)] of gas at the absolute pressure ``p_abs`` [Pa] in ``volume``
     [m^3]; n = 1 gives p V = m R T [J]."""
     return p_abs * volume ** n
 
@@ -39,3 +69,134 @@ def stability(p_slope, volume, bulk_modulus):
     """g = P'(x) V + K [Pa]: a cap on a closed chamber of gas volume V [m^3] and bulk
     modulus K [Pa] (n p for a polytropic gas) is stable where g > 0 (DESIGN.md)."""
     return p_slope * volume + bulk_modulus
+
+
+def limit_volume(dv, p_slope, bulk_modulus, volume_slope=1.0):
+    """h(x) = -dV - K (dV/dx) / P'(x) [m^3] where P' < 0, +inf elsewhere: the chamber volume
+    V0 whose stability limit lies at this point (g < 0 <=> V0 > h for a bare cap); the
+    critical volume V0* is its minimum over the falling branch. ``dv`` [m^3] the cap's volume
+    change, ``p_slope`` P' [Pa/m^3], ``bulk_modulus`` K [Pa], ``volume_slope`` dV/dx [-]."""
+    xp = _xp(dv, p_slope, bulk_modulus, volume_slope)
+    falling = p_slope < 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return xp.where(falling, -dv - bulk_modulus * volume_slope
+                        / xp.where(falling, p_slope, -1.0), xp.inf)
+
+
+def fixed_content_pressure(p_start, v_start, volume, n=1.0):
+    """p = C_s / V^n = p_s (V_s / V)^n [Pa absolute]: the gas that held ``p_start`` [Pa] in
+    ``v_start`` [m^3] at the onset, expanded (or compressed) at fixed content to ``volume``
+    [m^3]. The landing's drive is this minus the absolute pressure of the law."""
+    return p_start * (v_start / volume) ** n
+
+
+def unstable_interval(slope, grid, end, xp=np):
+    """(x_a, x_b, has_fold, lands) [m^3] of the first interval where the content falls.
+
+    ``slope(x)``: dC/dx (any positive multiple, e.g. dm/dx); NumPy: vectorised over ``grid``;
+    JAX (``xp`` = jax.numpy): a scalar function, vmapped here (``jax.grad`` of the content
+    will do). The interval is located on ``grid`` [m^3] and its ends refined by a bracketed
+    root of the slope: x_a the stability limit (the first maximum of C; the grid's first
+    point if C falls from the start), x_b the end of the unstable interval (the minimum of
+    C after it). Without a fall, x_a = x_b = ``end`` and has_fold False; when C still falls
+    at the end of the grid, x_b = ``end`` and lands False (a snap would leave the table)."""
+    if xp is np:
+        grid = np.asarray(grid, float)
+        falling = np.asarray(slope(grid)) < 0
+        if not falling.any():
+            return end, end, False, False
+        ia = int(np.argmax(falling))
+        x_a = float(grid[0]) if ia == 0 else float(find_root(
+            lambda x: -slope(x), grid[ia - 1], grid[ia], xtol=1e-15))
+        after = np.flatnonzero(~falling & (np.arange(grid.size) > ia))
+        if not after.size:
+            return x_a, end, True, False
+        ib = int(after[0])
+        return x_a, float(find_root(slope, grid[ib - 1], grid[ib], xtol=1e-15)), True, True
+    from ._jax import jax_module
+
+    jax = jax_module()
+    grid = xp.asarray(grid)
+    falling = jax.vmap(slope)(grid) < 0
+    ia = xp.argmax(falling)
+    rising_after = (~falling) & (xp.arange(grid.size) > ia)
+    ib = xp.argmax(rising_after)
+    has_fold, lands = xp.any(falling), xp.any(rising_after)
+    top = jax_root(lambda x: -slope(x), grid[xp.maximum(ia - 1, 0)], grid[ia])
+    bottom = jax_root(slope, grid[xp.maximum(ib - 1, 0)], grid[ib])
+    return (xp.where(has_fold, top, end), xp.where(has_fold & lands, bottom, end), has_fold,
+            lands)
+
+
+def landing(content, target, lo, hi, xp=np, iterations=64):
+    """The landing at fixed content [m^3]: the root x in [lo, hi] of C(x) = ``target`` on a
+    piece where C rises (``content(x)``: the content or any positive multiple of it, e.g. the
+    gas mass). Forward snap: target C(x_a) on [x_b, end]; reverse: C(x_b) on [0, x_a]
+    (:func:`unstable_interval`). NumPy: vectorised (``lo``, ``hi`` and ``target`` arrays of
+    one shape); JAX: bisection and a Newton step (``iterations`` of them), differentiable
+    through the implicit function theorem."""
+    if xp is np:
+        return find_root(lambda x: content(x) - target, lo, hi, xtol=1e-15)
+    return jax_root(lambda x: content(x) - target, lo, hi, iterations=iterations)
+
+
+def actuator_volume(law, p_gauge, xp=np):
+    """y = P_a^-1(P) [m^3]: the volume of the monotone actuator law ``law`` at the gauge
+    pressure ``p_gauge`` [Pa] (the root of P_a(y) = P).
+
+    NumPy: on the table [0, dV_max], NaN outside its pressure range (so that a path leaving
+    the actuator's table is seen). JAX: a scalar, by bisection and a Newton step on
+    [0, 1.5 dV_max] (the law continued beyond its table), y = 0 for P <= 0 (an actuator does
+    not pull below ambient)."""
+    if xp is np:
+        p = np.asarray(p_gauge, dtype=float)
+        lo, hi = 0.0, law.dv_max
+        inside = (p >= law.pressure(lo)) & (p <= law.pressure(hi))
+        target = np.where(inside, p, law.pressure(0.5 * hi))
+        y = find_root(lambda v: law.pressure(v) - target, np.full(p.shape, lo),
+                      np.full(p.shape, hi))
+        return np.where(inside, y, np.nan)
+    y = jax_root(lambda v: law.pressure(v) - p_gauge, 0.0, 1.5 * law.dv_max)
+    return xp.where(p_gauge > 0, y, 0.0)
+
+
+class ActuatorTable:
+    """The actuator inverse tabulated once, for many NumPy evaluations (the quadrature's):
+    ``ActuatorTable(law)(P)`` is (y, dy/dP) [m^3, m^3/Pa] of the monotone actuator law
+    P_a(y) at the gauge pressure P [Pa], from a cubic Hermite table in P with the exact
+    slopes dy/dP = 1/P_a'(y), polished by one Newton step; linear beyond the table, y = 0
+    for P <= 0."""
+
+    def __init__(self, law):
+        self.law = law
+        y = law_grid(law, 0.0, law.dv_max, minimum=4000)
+        self.y, self.p = y, law.pressure(y)
+        self.dy = 1.0 / law.stiffness(y)
+        self.top, self.k_top = float(self.p[-1]), float(law.stiffness(law.dv_max))
+        self.b, self.c, self.dc = law.breaks, law.coeffs, ppoly.derivative(law.coeffs)
+
+    def _law(self, y):
+        i = np.clip(np.searchsorted(self.b, y, side="right") - 1, 0, self.b.size - 2)
+        t = y - self.b[i]
+        c0, c1, c2, c3 = self.c[:, i]
+        return ((c0 * t + c1) * t + c2) * t + c3, (3 * c0 * t + 2 * c1) * t + c2
+
+    def __call__(self, p_gauge):
+        p = np.asarray(p_gauge, float)
+        pc = np.clip(p, 0.0, self.top)
+        j = np.clip(np.searchsorted(self.p, pc, side="right") - 1, 0, self.p.size - 2)
+        h = self.p[j + 1] - self.p[j]
+        s = (pc - self.p[j]) / h
+        y0, y1 = self.y[j], self.y[j + 1]
+        d0, d1 = self.dy[j] * h, self.dy[j + 1] * h
+        y = (y0 * (1 + 2 * s) * (1 - s) ** 2 + d0 * s * (1 - s) ** 2
+             + y1 * s * s * (3 - 2 * s) - d1 * s * s * (1 - s))
+        y = np.clip(y, y0, y1)
+        pa, ka = self._law(y)
+        y = np.clip(y - (pa - pc) / ka, y0, y1)
+        _, ka = self._law(y)
+        above = p > self.top
+        y = np.where(above, self.law.dv_max + (p - self.top) / self.k_top, y)
+        dy = np.where(above, 1.0 / self.k_top, 1.0 / ka)
+        on = p > 0
+        return np.where(on, y, 0.0), np.where(on, dy, 0.0)

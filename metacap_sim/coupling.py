@@ -4,16 +4,18 @@ Both sit at one pressure at equilibrium: P_cap(x) = P_act(y), x and y their volu
 [m^3]. During a snap one quantity is conserved:
 
 - incompressible fluid: the injected volume dV = x + y;
-- gas of volume Vg + x + y on p V^n = const: the gas mass, Phi = p^(1/n) (Vg + x + y).
+- gas of volume Vg + x + y on p V^n = const: the gas content C = p (Vg + x + y)^n
+  (:mod:`metacap_sim.content`).
 
 Before the snap the system follows its equilibrium path, parametrised by x with
 y(x) = P_act^-1(P_cap(x)) (a monotone actuator). Point I (onset) is the cap's first pressure
 peak (``peak``) or the first maximum of the conserved quantity along that path (``stability``;
-incompressible: P_cap' + P_act' < 0, the cap softens faster than the actuator stiffens).
+incompressible: P_cap' + P_act' < 0, the cap softens faster than the actuator stiffens). The
+actuator's volume y(P) is the content module's actuator inverse.
 
 During the jump the actuator and gas follow the cap: at cap volume x the fluid pressure is
 P_f(x) = P_act(dV - x) (incompressible), or the root y of P_act(y) = P_gas(Vg + x + y) at fixed
-gas mass (gas), and the cap is driven by D(x) = P_f(x) - P_cap(x). Point II (landing) is the
+gas content, P_gas(V) = p_s (V_s/V)^n - P0 (gas), and the cap is driven by D(x) = P_f(x) - P_cap(x). Point II (landing) is the
 first x beyond I where D goes from + to -: the first stable equilibrium. The actuator releases
 dE_act = E_act(y_I) - E_act(y_II) [J].
 """
@@ -24,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .content import actuator_volume, fixed_content_pressure, gas_content
 from .errors import SceneError
 from .gas import IdealGas, as_gas
 from .inputs import as_array, as_choice, as_positive
@@ -65,17 +68,6 @@ class CouplingResult:
                 "II": point(1), "de_actuator_j": self.de_actuator, "de_cap_j": self.de_cap}
 
 
-def actuator_volume(actuator, p):
-    """y = P_act^-1(p) [m^3] for a monotone actuator; NaN outside its pressure range."""
-    p = np.asarray(p, dtype=float)
-    lo, hi = 0.0, actuator.dv_max
-    inside = (p >= actuator.pressure(lo)) & (p <= actuator.pressure(hi))
-    target = np.where(inside, p, actuator.pressure(0.5 * hi))
-    y = find_root(lambda x: actuator.pressure(x) - target, np.full(p.shape, lo),
-                np.full(p.shape, hi))
-    return np.where(inside, y, np.nan)
-
-
 def couple(cap, actuator, *, gas_volume=None, gas=None, onset="peak", p0=P_ATM):
     """Snap of ``cap`` coupled to ``actuator``: incompressible fluid when ``gas_volume`` is
     None, else gas of volume ``gas_volume`` [m^3] (at the undeformed state) on ``gas``."""
@@ -100,11 +92,11 @@ def couple(cap, actuator, *, gas_volume=None, gas=None, onset="peak", p0=P_ATM):
     grid = law_grid(cap, 0.0, cap.dv_max, minimum=2000)
 
     def phi(x):
+        """The quantity the snap conserves: x + y, or the gas content p (Vg + x + y)^n."""
         y = actuator_volume(actuator, cap.pressure(x))
         if gas_volume is None:
             return x + y
-        n = getattr(gas, "n", 1.0)
-        return (p0 + cap.pressure(x)) ** (1.0 / n) * (gas_volume + x + y)
+        return gas_content(p0 + cap.pressure(x), gas_volume + x + y, gas.n)
 
     values = phi(grid)
     if onset == "peak":
@@ -165,7 +157,8 @@ def _follower(actuator, gas, p0, gas_volume, x_on, y_on, p_on):
     p_s, v_s = p0 + p_on, gas_volume + x_on + y_on
 
     def balance(x, y):
-        return actuator.pressure(y) - (gas.pressure(p_s, v_s, gas_volume + x + y) - p0)
+        return actuator.pressure(y) - (fixed_content_pressure(p_s, v_s, gas_volume + x + y,
+                                                              gas.n) - p0)
 
     def with_gas(x):
         x = np.asarray(x, dtype=float)

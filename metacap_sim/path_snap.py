@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .content import content_slope, gas_content
+from .content import content_slope, gas_content, limit_volume
 from .errors import SceneError
 from .gas import IdealGas
 from .numerics import find_root
@@ -172,9 +172,7 @@ def _critical_v0(curve, gas, p0, grid, dv_g, p_g, ddv_g, dp_g):
     from scipy.optimize import minimize_scalar
 
     def h(dv, p, ddv, dp):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(dp < 0, -dv - gas.n * (p0 + p) * ddv / np.where(dp < 0, dp, -1.0),
-                            np.inf)
+        return limit_volume(dv, dp, gas.n * (p0 + p), ddv)
 
     values = h(dv_g, p_g, ddv_g, dp_g)
     if not np.isfinite(values).any():

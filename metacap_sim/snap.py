@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .content import stability
+from .content import limit_volume, stability
 from .errors import SceneError
 from .gas import IdealGas, as_gas
 from .inputs import as_array, as_choice, as_number
@@ -113,9 +113,7 @@ def _check_vacuum(law, features, p0):
 def _h(law, gas, p0, dv):
     """h(dV) = -dV - K/P' where P' < 0, +inf elsewhere [m^3]: g < 0  <=>  V0 > h."""
     p, slope = law.pressure_and_stiffness(dv)
-    k = gas.bulk_modulus(p0 + p)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(slope < 0, -dv - k / np.where(slope < 0, slope, -1.0), np.inf)
+    return limit_volume(dv, slope, gas.bulk_modulus(p0 + p))
 
 
 def _g(law, gas, p0, v0, dv):

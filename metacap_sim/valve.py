@@ -44,7 +44,8 @@ from functools import cached_property
 
 import numpy as np
 
-from .content import content_slope, gas_content, stability
+from .content import (actuator_volume, content_slope, gas_content, landing, stability,
+                      unstable_interval)
 from .errors import SceneError, SolverError
 from .flow import Orifice, iso6358_mass_flow
 from .inputs import as_array, as_choice, as_count, as_instance, as_number, as_positive, show
@@ -219,8 +220,6 @@ class Valve:
         """Actuator volume y(P) [m^3] with P_a(y) = P (0 for P <= 0 or without actuator)."""
         if self.actuator is None:
             return 0.0 * p_gauge
-        from .coupling import actuator_volume
-
         return actuator_volume(self.actuator, np.maximum(p_gauge, 0.0))
 
     def mass(self, dv, chamber=None):
@@ -316,36 +315,24 @@ class Valve:
 
 def _content_thresholds(valve):
     """Thresholds from the gas content m(x) along the law (with an actuator): the stability
-    limits are its first maximum x_s and the minimum x_r after it, the landings the roots of
-    m(x) = m(x_s) beyond x_r and m(x) = m(x_r) below x_s."""
-    from scipy.optimize import brentq
-
+    limits are the ends x_s, x_r of its unstable interval, the landings the roots of
+    m(x) = m(x_s) beyond x_r and m(x) = m(x_r) below x_s (:mod:`metacap_sim.content`)."""
     from .numerics import law_grid
 
     law = valve.law
     grid = law_grid(law, 0.0, law.dv_max, minimum=2000)
-    slope = valve.mass_slope(grid)
-    falling = np.flatnonzero(slope < 0)
-    if not falling.size:
+    x_s, x_r, has_fold, lands = unstable_interval(valve.mass_slope, grid, law.dv_max)
+    if not has_fold:
         return Thresholds(reason=f"no snap at V0 = {valve.chamber * 1e6:.4g} mL: the gas "
                           "content rises all along the law (the chamber and actuator are too "
                           "small for the cap to snap)")
-    k = falling[0]
-    rising = np.flatnonzero((slope >= 0) & (np.arange(grid.size) > k))
-    if not rising.size:
+    if not lands:
         return Thresholds(reason="no snap-back: the gas content falls to the end of the table")
-    j = rising[0]
-
-    def root(f, a, b):
-        return float(brentq(f, a, b, xtol=1e-16, rtol=1e-13))
-
-    x_s = root(valve.mass_slope, grid[k - 1], grid[k])
-    x_r = root(valve.mass_slope, grid[j - 1], grid[j])
     m_s, m_r = float(valve.mass(x_s)), float(valve.mass(x_r))
     if valve.mass(law.dv_max) < m_s:
         return Thresholds(reason="the forward snap would land beyond the cap's table")
-    x_f = root(lambda x: valve.mass(x) - m_s, x_r, law.dv_max)
-    x_b = root(lambda x: valve.mass(x) - m_r, 0.0, x_s)
+    x_f = float(landing(valve.mass, m_s, x_r, law.dv_max))
+    x_b = float(landing(valve.mass, m_r, 0.0, x_s))
     dv = {"charge_start": x_b, "open_onset": x_s, "open_landing": x_f, "close_onset": x_r}
     return Thresholds(reason=None, dv=dv,
                       p={key: float(law.pressure(x)) for key, x in dv.items()},
@@ -599,8 +586,8 @@ def period_function(valve: Valve):
                        iterations=64)
         x_r = jax_root(g, jnp.asarray(x_h), jnp.asarray(x_v), iterations=64)
         m_s, m_r = m(x_s), m(x_r)
-        x_f = jax_root(lambda x: m(x) - m_s, x_r, jnp.asarray(x_max), iterations=64)
-        x_b = jax_root(lambda x: m(x) - m_r, jnp.asarray(0.0), x_s, iterations=64)
+        x_f = landing(m, m_s, x_r, jnp.asarray(x_max), xp=jnp)
+        x_b = landing(m, m_r, jnp.asarray(0.0), x_s, xp=jnp)
         t_charge = (m_s - m(x_b)) / inflow
         x, w = _nodes(jnp, x_r, x_f)
         q_out = valve.outflow(p0 + law.pressure(x), orifice_c)
