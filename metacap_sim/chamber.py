@@ -43,9 +43,10 @@ from .numerics import jax_root, law_grid
 class ChamberPhysics:
     """Static structure of a chamber (laws, gas model) with functions of ``prm``.
 
-    ``prm`` keys used: ``v0`` [m^3], ``p0`` [Pa] (ambient), ``p_init`` [Pa] (initial gauge
-    pressure), ``t0`` [K] (gas temperature at the start),
-    ``r`` [J/(kg K)], ``n`` [-] (polytropic index), ``gamma`` [-].
+    ``prm`` keys used (the scene's parameter paths): ``chamber.volume`` [m^3], ``p0`` [Pa]
+    (ambient), ``chamber.pressure`` [Pa] (initial gauge pressure), ``chamber.temperature`` [K]
+    (gas temperature at the start), ``chamber.gas_constant`` [J/(kg K)], ``chamber.n`` [-]
+    (polytropic index), ``chamber.gamma`` [-].
     """
 
     def __init__(self, cap_law, gas="isothermal", actuator_law=None):
@@ -57,36 +58,38 @@ class ChamberPhysics:
     # ---------------------------------------------------------------- gas
     def index(self, prm):
         """Polytropic index of the quasi-static content function: 1, n or gamma."""
-        return {"isothermal": 1.0, "polytropic": prm["n"], "energy": prm["gamma"]}[self.gas]
+        return {"isothermal": 1.0, "polytropic": prm["chamber.n"],
+                "energy": prm["chamber.gamma"]}[self.gas]
 
     def p_ref(self, prm):
         """Absolute pressure at the start, P0 + P_init [Pa] (the polytropic reference)."""
-        return prm["p0"] + prm["p_init"]
+        return prm["p0"] + prm["chamber.pressure"]
 
     def rho_ref(self, prm):
         """Gas density at the start, p_ref/(R T0) [kg/m^3]."""
-        return self.p_ref(prm) / (prm["r"] * prm["t0"])
+        return self.p_ref(prm) / (prm["chamber.gas_constant"] * prm["chamber.temperature"])
 
     def start_volumes(self, prm):
         """Cap and actuator volumes [m^3] in equilibrium with the initial gauge pressure
         P_init (on the cap's rising branch below its first peak)."""
         peaks = self.cap.features().peaks
         top = peaks[0].dv if peaks else self.cap.dv_max
-        x0 = jax_root(lambda x: self.cap.pressure(x) - prm["p_init"], 0.0 * prm["v0"],
-                      top + 0.0 * prm["v0"])
-        return x0, self.actuator_volume(prm["p_init"] + 0.0 * x0)
+        v0 = prm["chamber.volume"]
+        x0 = jax_root(lambda x: self.cap.pressure(x) - prm["chamber.pressure"], 0.0 * v0,
+                      top + 0.0 * v0)
+        return x0, self.actuator_volume(prm["chamber.pressure"] + 0.0 * x0)
 
     def pressure(self, prm, m, volume, u=None):
         """Absolute gas pressure [Pa] of mass m [kg] in ``volume`` [m^3] (energy U [J])."""
         if self.gas == "isothermal":
-            return m * prm["r"] * prm["t0"] / volume
+            return m * prm["chamber.gas_constant"] * prm["chamber.temperature"] / volume
         if self.gas == "polytropic":
-            return self.p_ref(prm) * (m / (self.rho_ref(prm) * volume)) ** prm["n"]
-        return (prm["gamma"] - 1.0) * u / volume
+            return self.p_ref(prm) * (m / (self.rho_ref(prm) * volume)) ** prm["chamber.n"]
+        return (prm["chamber.gamma"] - 1.0) * u / volume
 
     def temperature(self, prm, m, volume, p):
         """Gas temperature T = p V/(m R) [K]."""
-        return p * volume / (m * prm["r"])
+        return p * volume / (m * prm["chamber.gas_constant"])
 
     # ---------------------------------------------------------------- actuator
     def actuator_volume(self, p_gauge):
@@ -104,7 +107,8 @@ class ChamberPhysics:
             return 0.0 * x
 
         def excess(y):  # increasing in y: actuator pressure minus gas gauge pressure
-            return self.act.pressure(y) - (self.pressure(prm, m, prm["v0"] + x + y, u)
+            return self.act.pressure(y) - (self.pressure(prm, m, prm["chamber.volume"] + x + y,
+                                                         u)
                                            - prm["p0"])
 
         y = jax_root(excess, 0.0, 1.5 * self.act.dv_max)
@@ -116,7 +120,7 @@ class ChamberPhysics:
         p_gauge = self.cap.pressure(x)
         p = prm["p0"] + p_gauge
         n = self.index(prm)
-        volume = prm["v0"] + x + self.actuator_volume(p_gauge)
+        volume = prm["chamber.volume"] + x + self.actuator_volume(p_gauge)
         return self.rho_ref(prm) * (p / self.p_ref(prm)) ** (1.0 / n) * volume
 
     def folds(self, prm):
@@ -164,7 +168,7 @@ class ChamberPhysics:
         the gas (bulk modulus K0, n_eff = 1, n or gamma) and the actuator (if any) being
         compliances in parallel behind the cap."""
         x0, y0 = self.start_volumes(prm)
-        compliance = (prm["v0"] + x0 + y0) / (self.index(prm) * self.p_ref(prm))
+        compliance = (prm["chamber.volume"] + x0 + y0) / (self.index(prm) * self.p_ref(prm))
         if self.act is not None:
             compliance = compliance + 1.0 / self.act.stiffness(y0)
         return self.cap.stiffness(x0) + 1.0 / compliance

@@ -32,18 +32,18 @@ import numpy as np
 from .errors import SceneError
 from .units import _UNITS, parse_quantity, unit_factor
 
-# kind of the coordinates whose name says what they are; their SI unit is the bare unit
+# kind of the coordinates whose name says what they are (the geometry of a cap: law-file
+# metadata, not scene-file keys; ``thickness`` and ``radius`` are a cap's, of the kind the
+# scene schema gives them); a bare number is read in the kind's SI unit
 KNOWN_KINDS = {"t_c": "length", "t_r": "length", "t": "length", "thickness": "length",
                "radius": "length", "height": "length", "aperture": "length",
-               "shear_modulus": "pressure", "chamber": "volume", "v0": "volume"}
+               "shear_modulus": "pressure", "chamber": "volume"}
+# the SI unit of each kind as written in results (the units table spells it first)
 SI_UNITS = {"length": "m", "volume": "m^3", "pressure": "Pa", "time": "s", "mass": "kg",
             "mass_flow": "kg/s", "conductance": "m^3/(s Pa)", "temperature": "K",
             "inertance": "Pa s^2/m^3", "damping": "Pa s/m^3", "heat_transfer": "W/K",
             "density": "kg/m^3", "dimensionless": "1"}
-_SI_SPELLING = {"length": "m", "volume": "m3", "pressure": "Pa", "time": "s", "mass": "kg",
-                "mass_flow": "kg/s", "conductance": "m3/(s*Pa)", "temperature": "K",
-                "inertance": "Pa*s2/m3", "damping": "Pa*s/m3", "heat_transfer": "W/K",
-                "density": "kg/m3", "dimensionless": ""}
+_SI_SPELLING = {kind: next(iter(table)) for kind, table in _UNITS.items()}
 # metadata that is never a coordinate (free text, or the loader's own keys)
 NOT_COORDINATES = {"name", "source", "material", "geometry", "class", "generated_by", "file"}
 LAW_SUFFIXES = (".csv", ".rpt")

@@ -117,7 +117,7 @@ import numpy as np
 
 from .errors import MetacapError, MetacapWarning, SceneError
 from .loaders import read_text, split_column
-from .units import RHO_ISO8778, parse_quantity, unit_factor
+from .units import unit_factor
 
 SNAP_KINDS = ("snap", "snap_back")
 FD_STEP = 1e-4           # central-difference step in u = ln(value)
@@ -135,33 +135,10 @@ class FitError(MetacapError, ValueError):
 
 
 # ============================================================================ parameters
-# last path segment -> (units.py kind, SI unit written to TOML, display unit, its SI factor,
-# TOML key when it differs from the field's name)
-_FIELDS = {
-    "volume": ("volume", "m3", "mL", 1e-6, None),
-    "opens_above": ("volume", "m3", "mL", 1e-6, None),
-    "conductance": ("conductance", "m3/(s*Pa)", "dm3/(s*bar)", 1e-8, None),
-    "free_flow": ("standard_flow", "m3/s", "L/min", 1e-3 / 60, None),
-    "rate": ("mass_flow", "kg/s", "g/s", 1e-3, None),
-    "pressure": ("pressure", "Pa", "kPa", 1e3, None),
-    "stall_pressure": ("pressure", "Pa", "kPa", 1e3, None),
-    "temperature": ("temperature", "K", "K", 1.0, None),
-    "wall_temperature": ("temperature", "K", "K", 1.0, None),
-    "heat_transfer": ("heat_transfer", "W/K", "W/K", 1.0, None),
-    "inertance": ("inertance", "Pa*s2/m3", "Pa*s2/m3", 1.0, None),
-    "damping": ("damping", "Pa*s/m3", "Pa*s/m3", 1.0, None),
-    "mass": ("mass", "kg", "g", 1e-3, None),
-    "b": ("dimensionless", "", "", 1.0, None),
-    "m": ("dimensionless", "", "", 1.0, None),
-    "laminar_ratio": ("dimensionless", "", "", 1.0, None),
-    "damping_ratio": ("dimensionless", "", "", 1.0, None),
-    "n": ("dimensionless", "", "", 1.0, None),
-}
 # physical ranges (SI) that the default bounds respect
 _RANGES = {"b": (1e-4, 0.9999), "m": (1e-3, 1.0), "laminar_ratio": (0.5, 0.99999),
            "n": (1.0, 2.0)}
 _LINEAR = ("chamber.pressure",)  # may be zero: fitted linearly (in units of kPa)
-_DERIVED = ("p0", "gas_constant", "gamma")  # device copies of scene-wide numbers
 
 
 @dataclass(frozen=True)
@@ -172,7 +149,6 @@ class _Free:
     si: str
     display: str
     factor: float
-    toml_key: str
     log: bool
     start: float
     lo: float
@@ -195,11 +171,17 @@ def _field_of(path):
     return path.rsplit(".", 1)[-1]
 
 
-def parse_parameter_value(path, text, where="value"):
+def parse_parameter_value(path, text, where="value", scene=None):
     """The SI value of the quantity ``text`` (a number in SI, or a number with a unit of the
     parameter's kind: ``120 mL`` for ``*.volume``, ``0.8 dm3/(s*bar)`` for ``*.conductance``,
-    ``1.2 L/min`` for ``*.free_flow``) for the parameter ``path``."""
-    kind, si, *_ = _FIELDS.get(_field_of(path), ("dimensionless", "", "", 1.0, None))
+    ``1.2 L/min`` for ``*.free_flow``) for the parameter ``path``; the kind is the scene
+    schema's (:func:`metacap_sim.scene.parameter_unit`, of ``scene``'s component if given)."""
+    from .scene import _value, parameter_unit, unit_scale
+
+    try:
+        kind, unit = parameter_unit(path, scene)
+    except SceneError as err:
+        raise FitError(str(err)) from None
     if isinstance(text, (int, float)) and not isinstance(text, bool):
         value = float(text)
         if not math.isfinite(value):
@@ -214,16 +196,14 @@ def parse_parameter_value(path, text, where="value"):
             raise FitError(f"{where}: '{text}' is not a finite number")
         return value
     try:
-        if kind == "standard_flow":  # a standard volumetric flow [m^3/s] (ISO 8778)
-            return parse_quantity(text, "mass_flow", "m3/s", where) / RHO_ISO8778
-        return parse_quantity(text, kind, si, where)
+        return _value(text, kind, unit_scale(kind, unit)[0], where)
     except SceneError as err:
         raise FitError(str(err)) from None
 
 
 def _free_parameters(scene, free, bounds, start):
     """[_Free] for the paths ``free`` with their starts and bounds (validated)."""
-    from .scene import Scene
+    from .scene import Scene, check_path, parameter_unit, unit_scale
 
     if isinstance(free, str):
         free = [p.strip() for p in free.split(",")]
@@ -245,17 +225,14 @@ def _free_parameters(scene, free, bounds, start):
     prm = scene.parameters()
     out = []
     for path in free:
-        key = scene.parameter_key(path)  # SceneError naming the valid paths
+        check_path(path, prm)
         name = _field_of(path)
-        if path != "p0" and name in _DERIVED:
-            raise FitError(f"free: '{path}' follows the scene-wide value; free 'p0' or the "
-                           "chamber's own parameter instead")
-        kind, si, display, factor, toml_key = _FIELDS.get(
-            name, ("dimensionless", "", "", 1.0, None))
+        kind, display = parameter_unit(path, scene)
+        si, factor = unit_scale(kind, display)
         if path in start:
-            value = parse_parameter_value(path, start[path], f"start {path}")
+            value = parse_parameter_value(path, start[path], f"start {path}", scene)
         else:
-            value = float(prm[key])
+            value = float(prm[path])
         log = path not in _LINEAR
         if log and not value > 0:
             raise FitError(f"start {path} = {value:g}: a scale parameter must start > 0")
@@ -266,9 +243,8 @@ def _free_parameters(scene, free, bounds, start):
             lo_d, hi_d = max(lo_d, value - DEFAULT_SPAN * factor), value + DEFAULT_SPAN * factor
         lo, hi = lo_d, hi_d
         if path in bounds:
-            lo, hi = _bound(path, bounds[path], lo_d, hi_d)
-        free_p = _Free(path, name, kind, si, display, factor, toml_key or name, log, value,
-                       lo, hi)
+            lo, hi = _bound(path, bounds[path], lo_d, hi_d, scene)
+        free_p = _Free(path, name, kind, si, display, factor, log, value, lo, hi)
         if not lo < hi:
             raise FitError(f"bounds {path} = {free_p.show(lo)}:{free_p.show(hi)}: the lower "
                            "bound must be below the upper")
@@ -302,7 +278,7 @@ def _mapping(given, what):
                    f"{type(given).__name__}")
 
 
-def _bound(path, given, lo_d, hi_d):
+def _bound(path, given, lo_d, hi_d, scene=None):
     if isinstance(given, str):
         lo_t, sep, hi_t = given.partition(":")
         if not sep:
@@ -310,8 +286,10 @@ def _bound(path, given, lo_d, hi_d):
         given = (lo_t.strip() or None, hi_t.strip() or None)
     if not (isinstance(given, (list, tuple)) and len(given) == 2):
         raise FitError(f"bounds {path}: expected (lo, hi) or 'LO:HI', got {given!r}")
-    lo = lo_d if given[0] is None else parse_parameter_value(path, given[0], f"bounds {path}")
-    hi = hi_d if given[1] is None else parse_parameter_value(path, given[1], f"bounds {path}")
+    lo = lo_d if given[0] is None else parse_parameter_value(path, given[0], f"bounds {path}",
+                                                             scene)
+    hi = hi_d if given[1] is None else parse_parameter_value(path, given[1], f"bounds {path}",
+                                                             scene)
     return lo, hi
 
 
@@ -977,7 +955,7 @@ def fitted_scene_text(source, scene, frees, destination=None, note=""):
     prm = scene.parameters()
     edits, drops = {}, {}  # section -> {key: text}, section -> {keys}
     for f in frees:
-        value = prm[scene.parameter_key(f.path)]
+        value = prm[f.path]
         if f.path == "p0":
             edits.setdefault("", {})["p0"] = _value_text(f, value)
             continue
@@ -986,13 +964,12 @@ def fitted_scene_text(source, scene, frees, destination=None, note=""):
         if comp not in comps:
             raise FitError(f"{src}: no component for parameter '{f.path}'")
         section = f"components.{comp}"
-        edits.setdefault(section, {})[f.toml_key] = _value_text(f, value)
-        if f.toml_key == "conductance" and "diameter" in comps[comp]:
+        edits.setdefault(section, {})[f.field] = _value_text(f, value)
+        if f.field == "conductance" and "diameter" in comps[comp]:
             drops.setdefault(section, set()).update({"diameter", "cd"})
             if "b" not in comps[comp]:
                 prefix = f.path.rsplit(".", 1)[0]
-                edits[section].setdefault("b", repr(float(prm[scene.parameter_key(
-                    prefix + ".b")])))
+                edits[section].setdefault("b", repr(float(prm[prefix + ".b"])))
     move = destination is not None and Path(destination).resolve().parent != src.resolve().parent
     lines = text.splitlines()
     out, section, done, last_key = [], "", set(), {}
@@ -1059,7 +1036,7 @@ def fitted_scene_text(source, scene, frees, destination=None, note=""):
         raise FitError(f"internal: the fitted scene file does not load back ({err})") from None
     back = loaded.parameters()
     for f in frees:
-        key = scene.parameter_key(f.path)
+        key = f.path
         if not math.isclose(back[key], prm[key], rel_tol=1e-9, abs_tol=1e-300):
             raise FitError(f"internal: '{f.path}' reads back as {back[key]!r}, not "
                            f"{prm[key]!r}")

@@ -47,7 +47,7 @@ import time
 import numpy as np
 
 from . import ppoly
-from .content import content_slope, gas_content
+from .content import ActuatorTable, content_slope, gas_content, landing, unstable_interval
 from .errors import SceneError, SolverError
 from .flow import CO2Canister, Orifice, Pump
 from .inputs import MAX_POINTS, as_array, as_count, as_positive, as_times
@@ -175,7 +175,8 @@ class _Context:
         self.dcoeffs = ppoly.derivative(law.coeffs)
         self.dv_max = law.dv_max
         self.grid = law_grid(law, 0.0, law.dv_max, minimum=600)
-        self.v0, self.p0, self.t0, self.r = prm["v0"], prm["p0"], prm["t0"], prm["r"]
+        self.v0, self.p0 = prm["chamber.volume"], prm["p0"]
+        self.t0, self.r = prm["chamber.temperature"], scene.chamber.gas_constant
         self.rt = self.r * self.t0
         self.devices = scene.devices()
         self.names = tuple(n for n, _, _ in self.devices)
@@ -186,7 +187,7 @@ class _Context:
         self.gate_names = tuple(scene.gates)
         self.gate_index = [self.names.index(n) for n in self.gate_names]
         self.thresholds = [prm[f"{n}.opens_above"] for n in self.gate_names]
-        self.act = _ActuatorTable(scene.actuator.law) if scene.actuator is not None else None
+        self.act = ActuatorTable(scene.actuator.law) if scene.actuator is not None else None
 
     # ---------------------------------------------------------------- law
     def pressure(self, x):
@@ -277,7 +278,7 @@ class _Context:
     # ---------------------------------------------------------------- branches
     def start(self):
         """Cap volume x0 in equilibrium with the initial gauge pressure (below the peak)."""
-        p_init = float(self.prm["p_init"])
+        p_init = float(self.prm["chamber.pressure"])
         if p_init <= 0:
             return 0.0
         peaks = _peaks(self.law)
@@ -285,68 +286,13 @@ class _Context:
         return _root(lambda x: self.pressure(x)[0] - p_init, 0.0, top)
 
     def folds(self):
-        """(x_a, x_b) [m^3]: the stability limits (dV_max where there is none), as
-        ``chamber.ChamberPhysics.folds`` defines them."""
-        g = self.grid
-        slope = self.slope(g)
-        falling = slope < 0
-        end = self.dv_max
-        if not falling.any():
-            return end, end
-        ia = int(np.argmax(falling))
-        if ia == 0:
-            x_a = 0.0
-        else:
-            x_a = _root(lambda x: -self.slope(x), g[ia - 1], g[ia])
-        after = np.flatnonzero(~falling & (np.arange(g.size) > ia))
-        if not after.size:
-            return x_a, end
-        ib = int(after[0])
-        return x_a, _root(self.slope, g[ib - 1], g[ib])
+        """(x_a, x_b) [m^3]: the stability limits, the ends of the first unstable interval of
+        the content (dV_max where there is none; :func:`metacap_sim.content.unstable_interval`)."""
+        return unstable_interval(self.slope, self.grid, self.dv_max)[:2]
 
     def level(self, m, lo, hi):
-        """x in [lo, hi] with m(x) = m (m increasing there)."""
-        return _root(lambda x: self.content(x) - m, lo, hi)
-
-
-class _ActuatorTable:
-    """y(P) of a monotone actuator law P_a(y), inverted once by a table (cubic Hermite in P
-    with the exact slopes dy/dP = 1/P_a') and polished by one Newton step; linear beyond the
-    table (as the hybrid model's extrapolation), y = 0 for P <= 0."""
-
-    def __init__(self, law):
-        self.law = law
-        y = law_grid(law, 0.0, law.dv_max, minimum=4000)
-        self.y, self.p = y, law.pressure(y)
-        self.dy = 1.0 / law.stiffness(y)
-        self.top, self.k_top = float(self.p[-1]), float(law.stiffness(law.dv_max))
-        self.b, self.c, self.dc = law.breaks, law.coeffs, ppoly.derivative(law.coeffs)
-
-    def _law(self, y):
-        i = np.clip(np.searchsorted(self.b, y, side="right") - 1, 0, self.b.size - 2)
-        t = y - self.b[i]
-        c0, c1, c2, c3 = self.c[:, i]
-        return ((c0 * t + c1) * t + c2) * t + c3, (3 * c0 * t + 2 * c1) * t + c2
-
-    def __call__(self, p_gauge):
-        p = np.asarray(p_gauge, float)
-        pc = np.clip(p, 0.0, self.top)
-        j = np.clip(np.searchsorted(self.p, pc, side="right") - 1, 0, self.p.size - 2)
-        h = self.p[j + 1] - self.p[j]
-        s = (pc - self.p[j]) / h
-        y0, y1 = self.y[j], self.y[j + 1]
-        d0, d1 = self.dy[j] * h, self.dy[j + 1] * h
-        y = (y0 * (1 + 2 * s) * (1 - s) ** 2 + d0 * s * (1 - s) ** 2
-             + y1 * s * s * (3 - 2 * s) - d1 * s * s * (1 - s))
-        y = np.clip(y, y0, y1)
-        pa, ka = self._law(y)
-        y = np.clip(y - (pa - pc) / ka, y0, y1)
-        _, ka = self._law(y)
-        above = p > self.top
-        y = np.where(above, self.law.dv_max + (p - self.top) / self.k_top, y)
-        dy = np.where(above, 1.0 / self.k_top, 1.0 / ka)
-        on = p > 0
-        return np.where(on, y, 0.0), np.where(on, dy, 0.0)
+        """x in [lo, hi] with m(x) = m (m increasing there): the landing at fixed gas mass."""
+        return float(landing(self.content, m, lo, hi))
 
 
 # ============================================================================ legs
@@ -893,7 +839,7 @@ def _check_table(ctx, series):
 
 def _folds(path):
     ctx = path.ctx
-    m_ref = float(ctx.p0 + ctx.prm["p_init"]) * float(ctx.v0) / float(ctx.rt)
+    m_ref = float(ctx.p0 + ctx.prm["chamber.pressure"]) * float(ctx.v0) / float(ctx.rt)
     up = down = math.nan
     if path.has_fold and path.x_b < path.end and float(ctx.content(path.end)) >= path.m_top:
         up = ctx.level(path.m_top, path.x_b, path.end)
@@ -910,7 +856,7 @@ def _folds(path):
 # ============================================================================ sweeps
 def opening_times(scene, parameter=None, values=None, *, gauss=4):
     """First snap times [s] of ``scene`` for each value of ``parameter`` (a name of
-    :meth:`Scene.parameter_key`, e.g. ``"chamber.volume"``; None: the scene itself), as an
+    :meth:`Scene.parameters`, e.g. ``"chamber.volume"``; None: the scene itself), as an
     array; inf where the cap never snaps (no unstable interval, or an equilibrium on the
     rising branch, e.g. a pump stalling below the fold pressure).
 
@@ -930,7 +876,9 @@ def opening_times(scene, parameter=None, values=None, *, gauss=4):
     if parameter is None:
         n = 1
     else:
-        key = scene.parameter_key(parameter)
+        from .scene import check_path
+
+        check_path(parameter, prm)
         vals = np.atleast_1d(as_array(values, f"opening_times {parameter}", "SI units"))
         if vals.ndim != 1 or not vals.size:
             raise SceneError(f"opening_times {parameter}: pass a 1-D sequence of at least one "
@@ -948,12 +896,12 @@ def opening_times(scene, parameter=None, values=None, *, gauss=4):
                     from None
         n = vals.size
         prm = dict(prm)
-        prm[key] = vals.astype(float)[:, None]
+        prm[parameter] = vals.astype(float)[:, None]
     ctx = _Context(scene, prm)
     gx, gw = _gauss(as_count(gauss, "gauss"))
     law = ctx.law
     # ---- start and stability limit per design, shape (n, 1)
-    p_init = np.broadcast_to(np.asarray(prm["p_init"], float), (n, 1))
+    p_init = np.broadcast_to(np.asarray(prm["chamber.pressure"], float), (n, 1))
     if np.any(p_init > 0):
         peaks = _peaks(law)
         top = peaks[0].dv if peaks else law.dv_max

@@ -47,12 +47,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import InputTypeError, MetacapError, SceneError
-from .flow import CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply
+from .flow import (CheckValve, CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply,
+                   Tube)
 from .inputs import as_array, as_choice, as_instance, as_number, as_positive
 from .library import as_law, get_law, shipped_law_names
-from .units import GAMMA_AIR, P_ATM, R_AIR, RHO_ISO8778, T_REF, parse_dv_offset, parse_quantity
+from .units import _UNITS as UNIT_TABLES
+from .units import (GAMMA_AIR, P_ATM, R_AIR, RHO_ISO8778, T_REF, parse_dv_offset,
+                    parse_quantity, unit_factor)
 
 GASES = ("isothermal", "polytropic", "energy")
+CHAMBER_NUMBERS = ("volume", "n", "temperature", "wall_temperature", "heat_transfer",
+                   "pressure")  # the Chamber's numbers that are parameters (scene-file keys)
+DERIVED_FIELDS = ("p0", "gas_constant")  # device fields that copy a scene-wide number
 MODELS = ("hybrid", "inertial")  # the JAX engine's levels (metacap_sim.dynamics)
 SCENE_MODELS = ("auto", "quasistatic") + MODELS  # what a scene may ask for
 
@@ -220,64 +226,45 @@ class Scene:
                 + [(n, "vent", d) for n, d in self.vents.items()])
 
     # ------------------------------------------------------------------ parameters
-    _CHAMBER_KEYS = {"chamber.volume": "v0", "chamber.n": "n", "chamber.temperature": "t0",
-                     "chamber.wall_temperature": "t_wall", "chamber.heat_transfer": "ha",
-                     "chamber.gas_constant": "r", "chamber.gamma": "gamma", "p0": "p0",
-                     "chamber.pressure": "p_init",
-                     "cap.inertance": "inertance", "cap.damping": "damping",
-                     "cap.damping_ratio": "damping_ratio"}
-
     def parameters(self):
-        """Every number of the scene as a flat dict (the solver's ``prm``; vmappable)."""
-        ch, cap = self.chamber, self.cap
-        prm = {"v0": ch.volume, "n": ch.n, "t0": ch.temperature, "t_wall": ch.wall_temperature,
-               "ha": ch.heat_transfer, "r": ch.gas_constant, "gamma": ch.gamma, "p0": self.p0,
-               "p_init": ch.pressure,
-               "inertance": cap.inertance or cap.default_inertance(),
-               "damping": -1.0 if cap.damping is None else cap.damping,
-               "damping_ratio": cap.damping_ratio}
+        """Every number of the scene as a flat dict {path: SI value}, the solver's ``prm``
+        (vmappable). A path is the scene file's own key under its component's name
+        (``chamber.volume``, ``chamber.pressure``, ``cap.damping_ratio``, ``pump.free_flow``,
+        ``aperture.conductance``, ``supply.orifice.conductance``, ``aperture.opens_above``) or
+        ``p0``: the names of sweeps, fits and :meth:`with_parameter`. ``cap.inertance`` is the
+        default one when the cap has none, ``cap.damping`` -1 for "from damping_ratio". The
+        gas's R and gamma and a source's ambient reference are not listed: they follow the
+        gas and ``p0``."""
+        prm = {"p0": self.p0}
+        prm.update({f"chamber.{k}": getattr(self.chamber, k) for k in CHAMBER_NUMBERS})
+        cap = self.cap
+        prm.update({"cap.inertance": cap.inertance or cap.default_inertance(),
+                    "cap.damping": -1.0 if cap.damping is None else cap.damping,
+                    "cap.damping_ratio": cap.damping_ratio})
         for name, _, device in self.devices():
             prm.update(_numbers(device, name))
         for name, x_open in self.gates.items():
             prm[f"{name}.opens_above"] = x_open
         return {k: float(v) for k, v in prm.items()}
 
-    def parameter_key(self, name):
-        """The ``prm`` key of a parameter named ``chamber.volume``, ``pump.free_flow``, ..."""
-        as_instance(name, (str,), "parameter name")
-        keys = self.parameters()
-        if name in self._CHAMBER_KEYS:
-            return self._CHAMBER_KEYS[name]
-        if name in keys:
-            return name
-        valid = sorted(set(self._CHAMBER_KEYS) | {k for k in keys if "." in k})
-        raise SceneError(f"parameter '{name}'{_closest(name, valid)}: valid names: "
-                         f"{', '.join(valid)}")
-
     def with_parameter(self, name, value):
-        """A copy of the scene with the parameter ``name`` (as for :meth:`parameter_key`) set
-        to ``value``, rebuilt through the components' constructors: validated like a new
-        scene, so a sweep's values pass the checks of a single scene."""
-        key = self.parameter_key(name)
-        public = next((k for k, v in self._CHAMBER_KEYS.items() if v == key), key)
-        if public == "p0":  # ambient is one reservoir: every device's reference moves too
+        """A copy of the scene with the number at the path ``name`` (a key of
+        :meth:`parameters`) set to ``value``, rebuilt through the components' constructors:
+        validated like a new scene, so a sweep's values pass the checks of a single scene."""
+        check_path(name, self.parameters())
+        if name == "p0":  # ambient is one reservoir: every device's reference moves too
             sources = {n: _with_ambient(d, value) for n, d in self.sources.items()}
             return dataclasses.replace(self, p0=value, sources=sources)
-        if public in self._CHAMBER_KEYS:  # chamber.<field> or cap.<field>
-            part, _, path = public.partition(".")
+        part, _, path = name.partition(".")
+        if part in ("chamber", "cap"):
             return dataclasses.replace(self, **{part: _replaced(getattr(self, part), path,
                                                                 value)})
-        for vent in self.gates:
-            if public == f"{vent}.opens_above":
-                return dataclasses.replace(self, gates={**self.gates, vent: value})
-        for table in ("sources", "vents"):
-            devices = getattr(self, table)
-            for device_name, device in devices.items():
-                if public.startswith(device_name + "."):
-                    path = public[len(device_name) + 1:]
-                    return dataclasses.replace(self, **{table: {
-                        **devices, device_name: _replaced(device, path, value)}})
-        raise SceneError(f"parameter '{name}': not a parameter of a component")
+        if path == "opens_above":
+            return dataclasses.replace(self, gates={**self.gates, part: value})
+        table = "sources" if part in self.sources else "vents"
+        devices = getattr(self, table)
+        return dataclasses.replace(self, **{table: {**devices,
+                                                    part: _replaced(devices[part], path, value)}})
 
     def with_parameters(self, params):
         """:meth:`with_parameter` for each ``name: value`` of the dict ``params`` (or None)."""
@@ -324,6 +311,15 @@ def designs_of(scene, parameter, values):
     return values, designs
 
 
+def check_path(path, keys):
+    """SceneError unless ``path`` is one of the parameter paths ``keys``; the message names
+    the closest one and lists them all."""
+    as_instance(path, (str,), "parameter path")
+    if path not in keys:
+        raise SceneError(f"parameter '{path}'{_closest(path, keys)}: valid names: "
+                         f"{', '.join(keys)}")
+
+
 def _with_ambient(device, p0):
     """The source ``device`` with its ambient reference ``p0`` [Pa] (if it has one),
     through its constructor."""
@@ -331,9 +327,14 @@ def _with_ambient(device, p0):
 
 
 def _numbers(obj, prefix):
+    """{path: value} of the numbers of the device ``obj`` named ``prefix`` (an orifice inside
+    it as ``prefix.orifice.<field>``), without the copies of scene-wide numbers (``p0``) and
+    the gas's R (which follows its species)."""
     out = {}
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
+        if f.name in DERIVED_FIELDS:
+            continue
         if isinstance(value, Orifice):
             out.update(_numbers(value, f"{prefix}.{f.name}"))
         elif isinstance(value, (int, float)) and not isinstance(value, bool):
@@ -382,12 +383,16 @@ def _closest(word, choices):
 # ============================================================================ TOML
 # Parameter schema of each component type: key -> (kind, default unit, default value); a
 # default of REQUIRED means the key must be given. Kinds are those of units.parse_quantity,
-# plus "text", "law", "number" (a bare float) and "dv_offset" ("first" or a volume). A law is
-# loaded with the table's "interpolation" and "dv_offset" (None: the loader's defaults).
+# plus "standard_flow" (a standard volumetric flow at ISO 8778 [m^3/s], written as a mass flow
+# or a standard volume flow), "text", "law", "number" (a bare float) and "dv_offset" ("first"
+# or a volume). A law is loaded with the table's "interpolation" and "dv_offset" (None: the
+# loader's defaults). This is the one unit schema: the scene reader, the parameter paths of
+# :meth:`Scene.parameters` (:func:`parameter_unit`) and fit read their kinds and units here.
 REQUIRED = object()
 _ORIFICE = {"conductance": ("conductance", "dm3/(s*bar)", REQUIRED),
             "b": ("number", "", 0.5), "m": ("number", "", 0.5)}
 _MODULATION = {"waveform": ("raw", "", None), "table": ("text", "", None)}
+_INLET = {**_ORIFICE, "laminar_ratio": ("number", "", 0.999)}  # a source's inlet orifice
 SCHEMA = {
     "chamber": {"volume": ("volume", "mL", REQUIRED), "gas": ("text", "", "isothermal"),
                 "n": ("number", "", GAMMA_AIR), "temperature": ("temperature", "K", T_REF),
@@ -402,15 +407,16 @@ SCHEMA = {
             "radius": ("length", "mm", 30e-3)},
     "actuator": {"law": ("law", "", REQUIRED), "interpolation": ("text", "", None),
                  "dv_offset": ("dv_offset", "mL", None)},
-    "pump": {"free_flow": ("mass_flow", "L/min", REQUIRED),
+    "pump": {"free_flow": ("standard_flow", "L/min", REQUIRED),
              "stall_pressure": ("pressure", "kPa", REQUIRED),
              "temperature": ("temperature", "K", T_REF), **_MODULATION},
     "mass_flow": {"rate": ("mass_flow", "g/s", REQUIRED),
                   "temperature": ("temperature", "K", T_REF), **_MODULATION},
-    "supply": {"pressure": ("pressure", "kPa", REQUIRED), **_ORIFICE,
+    "supply": {"pressure": ("pressure", "kPa", REQUIRED), **_INLET,
                "temperature": ("temperature", "K", T_REF), **_MODULATION},
     "co2_canister": {"mass": ("mass", "g", REQUIRED), "pressure": ("pressure", "kPa", REQUIRED),
-                     **_ORIFICE, "temperature": ("temperature", "K", T_REF), **_MODULATION},
+                     **_INLET, "temperature": ("temperature", "K", T_REF),
+                     "saturation_pressure": ("pressure", "kPa", None), **_MODULATION},
     "orifice": {**_ORIFICE, "conductance": ("conductance", "dm3/(s*bar)", None),
                 "diameter": ("length", "mm", None), "cd": ("number", "", None),
                 "laminar_ratio": ("number", "", 0.999),
@@ -435,6 +441,9 @@ _ISO6358 = {
          "(an ideal nozzle has 0.528)",
     "m": "subsonic index of ISO 6358; 0.5, the 1989 form",
 }
+_LAMINAR = {"laminar_ratio": "pressure ratio above which the law turns into a straight line to "
+                             "zero flow at equal pressures (smooth for the solvers); 0.999; "
+                             "none: the pure ISO 6358 law"}
 _SOURCE_GAS = {
     "temperature": "temperature of the gas the source delivers; 293.15 K, the reference",
     "waveform": "modulation in time, e.g. { shape = \"square\", period = \"2 s\", duty = "
@@ -492,20 +501,21 @@ MEANINGS = {
                           "chamber's pressure)",
                   **_SOURCE_GAS},
     "supply": {"pressure": "regulated gauge pressure upstream of the inlet orifice",
-               **_ISO6358, **_SOURCE_GAS},
+               **_ISO6358, **_LAMINAR, **_SOURCE_GAS},
     "co2_canister": {"mass": "CO2 content of the canister; the flow stops when it is used up",
+                     "saturation_pressure": "absolute pressure of the canister while liquid "
+                                            "remains; none: CoolProp's vapour pressure of CO2 "
+                                            "at the temperature",
                      "pressure": "regulator set gauge pressure (capped at the canister's "
                                  "saturation pressure, CoolProp)",
-                     **_ISO6358, **_SOURCE_GAS},
+                     **_ISO6358, **_LAMINAR, **_SOURCE_GAS},
     "orifice": {**_ISO6358,
                 "conductance": "sonic conductance C of ISO 6358 (1 dm3/(s*bar) = 1e-8 "
                                "m^3/(s Pa)); or give diameter and cd",
                 "diameter": "a round aperture's diameter (with cd: C and b of an ideal "
                             "nozzle)",
                 "cd": "discharge coefficient of the round aperture",
-                "laminar_ratio": "pressure ratio above which the law turns into a straight "
-                                 "line to zero flow at equal pressures (smooth for the "
-                                 "solvers); 0.999; none: the pure ISO 6358 law",
+                **_LAMINAR,
                 "opens_above": "a gated vent: open while the cap's volume change exceeds "
                                "this (a membrane over an aperture in the cap)",
                 "gate": "the cap that gates it (a network; default: the cap of its upstream "
@@ -527,13 +537,75 @@ MEANINGS = {
 (the scene-file reference is generated from both)."""
 
 EDGE_TYPES = ("orifice", "tube", "check_valve")
+_DEVICE_TYPES = ((CO2Canister, "co2_canister"), (RegulatedSupply, "supply"), (Pump, "pump"),
+                 (ConstantMassFlow, "mass_flow"), (Orifice, "orifice"), (Tube, "tube"),
+                 (CheckValve, "check_valve"))  # the scene-file type of each device class
 NODE_TYPES = ("chamber", "syringe_pump")  # the stateful volumes of a network
 SOURCE_TYPES = ("pump", "mass_flow", "supply", "co2_canister")
 TOP_KEYS = ("name", "description", "model", "t1", "p0", "components", "connections")
 CONNECTION_KEYS = ("from", "to", "via")
 
 
+TOP_SCHEMA = {"t1": ("time", "s", 1.0), "p0": ("pressure", "Pa", P_ATM)}
+"""The top-level numbers of a scene file: (kind, default unit, default), as in :data:`SCHEMA`."""
+
+
+def unit_scale(kind, unit):
+    """(SI spelling, factor to SI) of ``unit`` of the schema kind ``kind``: the SI spelling is
+    the first of the kind's table in :mod:`metacap_sim.units` ("" for a bare number)."""
+    if kind in ("number", "dimensionless"):
+        return "", 1.0
+    if kind == "standard_flow":  # a standard volume flow [m^3/s]: the mass flow table / rho0
+        return "m3/s", unit_factor(unit, "mass_flow") / RHO_ISO8778
+    return next(iter(UNIT_TABLES[kind])), unit_factor(unit, kind)
+
+
+def parameter_unit(path, scene=None):
+    """(kind, default unit) of the number at the parameter path ``path`` (a key of
+    :meth:`Scene.parameters` or of a network's ``parameters()``), from :data:`SCHEMA`: the
+    entry of its last key in the table of its component's type (the component's type read
+    from ``scene`` when given, else the key alone, which has one kind in every table a
+    one-chamber scene can hold). A source's inlet orifice (``supply.orifice.b``) is read in
+    the source's table. SceneError if the path is not a scene file's key."""
+    if path in TOP_SCHEMA:
+        return TOP_SCHEMA[path][:2]
+    head, _, key = path.partition(".")
+    key = key.removeprefix("orifice.")
+    if scene is not None:
+        tables = [SCHEMA[t] for t in (component_types(scene).get(head),) if t in SCHEMA]
+    else:
+        tables = [SCHEMA[t] for t in SCHEMA if t not in NODE_TYPES[1:]]
+    entries = {t[key][:2] for t in tables if key in t}
+    if len(entries) != 1 or next(iter(entries))[0] in ("text", "raw", "law", "dv_offset"):
+        raise SceneError(f"parameter '{path}': '{key}' is not a number of a scene file's "
+                         f"component{'' if entries else ' (no such key)'}")
+    kind, unit = entries.pop()
+    return ("dimensionless" if kind == "number" else kind), unit
+
+
+def component_types(scene):
+    """{component name: scene-file type} of a Scene (its chamber and cap are named
+    ``chamber`` and ``cap``) or of a network (nodes, caps, edges and feeds)."""
+    def kind(device):
+        return next(t for cls, t in _DEVICE_TYPES if isinstance(device, cls))
+
+    if isinstance(scene, Scene):
+        return {"chamber": "chamber", "cap": "cap",
+                **{name: kind(device) for name, _, device in scene.devices()}}
+    types = {}
+    for node in scene.nodes:
+        types[node.name] = "chamber" if node.rate is None else "syringe_pump"
+        types.update({name: "cap" for name, _ in node.caps})
+    types.update({e.name: kind(e.device) for e in scene.edges})
+    types.update({f.name: kind(f.device) for f in scene.sources})
+    return types
+
+
 def _value(text, kind, unit, where):
+    """The SI value of the scene-file value ``text`` of the schema kind ``kind`` (a bare
+    number read in ``unit``)."""
+    if kind == "standard_flow":
+        return parse_quantity(text, "mass_flow", unit, where) / RHO_ISO8778
     if kind == "text":
         if not isinstance(text, str):
             raise SceneError(f"{where}: expected text, got {text!r}")
@@ -635,7 +707,7 @@ def _source(ctype, v, p0, where, folder=None):
             else waveform_from_toml({"table": v["table"]}, where, folder))
     try:
         if ctype == "pump":
-            return Pump(free_flow=v["free_flow"] / RHO_ISO8778,
+            return Pump(free_flow=v["free_flow"],
                         stall_pressure=v["stall_pressure"], p0=p0, temperature=v["temperature"],
                         **extra)
         if ctype == "mass_flow":
@@ -644,7 +716,8 @@ def _source(ctype, v, p0, where, folder=None):
             return RegulatedSupply(pressure=v["pressure"], orifice=_orifice(v, where), p0=p0,
                                    temperature=v["temperature"], **extra)
         return CO2Canister(pressure=v["pressure"], orifice=_orifice(v, where), p0=p0,
-                           temperature=v["temperature"], mass=v["mass"], **extra)
+                           temperature=v["temperature"], mass=v["mass"],
+                           saturation_pressure=v["saturation_pressure"], **extra)
     except SceneError as err:
         raise SceneError(f"{where}: {err}") from None
 

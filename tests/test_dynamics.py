@@ -136,7 +136,7 @@ def test_hybrid_jump_is_the_quasi_static_snap(gripper, hybrid_run):
 def test_inertial_energy_bookkeeping(gripper, inertial_run):
     """int P_gas dx = dE_cap + M v^2 / 2 + int c v^2 dt along the whole run."""
     s = inertial_run.series
-    m_in = gripper.parameters()["inertance"]
+    m_in = gripper.parameters()["cap.inertance"]
     law = gripper.cap.law
     rhs = law.energy(s["cap_dv"]) + 0.5 * m_in * s["cap_rate"] ** 2 + s["work_dissipated"]
     assert s["work_gas"] == pytest.approx(rhs, abs=1e-6 * np.max(s["work_gas"]))

@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from metacap_sim.errors import MetacapWarning
+from metacap_sim.errors import MetacapWarning, SceneError
 from metacap_sim.fit import (
     FitError,
     Trace,
@@ -37,7 +37,7 @@ def valve_trace(valve):
 
 def _truth(scene, paths):
     prm = scene.parameters()
-    return {p: prm[scene.parameter_key(p)] for p in paths}
+    return {p: prm[p] for p in paths}
 
 
 def test_valve_volume_and_conductance_recovered_within_2_percent(valve, valve_trace):
@@ -200,8 +200,8 @@ def test_cli_bad_input_is_one_line_exit_2(run_cli, tmp_path, case, match):
 def test_python_api_bad_requests(valve, valve_trace):
     with pytest.raises(FitError, match="not a free parameter"):
         fit(valve, valve_trace, ["chamber.volume"], start={"aperture.conductance": 1e-8})
-    with pytest.raises(FitError, match="follows the scene-wide value"):
-        fit(valve, valve_trace, ["supply.p0"])
+    with pytest.raises(SceneError, match="parameter 'supply.p0'.*valid names: p0, "):
+        fit(valve, valve_trace, ["supply.p0"])  # ambient is the scene's one p0
     with pytest.raises(FitError, match="lower bound must be below"):
         fit(valve, valve_trace, ["chamber.volume"], bounds={"chamber.volume": ("2 L", "1 L")})
     with warnings.catch_warnings():

@@ -118,6 +118,7 @@ def test_any_csv_file_loads_or_fails_in_one_line(tmp_path_factory, data):
 # sensible values (low, high, unit) of each kind, around which the random ones are drawn
 SENSIBLE = {"volume": (1.0, 200.0, "mL"), "pressure": (1.0, 100.0, "kPa"),
             "temperature": (250.0, 320.0, "K"), "mass_flow": (0.1, 5.0, "L/min"),
+            "standard_flow": (0.1, 5.0, "L/min"),
             "conductance": (1e-3, 1.0, "dm3/(s*bar)"), "mass": (1.0, 20.0, "g"),
             "length": (1.0, 50.0, "mm"), "density": (500.0, 2000.0, "kg/m3"),
             "inertance": (10.0, 1e5, "Pa*s2/m3"), "damping": (0.0, 1e6, "Pa*s/m3"),
@@ -125,6 +126,7 @@ SENSIBLE = {"volume": (1.0, 200.0, "mL"), "pressure": (1.0, 100.0, "kPa"),
             "number": (0.0, 1.5, "")}
 UNITS = {"volume": ["L", "m3", "uL", "cc"], "pressure": ["Pa", "bar", "psi", "C"],
          "temperature": ["C", "degC"], "mass_flow": ["g/s", "kg/s", "sccm", "mL"],
+         "standard_flow": ["g/s", "m3/s", "sccm", "mL"],
          "conductance": ["m3/(s*Pa)", "l/(s*bar)"], "mass": ["kg", "mg"], "length": ["m"],
          "density": ["g/cm3"], "time": ["ms", "min", "h"]}
 TOML_NUMBERS = st.one_of(
@@ -239,4 +241,4 @@ def test_any_scene_document_loads_or_fails_in_one_line(doc):
     assert isinstance(scene, Scene)
     prm = scene.parameters()
     assert all(isinstance(v, float) for v in prm.values())
-    assert math.isfinite(prm["v0"]) and prm["v0"] > 0
+    assert math.isfinite(prm["chamber.volume"]) and prm["chamber.volume"] > 0

@@ -46,7 +46,7 @@ def test_shipped_scenes_load_with_si_values():
     assert g.t1 == 5.0
     s = load_scene(data_dir() / "scenes" / "swimmer.toml")
     assert s.actuator.law.name == "bending_actuator"
-    assert scene_from_dict(BASE).parameters()["v0"] == pytest.approx(90e-6)
+    assert scene_from_dict(BASE).parameters()["chamber.volume"] == pytest.approx(90e-6)
 
 
 @pytest.mark.parametrize("changes, words", [
@@ -84,7 +84,7 @@ def test_vent_through_an_orifice():
 
 def test_unknown_parameter_for_a_sweep():
     with pytest.raises(SceneError, match="chamber.volume"):
-        load_scene("gripper_10mL").parameter_key("chamber.volumes")
+        load_scene("gripper_10mL").with_parameter("chamber.volumes", 1e-5)
 
 
 @pytest.fixture(scope="module")
@@ -128,3 +128,59 @@ def test_ambient_is_one_reservoir_for_every_device():
     net = Network.from_scene(load_scene("gripper_90mL"))
     assert [k for k in net.parameters() if k.endswith("p0")] == ["p0"]
     assert net.with_parameter("p0", 9.0e4).sources[0].device.p0 == 9.0e4
+
+
+# ---------------------------------------------------------------- one name per number
+@pytest.mark.parametrize("name", shipped_scene_names())
+def test_parameter_paths_are_the_scene_files_keys(name):
+    """Every path of parameters() is <component>.<key> of a key its component's type takes in
+    the scene schema (or p0), and fit reads a value of it in the schema's unit: one name and
+    one unit per number, no alias."""
+    import tomllib
+
+    from metacap_sim.fit import parse_parameter_value
+    from metacap_sim.scene import SCHEMA, TOP_SCHEMA, parameter_unit, unit_scale
+
+    scene = load_scene(name)
+    if not hasattr(scene, "parameters"):
+        pytest.skip(f"{type(scene).__name__} has no parameter paths")
+    doc = tomllib.loads((data_dir() / "scenes" / f"{name}.toml").read_text(encoding="utf-8"))
+    types = {c: t["type"] for c, t in doc["components"].items()}
+    for path in scene.parameters():
+        head, _, key = path.partition(".")
+        if not key:
+            assert path in TOP_SCHEMA, path
+        else:
+            assert key.removeprefix("orifice.") in SCHEMA[types[head]], path
+        kind, unit = parameter_unit(path, scene)
+        text = f"2 {unit}" if unit else "2"
+        assert parse_parameter_value(path, text, scene=scene) == pytest.approx(
+            2 * unit_scale(kind, unit)[1], rel=1e-12), path
+
+
+def test_parameter_paths_have_no_alias():
+    """The old internal names and field names are refused, naming the scene file's keys."""
+    from metacap_sim.fit import FitError, parse_parameter_value
+
+    valve = load_scene("valve")
+    for old in ("v0", "aperture.c", "supply.orifice.c", "supply.p0", "inertance"):
+        with pytest.raises(SceneError, match=f"parameter '{old}'.*valid names: p0, "):
+            valve.with_parameter(old, 1.0)
+    with pytest.raises(FitError, match="'c' is not a number"):
+        parse_parameter_value("aperture.c", "1 dm3/(s*bar)")
+    assert valve.with_parameter("aperture.conductance", 2e-9).vents["aperture"].conductance \
+        == 2e-9
+
+
+def test_family_kinds_agree_with_the_scene_schema():
+    """A family coordinate named like a cap's key has the schema's kind; the SI spelling of
+    each kind is the units table's own SI unit (factor 1)."""
+    from metacap_sim.family import _SI_SPELLING, KNOWN_KINDS
+    from metacap_sim.scene import SCHEMA
+    from metacap_sim.units import unit_factor
+
+    shared = set(KNOWN_KINDS) & set(SCHEMA["cap"])
+    assert shared == {"thickness", "radius"}
+    assert all(KNOWN_KINDS[k] == SCHEMA["cap"][k][0] for k in shared)
+    assert KNOWN_KINDS["chamber"] == SCHEMA["chamber"]["volume"][0]
+    assert all(unit_factor(unit, kind) == 1.0 for kind, unit in _SI_SPELLING.items())

@@ -43,11 +43,11 @@ def raises(kind, call, *words):
     ("chamber.volume", [1e-5, 2e-5, 3e-5, -1e-5], ["chamber.volume[3]", "-1e-05", "> 0"]),
     ("chamber.volume", [1e-5, 0.0], ["chamber.volume[1]", "volume"]),
     ("chamber.volume", [np.nan], ["chamber.volume[0]", "nan"]),
-    ("v0", [1e-5, np.inf], ["v0[1]", "volume"]),
+    ("v0", [1e-5], ["v0", "valid names", "chamber.volume"]),  # no alias: the scene file key
     ("pump.free_flow", [2e-5, -1e-5], ["pump.free_flow[1]", "free_flow", "> 0"]),
     ("chamber.pressure", [0.0, 1e6], ["chamber.pressure[1]", "first peak"]),
     ("cap.inertance", [1e3, -1.0], ["cap.inertance[1]", "inertance"]),
-    ("chamber.gamma", [1.4, 3.0], ["chamber.gamma[1]", "(1, 2)"]),
+    ("chamber.n", [1.4, 0.5], ["chamber.n[1]", ">= 1"]),
     ("p0", [0.0], ["p0[0]", "> 0"]),
 ])
 def test_sweep_values_pass_the_scene_checks(gripper, parameter, values, words):
@@ -110,7 +110,7 @@ def test_run_call_checks_tolerances_and_parameters(gripper):
     raises(SceneError, lambda: run(atol=-1e-9), "atol")
     raises(SceneError, lambda: run(params={"chamber.volume": -1e-5}), "volume", "> 0")
     raises(SceneError, lambda: run(params={"chamber.volum": 1e-5}), "chamber.volume")
-    assert run.parameters({"chamber.volume": 2e-5})["v0"] == 2e-5
+    assert run.parameters({"chamber.volume": 2e-5})["chamber.volume"] == 2e-5
 
 
 def test_simulate_and_sweep_refuse_other_objects(gripper):

@@ -83,16 +83,19 @@ class Model:
 
     # ---------------------------------------------------------------- parameters
     def derived(self, prm):
-        """Parameters plus derived values: default inertance and damping, state scales."""
+        """Parameters plus derived values: the chamber gas's R and gamma, default inertance and
+        damping, state scales."""
         jnp = jax_numpy()
-        prm = dict(prm)
-        prm["m_ref"] = self.phys.rho_ref(prm) * prm["v0"]
+        ch = self.scene.chamber
+        prm = {"chamber.gas_constant": ch.gas_constant, "chamber.gamma": ch.gamma, **prm}
+        prm["m_ref"] = self.phys.rho_ref(prm) * prm["chamber.volume"]
         prm["x_ref"] = self.scene.cap.law.dv_max
         if self.model == "inertial":
             k = jnp.maximum(self.phys.start_stiffness(prm), 1e-30)
-            prm["c"] = jnp.where(prm["damping"] >= 0, prm["damping"],
-                                 2.0 * prm["damping_ratio"] * jnp.sqrt(k * prm["inertance"]))
-            prm["omega"] = jnp.sqrt(k / prm["inertance"])
+            prm["c"] = jnp.where(prm["cap.damping"] >= 0, prm["cap.damping"],
+                                 2.0 * prm["cap.damping_ratio"]
+                                 * jnp.sqrt(k * prm["cap.inertance"]))
+            prm["omega"] = jnp.sqrt(k / prm["cap.inertance"])
             prm["w_ref"] = float(np.max(np.abs(self.scene.cap.law.p))) * prm["x_ref"]
         return prm
 
@@ -101,10 +104,11 @@ class Model:
         equilibrium with it (scaled state; ``prm`` with the derived values)."""
         jnp = jax_numpy()
         x0, y0 = self.phys.start_volumes(prm)
-        y = {"m": (prm["v0"] + x0 + y0) / prm["v0"],
-             "q": jnp.zeros(len(self.devices)) + 0.0 * prm["v0"]}
+        y = {"m": (prm["chamber.volume"] + x0 + y0) / prm["chamber.volume"],
+             "q": jnp.zeros(len(self.devices)) + 0.0 * prm["chamber.volume"]}
         if self.model == "inertial":
-            y.update(x=x0 / prm["x_ref"], v=0.0 * prm["v0"], w=jnp.zeros(2) + 0.0 * prm["v0"])
+            zero = 0.0 * prm["chamber.volume"]
+            y.update(x=x0 / prm["x_ref"], v=zero, w=jnp.zeros(2) + zero)
             if self.phys.gas == "energy":
                 y["u"] = y["m"]  # U0 = m0 c_v T0
         return y
@@ -121,7 +125,8 @@ class Model:
 
     def u_ref(self, prm):
         """Initial internal energy m0 c_v T0 [J] (scale of U)."""
-        return prm["m_ref"] * prm["r"] / (prm["gamma"] - 1.0) * prm["t0"]
+        return (prm["m_ref"] * prm["chamber.gas_constant"] / (prm["chamber.gamma"] - 1.0)
+                * prm["chamber.temperature"])
 
     # ---------------------------------------------------------------- physics
     def gate_at(self, prm, x):
@@ -154,7 +159,7 @@ class Model:
         (m R T / V), so a CO2 source counts by what it adds to the chamber's pressure."""
         jnp = jax_numpy()
         ratio = [1.0 if kind == "vent" else
-                 self.scene.device_with(name, prm).gas_constant / prm["r"]
+                 self.scene.device_with(name, prm).gas_constant / prm["chamber.gas_constant"]
                  for name, kind, _ in self.devices]
         return q * jnp.stack(ratio) if ratio else q
 
@@ -185,9 +190,9 @@ class Model:
             v = y["v"] * prm["x_ref"] * prm["omega"]
             u = y["u"] * self.u_ref(prm) if phys.gas == "energy" else None
             act = phys.actuator_volume_at_mass(prm, m, x, u)
-            p = phys.pressure(prm, m, prm["v0"] + x + act, u)
-            a = (p - prm["p0"] - phys.cap.pressure(x) - prm["c"] * v) / prm["inertance"]
-        volume = prm["v0"] + x + act
+            p = phys.pressure(prm, m, prm["chamber.volume"] + x + act, u)
+            a = (p - prm["p0"] - phys.cap.pressure(x) - prm["c"] * v) / prm["cap.inertance"]
+        volume = prm["chamber.volume"] + x + act
         temperature = phys.temperature(prm, m, volume, p)
         delivered = y["q"] * prm["m_ref"]
         if gate is None:
@@ -215,8 +220,9 @@ class Model:
             # enthalpy inflow h = cp T q with the chamber gas's cp = R gamma/(gamma - 1): a
             # source of another gas (CO2) is counted in chamber-gas units (see `flows`), so its
             # own cp is not used (an approximation of ~27 % on that term for CO2 into air)
-            cp = prm["r"] * prm["gamma"] / (prm["gamma"] - 1.0)
-            heat = prm["ha"] * (prm["t_wall"] - ob["temperature"])
+            cp = prm["chamber.gas_constant"] * prm["chamber.gamma"] / (prm["chamber.gamma"] - 1.0)
+            heat = prm["chamber.heat_transfer"] * (prm["chamber.wall_temperature"]
+                                                   - ob["temperature"])
             enthalpy = jnp.sum(cp * self.supply_temperatures(prm, ob["temperature"], q) * q)
             drive = enthalpy + heat
             if phys.act is None:

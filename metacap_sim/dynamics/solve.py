@@ -177,7 +177,7 @@ def _segments_fn(model: Model, cfg: RunConfig):
                 out.update(user_ts=sol.ts[1], user_ys=sol.ys[1])
             return new, out
 
-        carry = (t_start + 0.0 * prm["v0"], y0, branch0, gate0, jnp.zeros((), bool))
+        carry = (t_start + 0.0 * prm["chamber.volume"], y0, branch0, gate0, jnp.zeros((), bool))
         carry, outs = jax.lax.scan(segment, carry, None, length=cfg.max_segments)
         return {"outs": outs, "carry": carry, "folds": folds, "prm": prm}
 
@@ -335,7 +335,7 @@ def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
 
 def sweep(scene, t1, parameter, values, **options) -> list[SimulationResult]:
     """Simulate ``scene`` once per value of ``parameter`` (a key of
-    :meth:`Scene.parameters`, e.g. ``"chamber.volume"`` or ``"v0"``), vmapped in one call.
+    :meth:`Scene.parameters`, e.g. ``"chamber.volume"``), vmapped in one call.
 
     Each lane must finish within ``max_segments`` snaps (default 4), else SolverError.
     ``options``: those of :func:`simulate` (``model``, ``solver``, ``rtol``, ``atol``,
@@ -353,11 +353,10 @@ def sweep(scene, t1, parameter, values, **options) -> list[SimulationResult]:
     cfg, mdl, t1 = _config(scene, t1, opts["model"], opts["solver"], opts["rtol"],
                            opts["atol"], opts["max_steps"], opts["max_segments"])
     prm = scene.parameters()
-    key = scene.parameter_key(parameter)
     values, _ = designs_of(scene, parameter, values)
     save_at = _save_times(opts["save_at"], t1)
     values = values[:, None]
-    run = _runner(mdl, cfg, (key,))
+    run = _runner(mdl, cfg, (parameter,))
     out, compile_time, run_time = run(values, prm, cfg.rtol, cfg.atol, 0.0, t1,
                                       mdl.zero_state(), 0, np.zeros(len(mdl.gates)), True,
                                       _padded(save_at, t1))
