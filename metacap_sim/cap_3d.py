@@ -35,7 +35,8 @@ at the centre of the clamped circle (the clamp plane and the mirror planes contr
 
 exact for the Q2 surface with 3 x 3 Gauss points. Stationarity of U - P (dV - dV_target)
 gives grad U = P grad dV; the equilibrium curve in (x, P) is traced by pseudo-arclength
-continuation (bordered Newton, SciPy's SuperLU), as in :func:`metacap_sim.shell.solve_cap`.
+continuation (Newton on the system bordered by the arclength condition, solved by
+block elimination with SciPy's SuperLU), as in :func:`metacap_sim.shell.solve_cap`.
 
 Cost: element energies, gradients and Hessians by JAX (vmapped autodiff), one sparse LU per
 Newton iteration; about 2 000 - 20 000 unknowns.
@@ -178,7 +179,7 @@ class Cap3DModel:
             C = jnp.einsum("gka,gkb->gab", F, F)
             I1 = jnp.trace(C, axis1=1, axis2=2)
             I2 = 0.5 * (I1 ** 2 - jnp.sum(C * C, axis=(1, 2)))
-            J = jnp.linalg.det(F)
+            J = jnp.sum(F[:, :, 0] * jnp.cross(F[:, :, 1], F[:, :, 2]), axis=1)  # det F
             iso = jnp.sum(w * mat.solid_energy(I1, I2, J, 0.0, xp=jnp))
             c = minv @ (Pl_j.T @ (w * J))
             Jb = Pl_j @ c
@@ -261,10 +262,19 @@ class Cap3DModel:
         return np.hypot(x[:, 0], x[:, 1]), x[:, 2] + math.cos(self.g.angle)
 
 
-def _bordered(K, gv, w):
-    """[[K, -gv], [w]] as a CSC matrix."""
-    n = gv.size
-    return sp.bmat([[K, -gv[:, None]], [w[None, :n], w[None, n:]]], format="csc")
+def _bordered_solve(K, gv, w, F, c):
+    """Solve [[K, -gv], [w]] [dx, dP] = [-F, -c] by block elimination (the bordering
+    algorithm: one sparse LU of K, two solves), and the path tangent tau, the solution for the
+    right-hand side [0, 1]: K a = -F, K b = gv, dx = a + dP b,
+    dP = (-c - w_x . a) / (w_x . b + w_P), tau = (b, 1) / (w_x . b + w_P). K is singular only
+    exactly at a limit point of the pressure-controlled problem, which a step lands on with
+    probability zero; the bordered matrix itself would fill in densely (its last row and
+    column are full)."""
+    lu = splu(K, permc_spec="MMD_AT_PLUS_A")
+    a, b = lu.solve(-F), lu.solve(gv)
+    den = w[:-1] @ b + w[-1]
+    dP = (-c - w[:-1] @ a) / den
+    return np.concatenate([a + dP * b, [dP]]), np.concatenate([b, [1.0]]) / den
 
 
 def _extremum(s, f, dfds, i):
@@ -341,18 +351,14 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
             try:
                 for it in range(10):
                     U, V, F, K, gv = system(yk)
-                    lu = splu(_bordered(K, gv, w))
-                    d = lu.solve(-np.concatenate([F, [w @ (yk - y_pred)]]))
-                    if not np.all(np.isfinite(d)):
+                    d, tau_new = _bordered_solve(K, gv, w, F, w @ (yk - y_pred))
+                    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(tau_new))):
                         raise FloatingPointError("nan")
                     yk = yk + d
                     if np.max(np.abs(d * scale)) * math.sqrt(nf) < tol * max(1.0, ds_use):
                         break
                 else:
                     raise FloatingPointError("no convergence")
-                rhs = np.zeros(nf + 1)
-                rhs[-1] = 1.0
-                tau_new = lu.solve(rhs)
                 tau_new /= np.linalg.norm(tau_new * scale)
                 if tau_new @ w < 0:
                     tau_new = -tau_new
