@@ -54,7 +54,7 @@ import numpy as np
 
 from .errors import SceneError, SolverError
 from .impact_scene import ImpactScene
-from .inputs import MAX_POINTS, as_array, as_instance, as_positive, as_times
+from .inputs import MAX_POINTS, as_instance, as_positive, as_times
 from .pvlaw import evaluate_cubic
 
 __all__ = ["ImpactResult", "simulate_impact", "threshold_speed", "simulated_threshold_speed",
@@ -209,11 +209,11 @@ class _Run:
         self.rigid = self.kc is None
         self.law = law
         self.prm = {"m": self.m, "mc": self.mc, "c": self.c, "kc": self.kc or 0.0,
-                    "fa": act.force if act else 0.0, "z_down": self.z_down or 0.0,
-                    "z_ev": self.z_ev or 0.0, "breaks": law.breaks, "coeffs": law.coeffs,
-                    "e_breaks": law.energy_at_breaks}
+                    "rigid": float(self.rigid), "fa": act.force if act else 0.0,
+                    "z_down": self.z_down or 0.0, "z_ev": self.z_ev or 0.0,
+                    **_padded_table(law)}
         self.wave = act.waveform if act else None
-        self.segment = _program(self.rigid, self.wave, max_steps)
+        self.segment = _program(self.wave, max_steps)
         self.rtol, self.atol, self.max_steps = rtol, atol, max_steps
 
     def result(self):
@@ -254,9 +254,8 @@ class _Run:
             if not mask.any() or t >= self.t1:
                 break
             fired = [EVENTS[k] for k in (2, 3, 0, 1) if mask[k]]
-            if together and "separation" not in fired and self._pulls(t, y):
-                fired.append("separation")  # at z_down of an undamped cap: N = 0, falling
-            for kind in fired:
+            while fired:
+                kind = fired.pop(0)
                 if kind in ("snap", "closed"):
                     active[EVENTS.index(kind)] = False
                 elif kind == "separation":
@@ -282,6 +281,8 @@ class _Run:
                 if kind == "separation" and active[3] and y[2] == self.z_ev:
                     active[3] = False
                     events.append(self._event("closed", t, y, together, w_hit))
+                if not fired and together and self._pulls(t, y):
+                    fired.append("separation")  # e.g. at z_down of an undamped cap
         else:
             raise SolverError(f"scene '{self.scene.name}': more than {MAX_SEGMENTS} contact "
                               "events before t1 (a chattering contact); give the cap some "
@@ -295,14 +296,15 @@ class _Run:
         return ImpactResult(self.scene.name, series, events, stats)
 
     def _pulls(self, t, y):
-        """True when a rigid contact at rest on N = 0 turns to pulling: N <= 0 and
-        dN/dt ~ F'(delta) u < 0 (an undamped cap at z_down)."""
-        ob = self._observe(np.array([t]), y[None, :], True, 0.0)
-        f_max = float(np.max(np.abs(self.law.f)))
+        """True when a rigid contact pulls after an event: N < 0 (a collision on the cap's
+        falling branch), or N = 0 and falling, dN/dt ~ F'(delta) u < 0 (an undamped cap at
+        z_down)."""
+        n = self._observe(np.array([t]), y[None, :], True, 0.0)["contact_force"][0]
+        eps = 1e-9 * float(np.max(np.abs(self.law.f)))
         law = self.law
         slope = float(evaluate_cubic(np, law.breaks, law.coeffs, law.energy_at_breaks,
                                      np.array(y[2]), (1,))[0])
-        return ob["contact_force"][0] <= 1e-9 * f_max and slope * y[3] < 0
+        return n < -eps or (n <= eps and slope * y[3] < 0)
 
     def _observe(self, ts, ys, together, w_hit):
         """The series of one segment (NumPy) from its states."""
@@ -385,10 +387,34 @@ def _resampled(series, times, event_times):
 
 
 def _imposed(scene, t1, times):
-    """A displacement actuator: the apex follows delta(t) = delta(0) - D w(t); the actuator
-    force it takes is Fa = -(F(delta) + c delta' + mc delta'') (toward the undeformed state
-    positive). No ODE: the motion is given."""
-    raise SceneError("[linear_actuator] displacement: not implemented yet")
+    """A displacement actuator: the apex follows delta(t) = delta(0) - D w(t), and the push
+    it takes is Fa = -(F(delta) + c delta' + mc delta'') [N] (positive toward the undeformed
+    state). No ODE: the motion is given; delta' and delta'' by central differences of w on
+    the output times (None: 2001 points from 0 to t1). ``stats['max_actuator_force_n']`` is
+    the push the actuator must deliver."""
+    start = time.perf_counter()
+    cap, act = scene.cap, scene.actuator
+    law = cap.law
+    t = np.linspace(0.0, t1, 2001) if times is None else np.asarray(times, float)
+    delta0 = law.features().everted_dv if cap.start == "everted" else 0.0
+    d = delta0 - act.displacement * np.asarray(act.factor(t), float) * np.ones_like(t)
+    u = np.gradient(d, t)
+    f, e = evaluate_cubic(np, law.breaks, law.coeffs, law.energy_at_breaks, d, (0, -1))
+    push = -(f + cap.damping * u + cap.mass * np.gradient(u, t))
+    work = np.concatenate([[0.0], np.cumsum(0.5 * np.diff(t) * (push[1:] * -u[1:]
+                                                               + push[:-1] * -u[:-1]))])
+    dashpot = np.concatenate([[0.0], np.cumsum(0.5 * np.diff(t) * cap.damping
+                                               * (u[1:]**2 + u[:-1]**2))])
+    zero = np.zeros_like(t)
+    series = {"t": t, "delta": d, "speed": u, "impactor_x": zero, "impactor_speed": zero,
+              "contact_force": zero, "actuator_force": push,
+              "kinetic_energy": 0.5 * cap.mass * u**2, "strain_energy": e,
+              "dissipated": dashpot, "actuator_work": work}
+    top = float(np.max(push))
+    stats = {"law_class": law.features().law_class, "max_actuator_force_n": top,
+             "run_s": time.perf_counter() - start,
+             "verdict": f"imposed motion: the actuator pushes up to {top:.4g} N"}
+    return ImpactResult(scene.name, series, [], stats)
 
 
 def simulated_threshold_speed(scene, lo=None, hi=None, rel=1e-4):
@@ -425,17 +451,34 @@ def _jnp():
     return jax_numpy()
 
 
-def _program(rigid, wave, max_steps):
-    """The jitted segment of a contact model (rigid or penalty) and actuator waveform: one
+def _padded_table(law, size=256):
+    """The law's piecewise cubic with at least ``size`` pieces (a power of two), so that every
+    table up to that size runs the same compiled program: the extra pieces sit at the last
+    break, holding the end value, slope and energy (the same function, extrapolated
+    linearly)."""
+    n = law.breaks.size - 1
+    pieces = max(size, 1 << (n - 1).bit_length())
+    end = law.breaks[-1]
+    f_end, slope_end, e_end = evaluate_cubic(np, law.breaks, law.coeffs, law.energy_at_breaks,
+                                             np.array(end), (0, 1, -1))
+    pad = pieces - n
+    breaks = np.concatenate([law.breaks, np.full(pad, end)])
+    extra = np.tile(np.array([[0.0], [0.0], [float(slope_end)], [float(f_end)]]), (1, pad))
+    return {"breaks": breaks, "coeffs": np.concatenate([law.coeffs, extra], axis=1),
+            "e_breaks": np.concatenate([law.energy_at_breaks, np.full(pad, float(e_end))])}
+
+
+def _program(wave, max_steps):
+    """The jitted segment for an actuator waveform (None: none, or a constant push): one
     diffeqsolve from t0 to t1 stopped by the first active event."""
-    key = (rigid, repr(wave), max_steps)
+    key = (repr(wave), max_steps)
     if key not in _PROGRAMS:
-        _PROGRAMS[key] = _Segment(rigid, wave, max_steps)
+        _PROGRAMS[key] = _Segment(wave, max_steps)
     return _PROGRAMS[key]
 
 
 class _Segment:
-    def __init__(self, rigid, wave, max_steps):
+    def __init__(self, wave, max_steps):
         import diffrax as dfx
         import optimistix as optx
 
@@ -457,34 +500,26 @@ class _Segment:
             prm, mode, touching, active = args
             x, v, d, u, f, fa = forces(t, y, args)
             m, mc, c = prm["m"], prm["mc"], prm["c"]
-            if rigid:
-                a_joint = (-f - c * u - fa) / (m + mc)
-                free = mc > 0
-                a_cap = jnp.where(free, (-f - c * u - fa) / jnp.where(free, mc, 1.0), 0.0)
-                rate = jnp.where(free, u, jnp.where(c > 0, -(f + fa) / jnp.where(c > 0, c, 1.0),
-                                                    0.0))
-                joint = mode == 0
-                dx = jnp.where(joint, u, v)
-                dv = jnp.where(joint, a_joint, 0.0)
-                dd = jnp.where(joint, u, rate)
-                du = jnp.where(joint, a_joint, a_cap)
-                speed = dd
-            else:
-                n = prm["kc"] * jnp.maximum(x - d, 0.0)
-                dx, dv = v, -n / jnp.where(m > 0, m, 1.0) * (m > 0)
-                dd, du = u, (n - f - c * u - fa) / mc
-                speed = u
-            return jnp.stack([dx, dv, dd, du, c * speed**2, -fa * speed])
+            free = mc > 0
+            n = prm["kc"] * jnp.maximum(x - d, 0.0) * (prm["rigid"] == 0)  # penalty contact
+            a_joint = (-f - c * u - fa) / jnp.where(m + mc > 0, m + mc, 1.0)
+            a_cap = jnp.where(free, (n - f - c * u - fa) / jnp.where(free, mc, 1.0), 0.0)
+            rate = jnp.where(free, u, jnp.where(c > 0, -(f + fa) / jnp.where(c > 0, c, 1.0),
+                                                0.0))
+            joint = mode == 0  # rigid and touching: one body
+            dx = jnp.where(joint, u, v)
+            dv = jnp.where(joint, a_joint, -n / jnp.where(m > 0, m, 1.0))
+            dd = jnp.where(joint, u, rate)
+            du = jnp.where(joint, a_joint, a_cap)
+            return jnp.stack([dx, dv, dd, du, c * dd**2, -fa * dd])
 
         def contact_force(t, y, args, **kwargs):
             prm, mode, touching, active = args
             x, v, d, u, f, fa = forces(t, y, args)
-            if rigid:
-                value = prm["m"] * (f + prm["c"] * u + fa) / (prm["m"] + prm["mc"])
-                on = active[0] & (mode == 0)
-            else:
-                value = x - d
-                on = active[0] & touching
+            rigid = prm["rigid"] > 0
+            value = jnp.where(rigid, prm["m"] * (f + prm["c"] * u + fa)
+                              / jnp.where(rigid, prm["m"] + prm["mc"], 1.0), x - d)
+            on = active[0] & jnp.where(rigid, mode == 0, touching)
             return jnp.where(on, value, 1.0)
 
         def gap(t, y, args, **kwargs):
