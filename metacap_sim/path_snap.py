@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .content import content_slope, gas_content, limit_volume
+from .content import content_slope, gas_content, landing, limit_volume
 from .errors import SceneError
 from .gas import IdealGas
 from .numerics import find_root
@@ -143,9 +143,12 @@ def _snap_rows(curve, gas, p0, v0, grid, dv_g, p_g, ddv_g, dp_g):
     left = np.maximum(left, on)
     right = grid[k]
 
-    def excess(s, sub):
+    def content_at(s, sub):
         dv, p = curve.state(s)[:2]
-        return gas_content(p0 + p, v0[rows[sub]] + dv, gas.n) - c_s[sub]
+        return gas_content(p0 + p, v0[rows[sub]] + dv, gas.n)
+
+    def excess(s, sub):
+        return content_at(s, sub) - c_s[sub]
 
     # the point left of the crossing must be below the onset content (not the onset itself)
     at_onset = found & (left <= on)
@@ -159,7 +162,8 @@ def _snap_rows(curve, gas, p0, v0, grid, dv_g, p_g, ddv_g, dp_g):
             reason[rows[i]] = DEGENERATE
     sub = np.flatnonzero(found)
     if sub.size:
-        post_s[rows[sub]] = find_root(lambda s: excess(s, sub), left[sub], right[sub])
+        post_s[rows[sub]] = landing(lambda s: content_at(s, sub), c_s[sub], left[sub],
+                                    right[sub])
     for i in np.flatnonzero(~found):
         if reason[rows[i]] is None:
             reason[rows[i]] = BEYOND_PATH
