@@ -184,7 +184,7 @@ def simulate_impact(scene, t1=None, *, save_at=None, rtol=None, atol=None,
     t_end = scene.t1 if t1 is None else as_positive(t1, "t1", "s")
     rtol = RTOL if rtol is None else as_positive(rtol, "rtol", "")
     atol = ATOL if atol is None else as_positive(atol, "atol", "m")
-    max_steps = 16384 if max_steps is None else int(max_steps)
+    max_steps = 4096 if max_steps is None else int(max_steps)
     times = None if save_at is None else as_times(save_at, t_end, limit=MAX_POINTS)
     if scene.actuator is not None and scene.actuator.displacement is not None:
         return _imposed(scene, t_end, times)
@@ -217,8 +217,8 @@ class _Run:
         self.rtol, self.atol, self.max_steps = rtol, atol, max_steps
 
     def result(self):
-        jnp = _jnp()
         t0 = time.perf_counter()
+        prm = self.segment.device(self.prm)
         delta0 = self.z_ev if self.scene.cap.start == "everted" else 0.0
         m, mc = self.m, self.mc
         w_hit = 0.0
@@ -237,8 +237,8 @@ class _Run:
             events.append(self._event("contact", 0.0, y, together, w_hit))
         for _ in range(MAX_SEGMENTS):
             mode = 0 if together else 1
-            out, seconds = self.segment(self.prm, self.rtol, self.atol, t, self.t1,
-                                        jnp.asarray(y), mode, touching, jnp.asarray(active))
+            out, seconds = self.segment(prm, self.rtol, self.atol, t, self.t1, y, mode,
+                                        touching, active)
             compile_s += seconds
             ts, ys, code, mask, n = (np.asarray(a) for a in out)
             keep = np.isfinite(ts)
@@ -549,16 +549,18 @@ class _Segment:
                     jnp.stack([sol.stats["num_steps"], sol.stats["num_rejected_steps"]]))
 
         self._jit = jax.jit(segment)
+        self.device = lambda prm: jax.device_put({k: np.asarray(v, float)
+                                                  for k, v in prm.items()})
         self._seen = set()
         self.ok = (dfx.RESULTS.successful._value, dfx.RESULTS.event_occurred._value)
         self.message = lambda code: dfx.RESULTS._index_to_message[code].split("\n")[0]
 
     def __call__(self, prm, rtol, atol, t0, t1, y0, mode, touching, active):
-        """(outputs, compile seconds: the first call of a table size, else 0)."""
-        jnp = _jnp()
-        args = ({k: jnp.asarray(v, dtype=float) for k, v in prm.items()}, jnp.asarray(rtol),
-                jnp.asarray(atol), jnp.asarray(t0, dtype=float), jnp.asarray(t1, dtype=float),
-                y0, jnp.asarray(mode), jnp.asarray(bool(touching)), active)
+        """(outputs, compile seconds: the first call of a table size, else 0); ``prm``:
+        :meth:`device` parameters."""
+        args = (prm, np.float64(rtol), np.float64(atol), np.float64(t0), np.float64(t1),
+                np.asarray(y0, float), np.int64(mode), np.bool_(touching),
+                np.asarray(active, bool))
         shape = prm["breaks"].shape
         start = time.perf_counter()
         out = self._jit(*args)
