@@ -99,10 +99,17 @@ def unstable_interval(slope, grid, end, xp=np):
     root of the slope: x_a the stability limit (the first maximum of C; the grid's first
     point if C falls from the start), x_b the end of the unstable interval (the minimum of
     C after it). Without a fall, x_a = x_b = ``end`` and has_fold False; when C still falls
-    at the end of the grid, x_b = ``end`` and lands False (a snap would leave the table)."""
+    at the end of the grid, x_b = ``end`` and lands False (a snap would leave the table);
+    ``lands`` means something only with ``has_fold``.
+
+    NumPy, many designs at once: when ``slope(grid)`` has the shape (designs, grid), each
+    row is one design and ``slope(x)`` of x of shape (designs, 1) gives (designs, 1); the
+    results are then arrays, x_a and x_b of shape (designs, 1)."""
     if xp is np:
         grid = np.asarray(grid, float)
         falling = np.asarray(slope(grid)) < 0
+        if falling.ndim == 2:
+            return _unstable_rows(slope, grid, end, falling)
         if not falling.any():
             return end, end, False, False
         ia = int(np.argmax(falling))
@@ -126,6 +133,23 @@ def unstable_interval(slope, grid, end, xp=np):
     bottom = jax_root(slope, grid[xp.maximum(ib - 1, 0)], grid[ib])
     return (xp.where(has_fold, top, end), xp.where(has_fold & lands, bottom, end), has_fold,
             lands)
+
+
+def _unstable_rows(slope, grid, end, falling):
+    """:func:`unstable_interval` for the rows of ``falling`` (designs, grid) at once."""
+    index = np.arange(grid.size)
+    has_fold = falling.any(axis=1)
+    ia = np.argmax(falling, axis=1)
+    rising_after = ~falling & (index[None, :] > ia[:, None])
+    lands = has_fold & rising_after.any(axis=1)
+    ib = np.argmax(rising_after, axis=1)
+
+    def limit(f, i, ok):
+        x = find_root(f, grid[np.maximum(i - 1, 0)][:, None], grid[i][:, None], xtol=1e-15)
+        return np.where(ok[:, None], np.where((i == 0)[:, None], grid[0], x), end)
+
+    return (limit(lambda x: -slope(x), ia, has_fold), limit(slope, ib, lands),
+            has_fold, lands)
 
 
 def landing(content, target, lo, hi, xp=np, iterations=64):

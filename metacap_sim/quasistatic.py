@@ -909,15 +909,10 @@ def opening_times(scene, parameter=None, values=None, *, gauss=4):
                        np.full((n, 1), top))
     else:
         x0 = np.zeros((n, 1))
-    grid = ctx.grid
-    slope = np.broadcast_to(ctx.slope(grid[None, :]), (n, grid.size))
-    falling = slope < 0
-    has = falling.any(axis=1)
-    ia = np.argmax(falling, axis=1)
-    lo = grid[np.maximum(ia - 1, 0)][:, None]
-    hi = grid[ia][:, None]
-    x_a = find_root(lambda x: -np.broadcast_to(ctx.slope(x), (n, 1)), lo, hi)
-    x_a = np.where((ia == 0)[:, None], 0.0, x_a)
+    def slope(x):  # m'(x) of every design, shape (n, ...)
+        return np.broadcast_to(ctx.slope(x), np.broadcast_shapes(np.shape(x), (n, 1)))
+
+    x_a, _, has, _ = unstable_interval(slope, ctx.grid, ctx.dv_max)
     # ---- shared nodes on the law's pieces
     b = law.breaks
     h = np.diff(b)

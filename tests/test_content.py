@@ -36,6 +36,21 @@ def test_unstable_interval_and_landing_of_a_cubic_content():
     assert (x_a, x_b, has_fold, lands) == (pytest.approx(A), END, True, False)
 
 
+def test_unstable_interval_of_many_designs_at_once():
+    """Rows of designs: C' = (x - a_i)(x - B) falls on (a_i, B); a design whose content
+    only rises has x_a = x_b = end."""
+    a = np.array([[1.0], [2.0], [3.5], [np.nan]])
+
+    def slope(x):
+        return np.where(np.isnan(a), 1.0 + x * x, (x - a) * (x - B))
+
+    x_a, x_b, has_fold, lands = unstable_interval(slope, np.linspace(0.0, END, 37), END)
+    assert has_fold.tolist() == lands.tolist() == [True, True, True, False]
+    assert x_a[:3, 0] == pytest.approx(a[:3, 0], rel=1e-13)
+    assert x_b[:3, 0] == pytest.approx([B] * 3, rel=1e-13)
+    assert x_a[3, 0] == x_b[3, 0] == END
+
+
 def test_slope_is_the_derivative_of_the_content():
     """dC/dx of C = p V^n along a path with p(x), V(x) of any shape (central differences)."""
     def path(x):
