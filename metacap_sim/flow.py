@@ -9,11 +9,21 @@ with the sonic conductance C [m^3/(s Pa)] (1 dm^3/(s bar) = 1e-8 m^3/(s Pa)), th
 pressure ratio b [-], the subsonic index m (0.5 in the 1989 standard, the default), the ISO 8778
 reference rho0 = 1.185 kg/m^3, T0 = 293.15 K. Flow reverses with the pressure difference.
 
-For m = 0.5 the law has an infinite slope dq/dp at r -> 1, which stalls implicit solvers as a
-chamber empties to ambient. ``laminar_ratio`` (default 0.999) replaces the law above that
-ratio by the straight line through its value at r = laminar_ratio and zero at r = 1
-(continuous, finite slope; below 0.1 % of pressure difference, where real orifices are laminar
-anyway). Pass ``laminar_ratio=None`` to use the pure standard law.
+Zero flow. For m < 1 the law has an infinite slope dq/dp at r -> 1: two volumes joined by it
+reach equal pressures in a finite time, and then no solver can hold them there (explicit steps
+chatter across r = 1 with step sizes ~ sqrt(atol); Newton has no finite Jacobian), so a run
+fails soon after the pressures meet. Two formulations, both continuous and monotone:
+
+- ``laminar_ratio`` (default 0.999) replaces the law above that ratio by the straight line
+  through its value at r = laminar_ratio and zero at r = 1 (finite slope; below 0.1 % of
+  pressure difference, where real orifices are laminar anyway). The pressures then meet
+  exponentially, with the time constant of that line's conductance.
+- ``laminar_ratio=None`` keeps the standard law exactly for 1 - r >= 2 eps, eps = 5e-7
+  (``ZERO_FLOW_BAND``), and lands it at zero flow at 1 - r = eps: between the two it is the
+  law at 1 - r' = 2 (1 - r - eps), and q = 0 for 1 - r <= eps. The pressures meet in finite
+  time as the standard law says and then stay within 2 eps p = 1e-6 p of each other (0.1 Pa
+  at 1 bar): a state inside the band has no flow to push it out, so no solver chatters
+  there, and one beyond 2 eps is pushed back by the full law.
 
 Gases other than air (``edge_flow`` of the devices, with the GasProperties of
 :mod:`metacap_sim.species` on each side): C is an air figure. An ideal nozzle chokes at
@@ -41,6 +51,9 @@ from .inputs import as_number, show
 from .species import GasProperties, pure, species_index
 from .units import GAMMA_AIR, R_AIR, RHO_ISO8778, T_REF
 from .waveform import TableWaveform, Waveform
+
+
+ZERO_FLOW_BAND = 5e-7  # eps of the pure ISO 6358 law (laminar_ratio=None): q = 0 for 1 - r <= eps
 
 
 def _xp(*values):
@@ -138,8 +151,14 @@ def iso6358_mass_flow(p_up, p_down, c, b=0.5, m=0.5, temperature=T_REF, laminar_
     hi = xp.where(forward, p_up, p_down)
     lo = xp.where(forward, p_down, p_up)
     r = lo / hi
-    if laminar_ratio is None:
-        phi = _subsonic_factor(xp, r, b, m)
+    if laminar_ratio is None:  # the landing band of the module docstring
+        u = 1.0 - r
+        band = u <= ZERO_FLOW_BAND
+        landing = 1.0 - 2.0 * (u - ZERO_FLOW_BAND)
+        # states in the band read the law at r = 0 (no NaN of the singular slope at r = 1
+        # reaches a gradient through the branch not taken)
+        r_law = xp.where(band, 0.0, xp.where(u >= 2.0 * ZERO_FLOW_BAND, r, landing))
+        phi = xp.where(band, 0.0, _subsonic_factor(xp, r_law, b, m))
     else:
         # the standard law only up to laminar_ratio, so that its infinite slope at r = 1
         # cannot leak a NaN into the gradient through the unselected branch
