@@ -67,7 +67,8 @@ def _xp(*values):
 @dataclass(frozen=True)
 class Orifice:
     """ISO 6358 flow device with sonic conductance ``conductance`` C [m^3/(s Pa)], critical
-    ratio ``b``, subsonic index ``m`` and the laminar blend ratio (None: off). The field names
+    ratio ``b``, subsonic index ``m`` and the laminar blend ratio (None: the standard law
+    with its landing at zero flow; see the module docstring). The field names
     are the scene file's keys (``[components.<name>] conductance = ...``)."""
 
     conductance: float
