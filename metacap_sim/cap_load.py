@@ -107,8 +107,10 @@ class ApexPath:
     mid-surface meridian of each point, shape (points, nodes)); ``peaks`` and ``valleys``
     (force maxima and minima along the path) and ``deflection_folds`` (where delta turns
     back), each a list of (delta [m], F [N]); ``initial_stiffness`` [N/m] (the exact linear
-    stiffness at delta = 0); ``load_radius`` [m]. ``delta_m, force_n = path`` unpacks the
-    two arrays."""
+    stiffness at delta = 0); ``load_radius`` [m]; ``asymmetric_onset``: with
+    ``apex_load_curve(..., modes=...)``, the first point where a Fourier mode n becomes
+    unstable, ``{"mode": n, "delta_m": ..., "force_n": ...}``, or None. ``delta_m, force_n =
+    path`` unpacks the two arrays."""
 
     geometry: CapGeometry
     material: object
@@ -128,6 +130,7 @@ class ApexPath:
     steps: int
     stop_reason: str
     metadata: dict = field(default_factory=dict)
+    asymmetric_onset: dict | None = None
 
     def __iter__(self):
         return iter((self.delta, self.force))
@@ -173,7 +176,7 @@ def apex_load_curve(geometry: CapGeometry | None = None, material=None, *,
                     model: str = "shell", rib_model: str | None = None, layers: int = 2,
                     points: int = 150, max_steps: int = 3000, step: float = 0.05,
                     max_step: float = 0.5, min_step: float = 1e-7, tol: float = 1e-9,
-                    keep_shapes: bool = True) -> ApexPath:
+                    keep_shapes: bool = True, modes=None) -> ApexPath:
     """Trace the force-deflection path F(delta) of a clamped (ribbed) spherical cap under an
     apex load, by deflection control with pseudo-arclength continuation (module docstring:
     the load, delta = sum w_k (z0_k - z_k), grad U = F grad delta).
@@ -184,7 +187,10 @@ def apex_load_curve(geometry: CapGeometry | None = None, material=None, *,
     at the mirror image of its start; at most 3 H), or |F| exceeds ``f_max`` [N].
     ``load_radius`` [m]: the loaded disc around the pole (shell default 0, a point load; solid
     default the thickness t; at most half the meridian, R phi / 2). ``points``: at least this
-    many steps over [0, delta_max]. Returns an :class:`ApexPath` (SI; ``delta_m, force_n =``
+    many steps over [0, delta_max]. ``modes`` (solid level only, e.g. ``range(2, 13)``): the
+    Fourier modes n >= 2 whose stability is checked at every step until the first one turns
+    unstable (:mod:`metacap_sim.cap_modes`: S_n = d2U/dq_n^2, the dead axial load having no
+    second variation and, for n >= 1, no first variation either). Returns an :class:`ApexPath` (SI; ``delta_m, force_n =``
     unpacks it). Raises ApexLoadError on a load the model cannot take, SolverError if the
     continuation stalls."""
     geometry = geometry or CapGeometry()
@@ -208,6 +214,9 @@ def apex_load_curve(geometry: CapGeometry | None = None, material=None, *,
         raise ApexLoadError("apex load: load_radius = 0 (a point load) on the solid level: "
                             "its deflection grows without bound with the mesh; give a load "
                             f"radius in (0, {a_max * 1e3:.6g} mm] (default: the thickness)")
+    if modes is not None and model != "solid":
+        raise ApexLoadError("apex load: non-axisymmetric modes are checked by the solid level: "
+                            "give model='solid' with modes")
     fe = build_model(geometry, material, elements, model, rib_model, layers)
     w = apex_weights(fe, load_radius / R)
     dofs = fe.meridian_z
@@ -238,12 +247,18 @@ def apex_load_curve(geometry: CapGeometry | None = None, material=None, *,
         return None
 
     fN, mm = Ms * R * R, 1e3 * R
+    watch = None
+    if modes is not None:
+        from .cap_modes import OnsetTracker
+
+        watch = ModeWatch(OnsetTracker(fe, modes))
     try:
         trace = trace_path(
             fe, measure, arc_scale(fe, geometry, fs), dm_step=d_target / points,
             load_scale=fs, stop=stop,
             describe=lambda d, F: f"delta = {d * mm:.4g} mm, F = {F * fN:.4g} N",
-            step=step, max_step=max_step, min_step=min_step, tol=tol, max_steps=max_steps)
+            step=step, max_step=max_step, min_step=min_step, tol=tol, max_steps=max_steps,
+            on_step=watch)
     except SolverError as err:
         if load_radius > 0:
             raise
@@ -265,7 +280,35 @@ def apex_load_curve(geometry: CapGeometry | None = None, material=None, *,
                     valleys=valleys, deflection_folds=folds,
                     initial_stiffness=Ms * R / trace.compliance0, load_radius=load_radius,
                     solve_s=solve_s, steps=trace.steps, stop_reason=trace.stop_reason,
-                    metadata=meta)
+                    metadata=meta, asymmetric_onset=watch.onset(R, fN) if watch else None)
+
+
+class ModeWatch:
+    """Checks the Fourier modes along an apex-load path (``on_step`` of the continuation)
+    with a :class:`metacap_sim.cap_modes.OnsetTracker`: the dead axial load adds nothing to
+    S_n, so the tracker sees zero pressure; the force at the onset is interpolated between the
+    bracketing steps like its deflection."""
+
+    def __init__(self, tracker):
+        self.tracker = tracker
+        self.points = []
+        self.found = None
+
+    def __call__(self, q, force, delta):
+        if self.found is None:
+            self.points.append((delta, force))
+            if self.tracker.check(q, 0.0, delta):
+                self.found = self.tracker.onset
+
+    def onset(self, length, force_unit):
+        """``{"mode", "delta_m", "force_n"}`` of the first unstable mode, or None."""
+        if self.found is None:
+            return None
+        n, delta, _ = self.found
+        (d0, f0), (d1, f1) = self.points[-2:]
+        t = (delta - d0) / (d1 - d0) if d1 != d0 else 1.0
+        return {"mode": n, "delta_m": float(delta * length),
+                "force_n": float((f0 + t * (f1 - f0)) * force_unit)}
 
 
 def write_force_csv(path: ApexPath, filename, *, full_path=False):

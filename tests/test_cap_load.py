@@ -12,6 +12,7 @@ import pytest
 
 from metacap_sim.cap_load import (
     ApexLoadError,
+    ModeWatch,
     apex_load_curve,
     apex_weights,
     reissner_stiffness,
@@ -91,6 +92,29 @@ def test_solid_level_is_the_shell_softened_by_transverse_shear():
     assert 0.01 < 1 - solid / shell < 0.04
 
 
+class CrossingAt:
+    """A stand-in for the mode tracker: mode 3 turns unstable at deflection ``at``, found
+    at the first point beyond it (the tracker's own crossing is tested in test_cap_solid)."""
+
+    def __init__(self, at):
+        self.at, self.onset, self.pressures = at, None, []
+
+    def check(self, q, pressure, delta):
+        self.pressures.append(pressure)
+        if delta > self.at and self.onset is None:
+            self.onset = (3, self.at, 0.0)
+        return self.onset is not None
+
+
+def test_mode_watch_gives_the_onset_force_between_the_steps():
+    watch = ModeWatch(CrossingAt(0.25))
+    for delta, force in ((0.0, 0.0), (0.2, 2.0), (0.3, 4.0), (0.4, 9.0)):
+        watch(None, force, delta)
+    assert watch.tracker.pressures == [0.0, 0.0, 0.0]  # a dead load: no pressure term in S_n
+    onset = watch.onset(2.0, 10.0)  # model units -> SI: length x 2, force x 10
+    assert onset == {"mode": 3, "delta_m": 0.5, "force_n": pytest.approx(30.0)}
+
+
 def test_large_deflection_path_balances_work_and_energy():
     """Deflection control passes the inverted dimple's force maximum and minimum (a snap under
     force control); along the path int F d(delta) = U to the trapezoid rule's accuracy."""
@@ -118,6 +142,7 @@ def test_figure_of_the_inverted_dimple(tmp_path):
     ({"delta_max": 0.05}, "delta_max = 50 mm: must be in (0, 3 H"),
     ({"load_radius": 0.02}, "load_radius = 20 mm: must be in [0, R phi / 2"),
     ({"model": "solid", "load_radius": 0.0}, "a point load) on the solid level"),
+    ({"modes": range(2, 4)}, "modes are checked by the solid level"),
 ])
 def test_loads_a_model_cannot_take_are_refused(options, message):
     with pytest.raises(ApexLoadError, match=re.escape(message)):

@@ -218,7 +218,7 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
                                    ribs_outside=not ribs_inside)
     except CapGeometryError as err:
         raise click.UsageError(err.render(OPTION_OF)) from None
-    _check_load_options(load, dv_max=dv_max, max_mode=max_mode, normalised=normalised,
+    _check_load_options(load, dv_max=dv_max, normalised=normalised,
                         delta_max=delta_max, load_radius=load_radius)
     if dv_max is not None and not dv_max > 0:
         raise click.UsageError(f"--dv-max must be > 0 (got {dv_max * 1e6:.6g} mL)")
@@ -239,12 +239,12 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
                                "only)")
     if plot_geometry:
         draw_geometry(geometry, plot_geometry)
+    modes = range(2, max_mode + 1) if max_mode is not None else None
     if load == "apex":
         _apex(geometry, material, level=level, rib_model=rib_model, elements=elements,
-              delta_max=delta_max, load_radius=load_radius, full_path=full_path,
+              delta_max=delta_max, load_radius=load_radius, modes=modes, full_path=full_path,
               output=output, as_json=as_json, plot=plot, plot_geometry=plot_geometry)
         return
-    modes = range(2, max_mode + 1) if max_mode is not None else None
     path = solve_cap(geometry, material, elements=elements, dv_max=dv_max, model=level,
                      rib_model=rib_model, modes=modes)
     if output:
@@ -295,15 +295,15 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
 
 def _check_load_options(load, **given):
     """Refuse an option that does not go with ``--load`` (one line, exit 2)."""
-    owners = {"dv_max": "volume", "max_mode": "volume", "normalised": "volume",
+    owners = {"dv_max": "volume", "normalised": "volume",
               "delta_max": "apex", "load_radius": "apex"}
     for key, value in given.items():
         if value not in (None, False) and owners[key] != load:
-            option = "--modes" if key == "max_mode" else "--" + key.replace("_", "-")
+            option = "--" + key.replace("_", "-")
             raise click.UsageError(f"{option} goes with --load {owners[key]}, not --load {load}")
 
 
-def _apex(geometry, material, *, level, rib_model, elements, delta_max, load_radius,
+def _apex(geometry, material, *, level, rib_model, elements, delta_max, load_radius, modes,
           full_path, output, as_json, plot, plot_geometry):
     """``--load apex``: the force law F(delta) of the cap under an apex load."""
     from ..cap_load import ApexLoadError, apex_load_curve, reissner_stiffness, write_force_csv
@@ -311,7 +311,8 @@ def _apex(geometry, material, *, level, rib_model, elements, delta_max, load_rad
 
     try:
         path = apex_load_curve(geometry, material, elements=elements, delta_max=delta_max,
-                               load_radius=load_radius, model=level, rib_model=rib_model)
+                               load_radius=load_radius, model=level, rib_model=rib_model,
+                               modes=modes)
     except ApexLoadError as err:
         raise click.UsageError(str(err).replace("delta_max", "--delta-max")
                                .replace("load_radius", "--load-radius")) from None
@@ -342,7 +343,9 @@ def _apex(geometry, material, *, level, rib_model, elements, delta_max, load_rad
                     "material": material.describe(),
                     "mesh": {"segments": path.elements, "description": path.metadata["mesh"],
                              "steps": path.steps, "stop_reason": path.stop_reason},
-                    "solve_s": path.solve_s, "steps": path.steps})
+                    "solve_s": path.solve_s, "steps": path.steps,
+                    "nonaxisymmetric_onset": path.asymmetric_onset,
+                    "modes_checked": list(modes) if modes is not None else []})
         click.echo(json.dumps(out, indent=2))
         return
     click.echo(f"cap ({level}, apex load): {path.metadata['mesh']}, {path.steps} steps, "
@@ -354,6 +357,11 @@ def _apex(geometry, material, *, level, rib_model, elements, delta_max, load_rad
                       (path.deflection_folds, "deflection fold")):
         for d, f in pts:
             click.echo(f"  {what:<16} delta = {d * 1e3:8.4f} mm   F = {f:10.5g} N")
+    if modes is not None:
+        o = path.asymmetric_onset
+        click.echo(f"  mode n = {o['mode']} unstable at delta = {o['delta_m'] * 1e3:8.4f} mm   "
+                   f"F = {o['force_n']:10.5g} N" if o else
+                   f"  no mode n = {modes[0]}..{modes[-1]} unstable along the path")
     for name in (output, plot, plot_geometry):
         if name:
             click.echo(f"wrote {name}")
