@@ -32,6 +32,20 @@ shell of radius R, thickness t, E, nu deflects it by w0 = F / k with
 (the plate-on-foundation form k = 8 sqrt(D E t) / R, D = E t^3 / (12 (1 - nu^2)): the hoop
 membrane acts as a foundation of modulus E t / R^2); incompressible, E = 3 mu, nu = 1/2:
 sqrt(3 * 3/4) = 3/2 and k = 8 mu t^2 / R. See :func:`reissner_stiffness`.
+
+Measured (plain cap R = 30 mm, t = 0.3 mm, phi = 30 deg, 8.7 bending lengths wide; shell,
+point load): k / k_Reissner - 1 = +1.92 % incompressible, +1.32 % at nu = 0.3 (Richardson
+limits of 480/960/1920 segments; observed orders 1.2, 1.4, 1.5 on the triples from 120 to 1920
+segments, the h^2 ln h of the point load's logarithmic curvature at the pole). The residual is
+the Kirchhoff model's thickness error, not the mesh's: +6.9 %, +1.9 %, +0.75 % at t/R = 0.02,
+0.01, 0.005 (incompressible). A load disc of radius a stiffens the cap (a = t: +2.8 %); the
+solid level, with its transverse shear, is softer than the shell on the same disc by ~3 %.
+Large deflection (the inverted dimple): the axisymmetric path has a force maximum of 12.3 mN at
+delta = 6.28 mm (21 t) on both levels (shell 120 segments, point load; solid 30 x 2 Q9, a = t:
+within 0.1 %), then a valley; but with ``modes=range(2, 25)`` the solid finds mode n = 5
+unstable at delta = 5.88 mm, F = 12.06 mN, just before it: the real cap goes polygonal there.
+Thick shells under a point load kink at the pole (the shell's Kirchhoff stretch turns
+negative through the thickness): give those a load radius of about t.
 """
 
 from __future__ import annotations

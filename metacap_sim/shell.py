@@ -3,7 +3,9 @@ control, with pseudo-arclength continuation through pressure maxima and volume f
 
 Geometry and materials: :mod:`metacap_sim.shell_geometry` (:class:`CapGeometry`,
 :class:`NeoHookean`, :class:`MooneyRivlin`, :class:`Gent`, :class:`CompressibleNeoHookean`).
-Entry point: :func:`solve_cap`, with two levels: this shell (``model="shell"``, the default)
+Entry point: :func:`solve_cap` (the apex load, F against deflection, is
+:func:`metacap_sim.cap_load.apex_load_curve` on the same continuation, :func:`trace_path`),
+with two levels: this shell (``model="shell"``, the default)
 and the axisymmetric solid of :mod:`metacap_sim.cap_solid` (``model="solid"``), which meshes
 the section through its thickness and checks the shell where its assumptions fail.
 
