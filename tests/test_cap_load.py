@@ -129,6 +129,12 @@ def test_large_deflection_path_balances_work_and_energy():
     assert delta is path.delta and force is path.force
 
 
+def test_force_limit_ends_the_path():
+    path = apex_load_curve(THIN, MATERIALS[0], elements=20, f_max=2e-3, points=20)
+    assert path.stop_reason == "f_max"
+    assert path.force[-1] > 2e-3 > path.force[-2]
+
+
 def test_figure_of_the_inverted_dimple(tmp_path):
     path = apex_load_curve(THIN, MATERIALS[0], elements=20, delta_max=2e-3, points=10)
     fig = plot_apex_load(path, reference_stiffness=8.0)

@@ -149,8 +149,8 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
                    "solid, which needs > 0).")
 @click.option("--normalised", is_flag=True, help="Write P/mu against dV/R^3.")
 @click.option("--path", "full_path", is_flag=True,
-              help="Write the whole equilibrium path in arc-length order (dV not monotone "
-                   "when it folds) instead of the volume-controlled inflation law.")
+              help="Write the whole equilibrium path in arc-length order (dV, or delta with "
+                   "--load apex, not monotone where it folds) instead of the controlled law.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
               help="Law CSV to write.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON (SI).")
