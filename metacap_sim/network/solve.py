@@ -69,11 +69,13 @@ class _Compiled:
             return tab, y0, mdl.gates_at(prm, tab, x0)
 
         def segment(prm, tab, rtol, atol, t0, t1, y0, branch, gate, ts, jumps):
+            # the steps (the inertial caps' events are found on them), or with output times
+            # the start, the end and the solver's dense interpolants, evaluated at the times
+            # in one vectorised pass after the solve (not inside its step loop)
+            inertial = mdl.level == "inertial"
             saveat = dfx.SaveAt(t0=True, steps=True)
-            if dense is not None:  # the user's times; inertial caps keep their steps (events)
-                on_times = dfx.SubSaveAt(t0=True, ts=ts, t1=True)
-                saveat = dfx.SaveAt(subs=[on_times, dfx.SubSaveAt(t0=True, steps=True)]
-                                    if mdl.level == "inertial" else on_times)
+            if dense is not None:
+                saveat = dfx.SaveAt(t0=True, t1=not inertial, steps=inertial, dense=True)
             controller = dfx.PIDController(rtol=rtol, atol=atol,
                                            jump_ts=jumps if n_jumps else None)
             sol = dfx.diffeqsolve(term, _solver(solver, rtol, atol, mdl.level), t0, t1, None, y0,
@@ -81,7 +83,10 @@ class _Compiled:
                                   stepsize_controller=controller, event=event,
                                   max_steps=max_steps, throw=False)
             mask = jnp.stack(sol.event_mask) if conds else jnp.zeros(0, bool)
-            return (sol.ts, sol.ys, jnp.asarray(sol.result._value), mask,
+            out_ts, out_ys = sol.ts, sol.ys
+            if dense is not None:
+                out_ts, out_ys = _on_times(sol, ts, inertial)
+            return (out_ts, out_ys, jnp.asarray(sol.result._value), mask,
                     sol.stats["num_steps"], sol.stats["num_rejected_steps"])
 
         def cap_volumes(prm, tab, y, branch, gate):
@@ -103,6 +108,32 @@ class _Compiled:
         self.segment = _Traced(segment, "segment", key, self)
         self.cap_volumes = _Traced(cap_volumes, "cap_volumes", key, self)
         self.observe = _Traced(observe, "observe", key, self)
+
+
+def _on_times(sol, ts, inertial):
+    """(times, states) of a segment at the output times ``ts`` (clipped to the segment's span
+    [t0, t_end], t_end its event or its end): the start, the times, the end, as
+    ``SaveAt(t0, ts, t1)`` would save them, the states read from the solver's dense
+    interpolants in one vectorised pass; an inertial segment also returns its steps
+    ((times, steps) pairs)."""
+    jax, jnp = jax_module(), jax_numpy()
+    if inertial:  # saved: t0 and the steps (non-finite past the last)
+        steps_t = sol.ts
+        last = jnp.max(jnp.where(jnp.isfinite(steps_t), jnp.arange(steps_t.size), 0))
+        t0, t_end = steps_t[0], steps_t[last]
+        y0 = jax.tree_util.tree_map(lambda a: a[0], sol.ys)
+        y_end = jax.tree_util.tree_map(lambda a: a[last], sol.ys)
+    else:  # saved: t0 and the end
+        t0, t_end = sol.ts[0], sol.ts[1]
+        y0, y_end = (jax.tree_util.tree_map(lambda a, i=i: a[i], sol.ys) for i in (0, 1))
+    inside = jnp.clip(ts, t0, t_end)
+    at = jax.vmap(sol.evaluate)(inside)
+    times = jnp.concatenate([t0[None], inside, t_end[None]])
+    states = jax.tree_util.tree_map(lambda a, b, c: jnp.concatenate([a[None], b, c[None]]),
+                                    y0, at, y_end)
+    if inertial:
+        return (times, sol.ts), (states, sol.ys)
+    return times, states
 
 
 class _Traced:

@@ -1,0 +1,86 @@
+"""The network engine's sweep and dense output (issue 19), side by side in one process:
+
+- sweep: 32 swimmer_channel designs over ``channel.diameter`` through the public ``sweep``
+  (one ``jax.vmap`` per segment over the designs) against 32 sequential ``simulate`` calls;
+  warm medians and their ratio (target <= 0.25), compile time separate, and the largest
+  difference of the snap times (target 1e-8 relative);
+- dense output: swimmer_channel with 2,001 output times against the run without (target
+  <= 2x), warm medians, compile separate.
+
+Run:  python benchmarks/one_engine.py   (results/one_engine.json)
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import numpy as np  # noqa: E402
+
+from common import dump  # noqa: E402
+
+REPEAT = 5
+DESIGNS = 32
+
+
+def timed(fn, repeat=REPEAT):
+    """(first call's seconds, warm median seconds, warm runs, last result)."""
+    start = time.perf_counter()
+    out = fn()
+    first = time.perf_counter() - start
+    runs = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        out = fn()
+        runs.append(time.perf_counter() - start)
+    return first, statistics.median(runs), runs, out
+
+
+def sweep_case():
+    from metacap_sim import load_scene, simulate, sweep
+
+    net = load_scene("swimmer_channel")
+    diameters = np.linspace(1.2e-3, 2.0e-3, DESIGNS)
+    designs = [net.with_parameter("channel.diameter", d) for d in diameters]
+    first_s, seq_s, seq_runs, seq = timed(lambda: [simulate(d) for d in designs], repeat=3)
+    first_v, vmap_s, vmap_runs, vm = timed(lambda: sweep(net, None, "channel.diameter",
+                                                         diameters))
+    diffs = [abs(a - b) / b for r, s in zip(vm, seq) for a, b in zip(r.snap_times, s.snap_times)]
+    same_count = all(len(r.snap_times) == len(s.snap_times) for r, s in zip(vm, seq))
+    return {"designs": DESIGNS, "parameter": "channel.diameter 1.2-2.0 mm",
+            "sequential_first_s": first_s, "sequential_median_s": seq_s,
+            "sequential_runs_s": seq_runs, "sweep_first_s": first_v,
+            "sweep_compile_s": vm[0].stats.get("compile_s"), "sweep_median_s": vmap_s,
+            "sweep_runs_s": vmap_runs, "ratio": vmap_s / seq_s, "target_ratio": 0.25,
+            "same_snap_count": same_count, "max_snap_time_rel_diff": max(diffs, default=0.0)}
+
+
+def dense_case():
+    from metacap_sim import load_scene, simulate
+
+    net = load_scene("swimmer_channel")
+    times = np.linspace(0.0, net.t1, 2001)
+    first_n, plain_s, plain_runs, plain = timed(lambda: simulate(net))
+    first_d, dense_s, dense_runs, dense = timed(lambda: simulate(net, save_at=times))
+    return {"output_times": times.size, "plain_first_s": first_n, "plain_median_s": plain_s,
+            "plain_runs_s": plain_runs, "dense_first_s": first_d, "dense_median_s": dense_s,
+            "dense_runs_s": dense_runs, "ratio": dense_s / plain_s, "target_ratio": 2.0,
+            "plain_solve_s": plain.stats["run_s"], "dense_solve_s": dense.stats["run_s"],
+            "dense_observe_s": dense.stats["observe_s"],
+            "snap_time_rel_diff": abs(dense.snap_times[0] - plain.snap_times[0])
+            / plain.snap_times[0]}
+
+
+def main():
+    out = {"sweep": sweep_case(), "dense_output": dense_case()}
+    dump("one_engine.json", out)
+    for name, case in out.items():
+        print(name, {k: v for k, v in case.items() if not k.endswith("runs_s")})
+
+
+if __name__ == "__main__":
+    main()
