@@ -15,9 +15,9 @@ actuator's volume y(P) is the content module's actuator inverse.
 
 During the jump the actuator and gas follow the cap: at cap volume x the fluid pressure is
 P_f(x) = P_act(dV - x) (incompressible), or the root y of P_act(y) = P_gas(Vg + x + y) at fixed
-gas content, P_gas(V) = p_s (V_s/V)^n - P0 (gas), and the cap is driven by D(x) = P_f(x) - P_cap(x). Point II (landing) is the
-first x beyond I where D goes from + to -: the first stable equilibrium. The actuator releases
-dE_act = E_act(y_I) - E_act(y_II) [J].
+gas content, P_gas(V) = p_s (V_s/V)^n - P0 (gas), and the cap is driven by
+D(x) = P_f(x) - P_cap(x). Point II (landing) is the first x beyond I where D goes from + to -:
+the first stable equilibrium. The actuator releases dE_act = E_act(y_I) - E_act(y_II) [J].
 """
 
 from __future__ import annotations
