@@ -114,8 +114,8 @@ def sweep(scene, t1, parameter, values, *, model=None, **options):
 
     The level decides how: the quadrature runs each value (NumPy, nothing to compile); the
     one-chamber engine solves all values in one ``jax.vmap`` (:func:`metacap_sim.dynamics.sweep`);
-    the network engine runs the values one after the other through the program compiled once
-    for the network's structure (the numbers are traced inputs, so no value recompiles)."""
+    the network engine solves all values in one ``jax.vmap`` too, compiled once per network
+    structure and number of values (:func:`metacap_sim.network.solve.sweep_network`)."""
     from .network import Network
     from .scene import designs_of
 
@@ -137,9 +137,25 @@ def sweep(scene, t1, parameter, values, *, model=None, **options):
             result.stats["model_choice"] = reason
         return results
     _, designs = designs_of(scene, parameter, values)
-    if level != "quasistatic" and not isinstance(scene, Network):
+    if level == "quasistatic":
+        return [simulate(d, t1, model=level, **options) for d in designs]
+    from .network.solve import sweep_network
+
+    if not isinstance(scene, Network):
         designs = [Network.from_scene(d) for d in designs]
-    return [simulate(d, t1, model=level, **options) for d in designs]
+    t_end = scene.t1 if t1 is None else as_positive(t1, "t1", "s")
+    if options.get("max_segments") is not None:
+        raise SceneError("max_segments: an option of the one-chamber engine; the network "
+                         "engine restarts after every event without a budget")
+    save_at = options.pop("save_at", None)
+    if save_at is not None:
+        save_at = as_times(save_at, t_end, limit=NETWORK_POINTS)
+    _check_budget(options.get("max_steps"), level, t_end, NETWORK_POINTS)
+    options.pop("max_segments", None)
+    results = sweep_network(designs, t1, model=level, save_at=save_at, **options)
+    for result in results:
+        result.stats["model_choice"] = reason
+    return results
 
 
 def _check_budget(max_steps, level, t1, limit):

@@ -50,7 +50,7 @@ from ..errors import SceneError
 from ..numerics import jax_root, law_grid
 from ..units import T_REF
 from .description import SYRINGE_STROKE, with_numbers
-from .tables import HermiteTable, actuator_inverse, hermite
+from .tables import HermiteTable, actuator_inverse, hermite, hermite_uniform, on_uniform_knots
 
 BRANCH_POINTS = 4096  # knots of each branch table (uniform in x)
 
@@ -201,11 +201,25 @@ class NetworkModel:
             w = jnp.sqrt(jnp.maximum(sign * (c - c_fold), 0.0) / c_ref)
             limit = sign * jnp.sqrt(2.0 / jnp.maximum(jnp.abs(curvature(fold_end)) / c_ref,
                                                       1e-300))
-            regular = jnp.abs(cp) * law.dv_max > 1e-9 * c_ref
-            m = jnp.where(regular, sign * 2.0 * w * c_ref / jnp.where(regular, cp, 1.0), limit)
+            def slopes(w, cp):  # dx/dw = sign 2 w C_ref / C'(x); the fold's limit
+                regular = jnp.abs(cp) * law.dv_max > 1e-9 * c_ref
+                return jnp.where(regular, sign * 2.0 * w * c_ref / jnp.where(regular, cp, 1.0),
+                                 limit)
+
+            m = slopes(w, cp)
             if sign < 0:
                 x, w, m = x[::-1], w[::-1], m[::-1]
-            return HermiteTable(w, x, m), c_fold
+
+            def polish(w, x):  # Newton on C(x) = C_fold + sign w^2 C_ref, steps below a knot
+                target, width = c_fold + sign * w**2 * c_ref, (hi - lo) / BRANCH_POINTS
+                for _ in range(2):
+                    cp = jax.vmap(slope_fn)(x)
+                    step = (jax.vmap(content)(x) - target) / jnp.where(cp != 0, cp, 1.0)
+                    x = jnp.clip(jnp.where(jnp.abs(step) < width, x - step, x), lo, hi)
+                return x, slopes(w, jax.vmap(slope_fn)(x))
+
+            # equal steps in w: the vector field reads x(w) without a search
+            return on_uniform_knots(HermiteTable(w, x, m), polish, jnp), c_fold
 
         top = jnp.where(has_fold, x_a, end)
         t0, c_top = branch(grid[0], top, top, -1.0)
@@ -260,9 +274,20 @@ class NetworkModel:
                                                np.linspace(0.0, top, BRANCH_POINTS)]))
                 pg = jnp.asarray(pg[pg <= top])
                 jax = jax_module()
-                c = self.pressure_curve(j, prm, pg, jnp)[1]
-                slope = jax.vmap(jax.grad(lambda q: self.pressure_curve(j, prm, q, jnp)[1]))(pg)
-                out["table"] = HermiteTable(c, pg, 1.0 / slope)
+                def content(q):
+                    return self.pressure_curve(j, prm, q, jnp)[1]
+
+                slope_fn = jax.vmap(jax.grad(content))
+                width = top / pg.size
+
+                def polish(c, q):  # Newton on C(P) = c, steps below a knot; dP/dC = 1/C'
+                    for _ in range(2):
+                        step = (jax.vmap(content)(q) - c) / slope_fn(q)
+                        q = jnp.clip(jnp.where(jnp.abs(step) < width, q - step, q), 0.0, top)
+                    return q, 1.0 / slope_fn(q)
+
+                table = HermiteTable(jax.vmap(content)(pg), pg, 1.0 / slope_fn(pg))
+                out["table"] = on_uniform_knots(table, polish, jnp)  # C -> P without a search
         r0 = float(self.R[self.species.index(node.species)])
         mass = p * volume / (r0 * t0)
         out.update(c0=c0, p0=p, v0=volume, m0=mass, t0=t0)
@@ -289,12 +314,14 @@ class NetworkModel:
         """Cap volume x [m^3] in equilibrium with the content ``c`` on ``branch`` (0: the
         undeformed branch, 1: the everted one), from the branch table ``ct`` of setup."""
         jnp = jax_numpy()
-        table = HermiteTable(*(jnp.where(branch == 0, a0, a1) for a0, a1 in
-                               zip(*ct["tables"])))
         c_fold = jnp.where(branch == 0, ct["c_top"], ct["c_bottom"])
         sign = jnp.where(branch == 0, -1.0, 1.0)
         w = jnp.sqrt(jnp.maximum(sign * (c - c_fold), 0.0) / ct["c_ref"])
-        return hermite(table, w, jnp)
+        # both tables read at w and one value kept: two look-ups instead of selecting
+        # whole tables (which costs a pass over every knot per call, per lane under vmap)
+        top, bottom = ct["tables"]
+        return jnp.where(branch == 0, hermite_uniform(top, w, jnp),
+                         hermite_uniform(bottom, w, jnp))
 
     def gates_at(self, prm, tab, xs):
         """Open (1) / shut (0) state of each gated edge for cap volumes ``xs``."""
@@ -331,7 +358,7 @@ class NetworkModel:
                       else prm[f"{node.name}.volume"])
                 rigid = c / v0 ** n
                 if node.actuators:
-                    pg = hermite(ref["table"], c, jnp)
+                    pg = hermite_uniform(ref["table"], c, jnp)
                     pj = jnp.where(c > ref["table"].u[0], prm["p0"] + pg, rigid)
                     vj = self.pressure_curve(j, prm, pj - prm["p0"], jnp)[0]
                 else:

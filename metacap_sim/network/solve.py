@@ -47,9 +47,11 @@ def _solver(name, rtol, atol, level):
 
 
 class _Compiled:
-    """The jitted pieces of one network structure: setup, segment, landing, observe."""
+    """The jitted pieces of one network structure: setup, segment, landing, observe; with
+    ``batch`` (the lanes of a sweep), setup and segment vmapped over the parameters, the
+    tables, the start times, states, branches, gates and output times of the lanes."""
 
-    def __init__(self, mdl: NetworkModel, solver, max_steps, dense, n_jumps):
+    def __init__(self, mdl: NetworkModel, solver, max_steps, dense, n_jumps, batch=None):
         import diffrax as dfx
         import optimistix as optx
 
@@ -102,8 +104,12 @@ class _Compiled:
             return jax.vmap(lambda t, y, b, g: observe_point(prm, tab, t, y, b, g))(
                 ts, ys, branch, gate)
 
-        key = repr((mdl.net.structure_key(), mdl.level, solver, max_steps, dense, n_jumps))
+        key = repr((mdl.net.structure_key(), mdl.level, solver, max_steps, dense, n_jumps,
+                    batch))
         self.compile_s = 0.0
+        if batch is not None:
+            setup = jax.vmap(setup)
+            segment = jax.vmap(segment, in_axes=(0, 0, None, None, 0, None, 0, 0, 0, 0, None))
         self.setup = _Traced(setup, "setup", key, self)
         self.segment = _Traced(segment, "segment", key, self)
         self.cap_volumes = _Traced(cap_volumes, "cap_volumes", key, self)
@@ -233,10 +239,10 @@ def _register_export_types():
             pass  # registered already
 
 
-def _compiled(mdl, solver, max_steps, dense, n_jumps):
-    key = (mdl.net.structure_key(), mdl.level, solver, max_steps, dense, n_jumps)
+def _compiled(mdl, solver, max_steps, dense, n_jumps, batch=None):
+    key = (mdl.net.structure_key(), mdl.level, solver, max_steps, dense, n_jumps, batch)
     if key not in _COMPILED:
-        _COMPILED[key] = _Compiled(mdl, solver, max_steps, dense, n_jumps)
+        _COMPILED[key] = _Compiled(mdl, solver, max_steps, dense, n_jumps, batch)
     return _COMPILED[key]
 
 
@@ -256,6 +262,100 @@ def jump_times(net, t1):
     return jumps[(jumps > 0) & (jumps <= t1)]
 
 
+def _options(model, solver, rtol, atol, max_steps, t1):
+    """(solver, rtol, atol, max_steps) of a run at the level ``model``, defaults filled in and
+    checked."""
+    as_choice(model, LEVELS, "model")
+    solver = DEFAULT_SOLVER[model] if solver is None else as_choice(solver, SOLVERS, "solver")
+    rtol = as_number(DEFAULT_TOL[model][0] if rtol is None else rtol, "rtol")
+    atol = as_number(DEFAULT_TOL[model][1] if atol is None else atol, "atol")
+    if max_steps is None:
+        max_steps = 4096 if model == "hybrid" else 4096 + int(2000 * t1)
+    for name, value in (("rtol", rtol), ("atol", atol)):
+        if not 0 < value < 1:
+            raise SceneError(f"{name} = {value:g}: must be in (0, 1)")
+    return solver, rtol, atol, as_count(max_steps, "max_steps")
+
+
+class _Lane:
+    """One run's progress through its segments: the saved pieces, events and step counts,
+    and the state the next segment starts from (time ``t``, state ``y``, cap branches,
+    gates); ``y_end`` once the run reached t1."""
+
+    def __init__(self, net, y, gate, n_caps):
+        self.net, self.y, self.gate = net, y, np.asarray(gate)
+        self.branch = np.zeros(n_caps, np.int64)
+        self.t, self.y_end = 0.0, None
+        self.pieces, self.step_pieces, self.events = [], [], []
+        self.steps = self.rejected = 0
+
+    def take(self, mdl, fns, prm, tab, out, times, t1, t_stop, options):
+        """Add the segment ``out`` (the outputs of ``fns.segment`` for this run) and move on:
+        past a snap or gate switch (:func:`_after_event`), or to the end at t1; SolverError
+        for a failed solve."""
+        import diffrax as dfx
+
+        ts, ys, code, mask, n_steps, n_rej = out
+        code, mask = int(code), np.asarray(mask)
+        self.steps, self.rejected = self.steps + int(n_steps), self.rejected + int(n_rej)
+        ended = code == dfx.RESULTS.event_occurred._value
+        branch, gate = self.branch.copy(), self.gate.copy()
+        if isinstance(ts, (list, tuple)):  # inertial with output times: (times, steps)
+            self.step_pieces.append(_saved(ts[1], ys[1], None, self.t, True, True)[:2]
+                                    + (branch, gate))
+            ts, ys = ts[0], ys[0]
+        # with output times, a segment keeps its start only as a snap's landing (and its
+        # end only as the state at the event), unless they were asked for
+        *piece, (t_end, last) = _saved(ts, ys, None if times is None else
+                                       np.minimum(times, t_stop), self.t, bool(self.pieces),
+                                       ended)
+        self.pieces.append(tuple(piece) + (branch, gate))
+        if code == dfx.RESULTS.successful._value:
+            self.y_end = last  # the state at t_stop (t1, or one ulp before a waveform edge)
+            return
+        if not ended:
+            solver, rtol, max_steps = options
+            message = dfx.RESULTS._index_to_message[code].split("\n")[0]
+            raise SolverError(f"network '{self.net.name}': the solve failed at t = "
+                              f"{t_end:.6g} s of {t1:g} s (diffrax: {message}); try "
+                              f"solver='kvaerno5', looser tolerances (rtol {rtol:g}) or a "
+                              f"larger max_steps (now {max_steps})")
+        self.branch, self.gate, new = _after_event(self.net, mdl, fns, prm, tab, t_end, last,
+                                                   mask, self.branch, self.gate)
+        self.events += new
+        self.t, self.y = t_end, last
+
+    def result(self, mdl, fns, prm, tab, solver, t1, t_stop, stats):
+        """The :class:`NetworkResult` of the finished run."""
+        pieces = list(self.pieces)
+        if t_stop != t1:  # report the end as t1
+            pieces[-1] = (np.where(pieces[-1][0] == t_stop, t1, pieces[-1][0]),) + pieces[-1][1:]
+        end = (np.array([t1]), {k: np.asarray(v)[None] for k, v in self.y_end.items()},
+               self.branch.copy(), self.gate.copy())
+        return NetworkResult.from_pieces(self.net, mdl, fns, prm, tab, pieces, self.events,
+                                         solver, t1, self.step_pieces or None,
+                                         {"steps": self.steps, "rejected_steps": self.rejected,
+                                          **stats}, end)
+
+
+def _plan(net, t1, model, solver, max_steps, save_at, batch=None):
+    """(model, compiled functions, output times, their padded copy, jump times, t_stop) of
+    a run of ``net`` to ``t1``; ``batch``: the number of lanes of a vmapped sweep."""
+    times = None if save_at is None else output_times(save_at, t1)
+    padded = None
+    if times is not None:  # padded to a power of two (>= 8): few shapes, few compiles
+        size = 1 << max(3, (times.size - 1).bit_length())
+        padded = np.concatenate([times, np.full(size - times.size, times[-1])])
+    mdl = NetworkModel(net, model)
+    jumps = jump_times(net, t1)
+    # a waveform edge at t1: stop one ulp before it, so no stage reads the far side
+    t_stop = float(np.nextafter(t1, 0.0)) if jumps.size and jumps[-1] == t1 else t1
+    jumps = jumps[jumps < t_stop]
+    fns = _compiled(mdl, solver, max_steps, None if times is None else padded.size,
+                    jumps.size, batch)
+    return mdl, fns, times, padded, jumps, t_stop
+
+
 def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, atol=None,
                      max_steps=None, save_at=None, params=None,
                      max_events=100_000) -> NetworkResult:
@@ -270,86 +370,107 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
         raise SceneError(f"network: expected a Network, got {type(net).__name__}")
     net = net.with_parameters(params)
     t1 = net.t1 if t1 is None else as_positive(t1, "t1", "s")
-    as_choice(model, LEVELS, "model")
-    solver = DEFAULT_SOLVER[model] if solver is None else as_choice(solver, SOLVERS, "solver")
-    rtol = as_number(DEFAULT_TOL[model][0] if rtol is None else rtol, "rtol")
-    atol = as_number(DEFAULT_TOL[model][1] if atol is None else atol, "atol")
-    if max_steps is None:
-        max_steps = 4096 if model == "hybrid" else 4096 + int(2000 * t1)
-    for name, value in (("rtol", rtol), ("atol", atol)):
-        if not 0 < value < 1:
-            raise SceneError(f"{name} = {value:g}: must be in (0, 1)")
-    max_steps = as_count(max_steps, "max_steps")
-    import diffrax as dfx
-
-    times = None if save_at is None else output_times(save_at, t1)
-    if times is not None:  # padded to a power of two (>= 8): few shapes, few compiles
-        size = 1 << max(3, (times.size - 1).bit_length())
-        padded = np.concatenate([times, np.full(size - times.size, times[-1])])
-    mdl = NetworkModel(net, model)
-    jumps = jump_times(net, t1)
-    # a waveform edge at t1: stop one ulp before it, so no stage reads the far side
-    t_stop = float(np.nextafter(t1, 0.0)) if jumps.size and jumps[-1] == t1 else t1
-    jumps = jumps[jumps < t_stop]
+    solver, rtol, atol, max_steps = _options(model, solver, rtol, atol, max_steps, t1)
     start = time.perf_counter()
-    fns = _compiled(mdl, solver, max_steps, None if times is None else padded.size,
-                    jumps.size)
+    mdl, fns, times, padded, jumps, t_stop = _plan(net, t1, model, solver, max_steps, save_at)
     compiled_before = fns.compile_s
     prm = net.parameters()
     tab, y, gate = fns.setup(prm)
     setup_s = time.perf_counter() - start
     compiled_in_setup = fns.compile_s
-    branch = np.zeros(len(mdl.caps), np.int64)
-    gate = np.asarray(gate)
-    t = 0.0
-    pieces, step_pieces, events, steps, rejected = [], [], [], 0, 0
+    lane = _Lane(net, y, gate, len(mdl.caps))
     run_start = time.perf_counter()
     for _ in range(max_events):
-        ts_arg = np.zeros(1) if times is None else np.clip(padded, t, t_stop)
-        t, y = np.float64(t), {k: np.asarray(v, np.float64) for k, v in y.items()}
-        ts, ys, code, mask, n_steps, n_rej = fns.segment(
-            prm, tab, rtol, atol, t, t_stop, y, branch, gate, ts_arg, jumps)
-        code, mask = int(code), np.asarray(mask)
-        steps, rejected = steps + int(n_steps), rejected + int(n_rej)
-        ended = code == dfx.RESULTS.event_occurred._value
-        if isinstance(ts, (list, tuple)):  # inertial with output times: (times, steps)
-            step_pieces.append(_saved(ts[1], ys[1], None, t, True, True)[:2]
-                               + (branch.copy(), gate.copy()))
-            ts, ys = ts[0], ys[0]
-        # with output times, a segment keeps its start only as a snap's landing (and its
-        # end only as the state at the event), unless they were asked for
-        *piece, (t_end, last) = _saved(ts, ys, None if times is None else
-                                       np.minimum(times, t_stop), t, bool(pieces), ended)
-        pieces.append(tuple(piece) + (branch.copy(), gate.copy()))
-
-        if code == dfx.RESULTS.successful._value:
-            y_end = last  # the state at t_stop (t1, or one ulp before a waveform edge there)
+        ts_arg = np.zeros(1) if times is None else np.clip(padded, lane.t, t_stop)
+        y = {k: np.asarray(v, np.float64) for k, v in lane.y.items()}
+        out = fns.segment(prm, tab, rtol, atol, np.float64(lane.t), t_stop, y, lane.branch,
+                          lane.gate, ts_arg, jumps)
+        lane.take(mdl, fns, prm, tab, out, times, t1, t_stop, (solver, rtol, max_steps))
+        if lane.y_end is not None:
             break
-        if not ended:
-            message = dfx.RESULTS._index_to_message[code].split("\n")[0]
-            raise SolverError(f"network '{net.name}': the solve failed at t = {t_end:.6g} s of "
-                              f"{t1:g} s (diffrax: {message}); try solver='kvaerno5', looser "
-                              f"tolerances (rtol {rtol:g}) or a larger max_steps (now "
-                              f"{max_steps})")
-        branch, gate, new = _after_event(net, mdl, fns, prm, tab, t_end, last, mask,
-                                         branch, gate)
-        events += new
-        t, y = t_end, last
     else:
         raise SolverError(f"network '{net.name}': more than {max_events} events before t1 = "
                           f"{t1:g} s")
-    if t_stop != t1:  # report the end as t1
-        pieces[-1] = (np.where(pieces[-1][0] == t_stop, t1, pieces[-1][0]),) + pieces[-1][1:]
-    end = (np.array([t1]), {k: np.asarray(v)[None] for k, v in y_end.items()},
-           branch.copy(), gate.copy())
     compile_s = fns.compile_s - compiled_before
     run_s = time.perf_counter() - run_start - (fns.compile_s - compiled_in_setup)
-    return NetworkResult.from_pieces(net, mdl, fns, prm, tab, pieces, events, solver, t1,
-                                     step_pieces or None,
-                                     {"steps": steps, "rejected_steps": rejected,
-                                      "setup_s": setup_s, "compile_s": compile_s,
-                                      "run_s": run_s, "rtol": rtol,
-                                      "atol": atol, "max_steps": max_steps}, end)
+    return lane.result(mdl, fns, prm, tab, solver, t1, t_stop,
+                       {"setup_s": setup_s, "compile_s": compile_s, "run_s": run_s,
+                        "rtol": rtol, "atol": atol, "max_steps": max_steps})
+
+
+def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol=None,
+                  max_steps=None, save_at=None, max_events=100_000) -> list:
+    """Simulate the networks ``nets`` (:class:`~metacap_sim.network.Network`, the designs of
+    one sweep: the same structure, other numbers) from 0 to ``t1`` [s] (None: the first's),
+    all in one ``jax.vmap`` over their parameters: every segment is one batched solve of
+    the runs not yet at t1 (the finished ones take empty solves, t0 = t1), and the events
+    are handled per run between segments, as :func:`simulate_network` does. Compiled once per
+    structure and number of designs (the numbers are traced). Returns one
+    :class:`NetworkResult` per design, as :func:`simulate_network` gives it (the stats
+    ``setup_s``, ``compile_s`` and ``run_s`` are the whole batch's, ``lanes`` its size).
+
+    Designs whose structures, parameter names or discontinuity times differ cannot share a
+    batch: they run one after the other."""
+    import jax
+
+    nets = list(nets)
+    if not nets or not all(isinstance(n, Network) for n in nets):
+        raise SceneError("sweep: expected a non-empty list of Networks")
+    t1 = nets[0].t1 if t1 is None else as_positive(t1, "t1", "s")
+    solver, rtol, atol, max_steps = _options(model, solver, rtol, atol, max_steps, t1)
+    prms = [n.parameters() for n in nets]
+    one = dict(model=model, solver=solver, rtol=rtol, atol=atol, max_steps=max_steps,
+               save_at=save_at, max_events=max_events)
+    shared = (len({repr(n.structure_key()) for n in nets}) == 1
+              and all(p.keys() == prms[0].keys() for p in prms)
+              and all(np.array_equal(jump_times(n, t1), jump_times(nets[0], t1)) for n in nets)
+              and all(np.shape(p[k]) == np.shape(prms[0][k]) for p in prms for k in p))
+    if len(nets) == 1 or not shared:
+        return [simulate_network(n, t1, **one) for n in nets]
+    start = time.perf_counter()
+    size = len(nets)
+    mdl, fns, times, padded, jumps, t_stop = _plan(nets[0], t1, model, solver, max_steps,
+                                                    save_at, batch=size)
+    compiled_before = fns.compile_s
+    prm = {k: np.stack([np.asarray(p[k], np.float64) for p in prms]) for k in prms[0]}
+    tabs, ys, gates = fns.setup(prm)
+    setup_s = time.perf_counter() - start
+    compiled_in_setup = fns.compile_s
+    tabs, ys, gates = (jax.tree_util.tree_map(np.asarray, a) for a in (tabs, ys, gates))
+
+    def lane_of(tree, i):
+        return jax.tree_util.tree_map(lambda a: a[i], tree)
+
+    lanes = [_Lane(n, lane_of(ys, i), gates[i], len(mdl.caps)) for i, n in enumerate(nets)]
+    tab_of = [lane_of(tabs, i) for i in range(size)]
+    single = _compiled(mdl, solver, max_steps, None if times is None else padded.size,
+                       jumps.size)  # the events' cap volumes and the observables, per run
+    run_start = time.perf_counter()
+    for _ in range(max_events):
+        active = [lane.y_end is None for lane in lanes]
+        t0 = np.array([lane.t if on else t_stop for lane, on in zip(lanes, active)])
+        ts_arg = (np.zeros((size, 1)) if times is None
+                  else np.clip(padded[None, :], t0[:, None], t_stop))
+        y = {k: np.stack([np.asarray(lane.y[k], np.float64) for lane in lanes])
+             for k in lanes[0].y}
+        out = fns.segment(prm, tabs, rtol, atol, t0, t_stop, y,
+                          np.stack([lane.branch for lane in lanes]),
+                          np.stack([lane.gate for lane in lanes]), ts_arg, jumps)
+        out = jax.tree_util.tree_map(np.asarray, out)
+        for i, lane in enumerate(lanes):
+            if active[i]:
+                lane.take(mdl, single, prms[i], tab_of[i], lane_of(out, i), times, t1,
+                          t_stop, (solver, rtol, max_steps))
+        if all(lane.y_end is not None for lane in lanes):
+            break
+    else:
+        raise SolverError(f"sweep of network '{nets[0].name}': more than {max_events} events "
+                          f"before t1 = {t1:g} s")
+    stats = {"setup_s": setup_s, "compile_s": fns.compile_s - compiled_before,
+             "run_s": time.perf_counter() - run_start - (fns.compile_s - compiled_in_setup),
+             "rtol": rtol, "atol": atol, "max_steps": max_steps, "lanes": size}
+    return [lane.result(mdl, single, prms[i], tab_of[i], solver, t1, t_stop, stats)
+            for i, lane in enumerate(lanes)]
 
 
 def _after_event(net, mdl, fns, prm, tab, t_end, last, mask, branch, gate):

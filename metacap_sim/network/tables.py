@@ -33,9 +33,38 @@ class HermiteTable(NamedTuple):
 def hermite(table: HermiteTable, u, xp):
     """The cubic Hermite interpolant of ``table`` at ``u`` (see the module docstring); ``xp``
     is numpy or jax.numpy."""
-    knots, values, slopes = table
+    n = table.u.shape[-1]
+    return _interpolant(table, u, xp.clip(xp.searchsorted(table.u, u, side="right") - 1, 0,
+                                          n - 2), xp)
+
+
+def hermite_uniform(table: HermiteTable, u, xp):
+    """:func:`hermite` on a table of equally spaced knots (:func:`on_uniform_knots`): the
+    interval is i = floor((u - u_0) / du), found without a search. Under ``jax.vmap`` over
+    tables of their own (a sweep), a search costs a chain of gathers per look-up and lane;
+    this is one gather per array."""
+    knots = table.u
     n = knots.shape[-1]
-    i = xp.clip(xp.searchsorted(knots, u, side="right") - 1, 0, n - 2)
+    step = (knots[-1] - knots[0]) / (n - 1)
+    wide = step > 0
+    place = (u - knots[0]) / xp.where(wide, step, 1.0)
+    i = xp.clip(xp.floor(xp.where(wide & (place > 0), place, 0.0)), 0, n - 2).astype(int)
+    return _interpolant(table, u, i, xp)
+
+
+def on_uniform_knots(table: HermiteTable, polish, xp):
+    """``table`` tabulated again on equally spaced knots over the same range (as many),
+    for :func:`hermite_uniform`: the values read from ``table``, then ``polish(u, v)``
+    returns them exact with their exact slopes, (v, dv/du) (Newton steps on the curve), so
+    the new table is as exact as ``table`` at its knots. JAX or NumPy (``xp``)."""
+    u = xp.linspace(table.u[0], table.u[-1], table.u.shape[-1])
+    return HermiteTable(u, *polish(u, hermite(table, u, xp)))
+
+
+def _interpolant(table, u, i, xp):
+    """The cubic Hermite of ``table`` at ``u`` on the knot interval ``i`` (beyond the end
+    knots, the linear continuation)."""
+    knots, values, slopes = table
     u0, u1 = knots[i], knots[i + 1]
     h = u1 - u0
     wide = h > 0
