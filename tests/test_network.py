@@ -500,6 +500,30 @@ def test_save_at_keeps_the_snap_and_does_not_recompile(gripper, gripper_network_
     assert abs(again.nodes["chamber"]["p_gauge"][first[0]]) < 1e-6  # t = 0: the start
 
 
+def test_one_chamber_series_are_the_quadrature_levels(gripper):
+    """A one-chamber network's ``series`` carries the one-chamber keys (the SimulationResult
+    interface): at the same output times they are the quadrature level's (gas mass,
+    pressure, cap volume, the pump's flow and delivered mass, the chamber volume)."""
+    from metacap_sim.quasistatic import simulate_quasistatic
+
+    scene, net = gripper
+    times = np.linspace(0.0, net.t1, 6)
+    ours = simulate_network(net, save_at=times, **TIGHT)
+    quad = simulate_quasistatic(scene, save_at=times)
+    assert ours.device_names == ("pump",)
+    i, j = first_index(ours.t, times), first_index(quad.series["t"], times)  # not the snap
+    s = {k: v[i] for k, v in ours.series.items()}
+    q = {k: v[j] for k, v in quad.series.items()}
+    for key in ("gas_mass", "volume", "flows"):
+        assert s[key] == rel(q[key], 1e-8)
+    assert s["delivered"] == rel(q["delivered"], 1e-8, abs=1e-20)
+    assert s["p_gauge"] == rel(q["p_gauge"], 1e-7, abs=1e-6)
+    assert s["cap_dv"] == rel(q["cap_dv"], 1e-7, abs=1e-15)
+    assert not s["cap_rate"].any() and "gates" not in s
+    assert s["gas_mass"] - s["gas_mass"][0] == rel(s["delivered"][:, 0], 1e-9, abs=1e-15)
+    assert ours.folds["x_a_m3"] == rel(quad.folds["x_a_m3"], 1e-9)
+
+
 def test_save_at_gives_exactly_the_requested_times_plus_the_event_points(bench, gripper):
     _, res = bench
     assert np.array_equal(res.t, BENCH_TIMES)

@@ -31,6 +31,8 @@ class NetworkResult:
     species: tuple
     element_nodes: dict
     at_t1: dict  # the state at t1 (``final``), whether or not t1 is an output time
+    gates: np.ndarray | None = None  # (points, gated edges) open (1) / shut (0)
+    folds: dict | None = None  # the first cap's stability limits (and landings) [m^3]
 
     @classmethod
     def from_pieces(cls, net, mdl, fns, prm, tab, pieces, events, solver, t1, step_pieces,
@@ -40,6 +42,12 @@ class NetworkResult:
         inertial snaps are found on them); ``end``: the piece of the one state at t1."""
         start = time.perf_counter()
         ts, ys, ob = _observed(fns, prm, tab, pieces + [end])
+        gates = np.concatenate([np.broadcast_to(p[3], (p[0].size, p[3].size))
+                                for p in pieces])
+        folds = None
+        if mdl.caps:
+            folds = {f"{key}_m3": float(tab["caps"][0][key]) for key in
+                     ("x_a", "x_b", "landing_up", "landing_down") if key in tab["caps"][0]}
         p0 = prm["p0"]
         nodes = {node.name: {"p_gauge": ob["p"][:, j] - p0, "temperature": ob["temperature"][:, j],
                              "volume": ob["volume"][:, j], "mass": ob["masses"][:, j, :]}
@@ -69,6 +77,9 @@ class NetworkResult:
         nodes = {name: {k: v[:n] for k, v in node.items()} for name, node in nodes.items()}
         for e in elements.values():
             e["dv"] = e["dv"][:n]
+        if mdl.level == "inertial":  # the caps' rates and accelerations at the points
+            for k, (_, name, _) in enumerate(mdl.caps):
+                elements[name].update(rate=ob["v"][:, k], accel=ob["a"][:, k])
         flows = {}
         for e, edge in enumerate(net.edges):
             flows[edge.name] = {"q": ob["q_edges"][:, e]}
@@ -111,7 +122,8 @@ class NetworkResult:
                                   "law or change the scene")
         return cls(scene=net.name, model=mdl.level, solver=solver, t1=t1, t=ts, nodes=nodes,
                    elements=elements, flows=flows, events=events, stats=stats,
-                   species=tuple(mdl.species), element_nodes=element_nodes, at_t1=final)
+                   species=tuple(mdl.species), element_nodes=element_nodes, at_t1=final,
+                   gates=gates, folds=folds)
 
     # ------------------------------------------------------------------ outputs
     def series_of(self, name):
@@ -137,6 +149,53 @@ class NetworkResult:
             if caps:
                 out["cap_dv_m3"] = out["elements"][caps[0]]["dv_m3"]
             out["actuator_dv_m3"] = sum(out["elements"][a]["dv_m3"] for a in acts)
+        return out
+
+    @property
+    def device_names(self):
+        """The flow devices of a one-chamber network: its sources, then its edges (vents)."""
+        return tuple(name for name, f in self.flows.items() if "delivered" in f) + tuple(
+            name for name, f in self.flows.items() if "delivered" not in f)
+
+    @property
+    def series(self):
+        """The time series of a one-chamber network (one node, as
+        :meth:`Network.from_scene` builds it) under the one-chamber keys (SI): ``t``,
+        ``p_gauge``, ``cap_dv``, ``cap_rate`` and ``cap_accel`` (the inertial cap's; 0 for a
+        quasi-static one), ``actuator_dv`` (the sum), ``gas_mass`` (every species),
+        ``temperature``, ``volume``, ``flows`` and ``delivered`` (points, devices) into the
+        chamber in :attr:`device_names` order (a vent's delivered mass by the mass balance
+        m(t) - m(0) = sum of the deliveries, so for one vent at most), ``gates`` (points,
+        gated vents)."""
+        from ..errors import SceneError
+
+        if len(self.nodes) != 1:
+            raise SceneError(f"series: '{self.scene}' has {len(self.nodes)} chambers; the "
+                             "one-chamber series need one (see nodes, elements, flows)")
+        (node,) = self.nodes.values()
+        zeros = np.zeros(self.t.size)
+        caps = [e for e in self.elements.values() if e["kind"] == "cap"]
+        acts = [e["dv"] for e in self.elements.values() if e["kind"] == "actuator"]
+        mass = node["mass"].sum(axis=1)
+        sources = [f for f in self.flows.values() if "delivered" in f]
+        vents = [f for f in self.flows.values() if "delivered" not in f]
+        if len(vents) > 1:
+            raise SceneError(f"series: '{self.scene}' has {len(vents)} vents; the delivered "
+                             "mass of each follows from the mass balance for one vent only")
+        delivered = [f["delivered"] for f in sources]
+        delivered += [mass - mass[0] - sum(delivered, zeros)] if vents else []
+        flows = [f["q"] for f in sources] + [-f["q"] for f in vents]
+        out = {"t": self.t, "p_gauge": node["p_gauge"], "temperature": node["temperature"],
+               "volume": node["volume"], "gas_mass": mass,
+               "cap_dv": caps[0]["dv"] if caps else zeros,
+               "cap_rate": caps[0].get("rate", zeros) if caps else zeros,
+               "cap_accel": caps[0].get("accel", zeros) if caps else zeros,
+               "actuator_dv": sum(acts, zeros),
+               "flows": np.stack(flows, axis=1) if flows else np.zeros((self.t.size, 0)),
+               "delivered": (np.stack(delivered, axis=1) if delivered
+                             else np.zeros((self.t.size, 0)))}
+        if self.gates is not None and self.gates.shape[1]:
+            out["gates"] = self.gates
         return out
 
     def to_dict(self):
