@@ -7,7 +7,8 @@
 - dense output: swimmer_channel with 2,001 output times against the run without (target
   <= 2x), warm medians, compile separate.
 
-Run:  python benchmarks/one_engine.py   (results/one_engine.json)
+Run:  python benchmarks/one_engine.py [sweep|dense]   (results/one_engine.json; one case:
+results/one_engine_CASE.json)
 """
 
 from __future__ import annotations
@@ -76,8 +77,11 @@ def dense_case():
 
 
 def main():
-    out = {"sweep": sweep_case(), "dense_output": dense_case()}
-    dump("one_engine.json", out)
+    cases = {"sweep": sweep_case, "dense": dense_case}
+    chosen = sys.argv[1:] or list(cases)
+    out = {name: cases[name]() for name in chosen}
+    dump("one_engine.json" if len(chosen) == len(cases) else f"one_engine_{chosen[0]}.json",
+         out)
     for name, case in out.items():
         print(name, {k: v for k, v in case.items() if not k.endswith("runs_s")})
 

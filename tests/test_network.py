@@ -553,12 +553,21 @@ def fin_delay(res):
 
 
 def test_swimmer_channel_fin_lags_the_snap_more_through_a_narrower_channel():
+    """Three channel bores in one vmapped sweep (network_solve.sweep_network): each design's
+    run is the one simulate_network gives it alone (snap to 1e-8), and the fin lags the snap
+    more through a narrower channel."""
     net = load_scene("swimmer_channel")
     assert isinstance(net, Network)
     assert {n.name for n in net.nodes} == {"cap_chamber", "fin_chamber"}
+    bores = (1.5e-3, 1.0e-3, 0.7e-3)
+    runs = network_solve.sweep_network([net.with_parameter("channel.diameter", d)
+                                        for d in bores], **TIGHT)
+    alone = simulate_network(net.with_parameter("channel.diameter", bores[1]), **TIGHT)
+    assert runs[1].snap_times == [rel(alone.snap_times[0], 1e-8)]
+    assert runs[1].final()["nodes"]["fin_chamber"]["p_gauge_pa"] == rel(
+        alone.final()["nodes"]["fin_chamber"]["p_gauge_pa"], 1e-6)
     delays = []
-    for d in (1.5e-3, 1.0e-3, 0.7e-3):
-        res = simulate_network(net.with_parameter("channel.diameter", d))
+    for res in runs:
         (ev,) = [e for e in res.events if e["kind"] == "snap"]
         assert ev["node"] == "cap_chamber" and ev["p_after_pa"] < 0 < ev["p_pa"]
         delays.append(fin_delay(res))
