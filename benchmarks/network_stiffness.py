@@ -1,0 +1,175 @@
+"""Stiffness of a network with a dead volume: solver x dead-node volume x tolerance (issue 20).
+
+The network (isothermal air, rigid nodes): a 100 mL chamber at 50 kPa gauge -> a 0.5 m x
+0.3 mm tube -> a dead node of volume V_d at ambient -> a 40 mm x 2 mm tube -> a 5 mL chamber
+at ambient, run to t1 = 20 s. The long tube and the chambers set time constants of 1-30 s;
+the dead node behind the wide short tube one of about 15 us per mL of V_d (0.3 us at
+0.02 mL), so the stiffness ratio grows as 1/V_d.
+
+For V_d in {2, 0.2, 0.02, 0.002} mL, every solver of the network's table
+(``metacap_sim.network.solve.SOLVERS``) and two tolerances (rtol 1e-5 / atol 1e-7 and the
+hybrid default rtol 1e-8 / atol 1e-10, the default step budget): accepted and rejected steps,
+the error of the node pressures at 21 output times against a scipy Radau reference (the same
+equations written here in NumPy with the package's ``Tube.edge_flow``: node masses as the
+state, rtol 1e-12, atol 1e-12 of the initial masses, the Jacobian by finite differences),
+error = max |P - P_ref| / 50 kPa over the three nodes, and wall time: the first call per
+solver (trace, compile and run: ``first_call_s``) apart from the warm runs (median of up to
+``WARM`` calls, every V_d and tolerance reusing the one compiled program). Only the public
+API is used: ``Network``, ``Node``, ``Edge``, ``simulate_network``.
+
+Run:  python benchmarks/network_stiffness.py      (about 4-5 minutes on the 2-core machine)
+Writes results/network_stiffness.json and results/network_stiffness.png; ``--plot-only``
+redraws the figure from the JSON. Not run by the tests.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from metacap_sim.errors import SolverError
+from metacap_sim.flow import Tube
+from metacap_sim.network import Edge, Network, Node, simulate_network
+from metacap_sim.network.solve import SOLVERS
+from metacap_sim.species import air
+from metacap_sim.units import P_ATM
+
+RESULTS = Path(__file__).parent / "results"
+ML = 1e-6
+T1 = 20.0
+P_START = 50e3  # gauge, in the 100 mL chamber
+DEAD_VOLUMES = [2.0 * ML, 0.2 * ML, 0.02 * ML, 0.002 * ML]
+TOLERANCES = [(1e-5, 1e-7), (1e-8, 1e-10)]
+TIMES = np.linspace(0.0, T1, 21)
+WARM = 3
+LONG, SHORT = Tube(0.5, 0.3e-3), Tube(0.04, 2e-3)
+VOLUMES = (100 * ML, None, 5 * ML)  # the dead node's is the swept one
+
+
+def network(dead_volume):
+    nodes = (Node("supply", VOLUMES[0], pressure=P_START), Node("dead", dead_volume),
+             Node("end", VOLUMES[2]))
+    edges = (Edge("long", "supply", "dead", LONG), Edge("short", "dead", "end", SHORT))
+    return Network(nodes=nodes, edges=edges, name="dead_volume", t1=T1)
+
+
+def reference(dead_volume):
+    """Gauge pressures [Pa] of the three nodes at TIMES by scipy Radau on the node masses."""
+    from scipy.integrate import solve_ivp
+
+    gas = air()
+    rt = gas.gas_constant * gas.temperature
+    volumes = np.array([VOLUMES[0], dead_volume, VOLUMES[2]])
+    m0 = (P_ATM + np.array([P_START, 0.0, 0.0])) * volumes / rt
+
+    def rhs(t, m):
+        p = m * m0 / volumes * rt
+        q1 = LONG.edge_flow(p[0], p[1], gas, gas)
+        q2 = SHORT.edge_flow(p[1], p[2], gas, gas)
+        return np.array([-q1, q1 - q2, q2]) / m0
+
+    sol = solve_ivp(rhs, (0.0, T1), np.ones(3), method="Radau", t_eval=TIMES, rtol=1e-12,
+                    atol=1e-12)
+    assert sol.success, sol.message
+    return sol.y.T * m0 / volumes * rt - P_ATM, int(sol.nfev)
+
+
+def one_run(net, solver, rtol, atol):
+    start = time.perf_counter()
+    try:
+        res = simulate_network(net, solver=solver, rtol=rtol, atol=atol, save_at=TIMES)
+    except SolverError as err:
+        return {"ok": False, "error": str(err), "wall_s": time.perf_counter() - start}
+    p = np.stack([res.nodes[n]["p_gauge"] for n in ("supply", "dead", "end")], axis=1)
+    idx = np.searchsorted(res.t, TIMES)
+    return {"ok": True, "p": p[idx], "steps": res.stats["steps"],
+            "rejected": res.stats["rejected_steps"], "compile_s": res.stats["compile_s"],
+            "wall_s": time.perf_counter() - start}
+
+
+def main(log=print):
+    refs = {}
+    for vd in DEAD_VOLUMES:
+        start = time.perf_counter()
+        refs[vd], nfev = reference(vd)
+        log(f"reference V_d = {vd / ML:g} mL: Radau {nfev} evaluations, "
+            f"{time.perf_counter() - start:.1f} s")
+    rows = []
+    for solver in SOLVERS:
+        first = None
+        for vd in DEAD_VOLUMES:
+            net = network(vd)
+            for rtol, atol in TOLERANCES:
+                runs = [one_run(net, solver, rtol, atol)]
+                if first is None:  # the call that traced and compiled
+                    first = runs[0]
+                    runs.append(one_run(net, solver, rtol, atol))
+                warm = runs[1:] if len(runs) > 1 else runs
+                while len(warm) < WARM and warm[-1]["ok"]:  # a failure is timed once
+                    warm.append(one_run(net, solver, rtol, atol))
+                r = warm[-1]
+                row = {"solver": solver, "dead_volume_ml": vd / ML, "rtol": rtol,
+                       "atol": atol, "ok": r["ok"],
+                       "warm_s": float(np.median([w["wall_s"] for w in warm])),
+                       "first_call_s": first["wall_s"]}
+                if r["ok"]:
+                    err = np.max(np.abs(r["p"] - refs[vd])) / P_START
+                    row.update(steps=r["steps"], rejected=r["rejected"], error=float(err))
+                else:
+                    row["error_message"] = r["error"].split("(diffrax")[0].strip()
+                    reached = re.search(r"failed at t = ([0-9.eE+-]+) s", r["error"])
+                    row["t_failed_s"] = float(reached.group(1)) if reached else None
+                rows.append(row)
+                log(f"{solver:9s} V_d {vd / ML:6g} mL rtol {rtol:g}: "
+                    + (f"{row['steps']:6d} steps ({row['rejected']:5d} rejected), error "
+                       f"{row['error']:.1e}, warm {row['warm_s'] * 1e3:8.1f} ms"
+                       if r["ok"] else f"failed: {row['error_message']}"))
+        log(f"{solver}: first call (trace, compile and run) {first['wall_s']:.1f} s")
+    out = {"network": "100 mL at 50 kPa -> 0.5 m x 0.3 mm tube -> V_d -> 40 mm x 2 mm tube "
+                      "-> 5 mL, isothermal air, t1 = 20 s",
+           "error": "max over 21 output times and the 3 nodes of |P - P_ref| / 50 kPa; "
+                    "P_ref: scipy Radau at rtol 1e-12 on the same equations",
+           "rows": rows}
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "network_stiffness.json").write_text(json.dumps(out, indent=1))
+    plot(out)
+
+
+def plot(out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 4, figsize=(17, 4.2))
+    for k, solver in enumerate(SOLVERS):
+        for rtol, ls in ((1e-5, "--"), (1e-8, "-")):
+            rows = [r for r in out["rows"] if r["solver"] == solver and r["rtol"] == rtol]
+            vd = np.array([r["dead_volume_ml"] for r in rows])
+            ok = np.array([r["ok"] for r in rows])
+            label = f"{solver} rtol {rtol:g}"
+            for a, key in zip(ax, ("steps", "error", "warm_s", "t_failed_s")):
+                y = np.array([r.get(key) or np.nan for r in rows], float)
+                a.plot(vd, y, ls, marker="o" if key != "t_failed_s" else "x", color=f"C{k}",
+                       label=label)
+    names = ("accepted steps", "error / 50 kPa", "warm wall time [s] (failed: to the failure)",
+             "t reached before max_steps [s]")
+    for a, name in zip(ax, names):
+        a.set(xscale="log", yscale="log", xlabel="dead volume V_d [mL]", ylabel=name)
+    ax[3].set_title(f"failed runs (t1 = {T1:g} s, 4096 steps)")
+    ax[3].legend(fontsize=7)
+    fig.suptitle("100 mL -> 0.5 m x 0.3 mm -> V_d -> 40 mm x 2 mm -> 5 mL, t1 = 20 s")
+    fig.tight_layout()
+    fig.savefig(RESULTS / "network_stiffness.png", dpi=120)
+
+
+if __name__ == "__main__":
+    if "--plot-only" in sys.argv:
+        plot(json.loads((RESULTS / "network_stiffness.json").read_text()))
+    else:
+        main()
