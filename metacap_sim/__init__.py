@@ -5,7 +5,7 @@ Importing the package is light: JAX, diffrax and CoolProp load only on the paths
 
 from ._version import __version__
 from .coupling import CouplingResult, couple, couple_sweep
-from .dynamics import SimulationResult
+from .result_table import SimulationResult
 from .errors import MetacapError, PVLawError, SceneError, SolverError
 from .features import LawFeatures, law_features
 from .flow import (CheckValve, CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply, Tube,

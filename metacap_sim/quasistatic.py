@@ -741,8 +741,9 @@ def _check_rows(path, t1, per_cycle_nodes):
 # ============================================================================ public API
 def simulate_quasistatic(scene, t1=None, save_at=None, *, points=POINTS, gauss=GAUSS):
     """Simulate an eligible one-chamber ``scene`` (:func:`quasistatic_eligible`) from 0 to
-    ``t1`` [s] by quadrature (module docstring); a :class:`~metacap_sim.dynamics.SimulationResult`
-    with ``model="quasistatic"``, ``solver="quadrature"`` and the hybrid model's series keys.
+    ``t1`` [s] by quadrature (module docstring); a
+    :class:`~metacap_sim.result_table.SimulationResult` with ``model="quasistatic"``,
+    ``solver="quadrature"`` and the one-chamber series keys.
 
     Output times: every quadrature node (``points`` intervals at least per branch piece, the
     cycle of a periodic scene repeated to t1) plus t1; or ``save_at`` (times in [0, t1])
@@ -752,7 +753,7 @@ def simulate_quasistatic(scene, t1=None, save_at=None, *, points=POINTS, gauss=G
     per interval. Raises SceneError for an ineligible scene, SolverError if the cap leaves its
     table before t1.
     """
-    from .dynamics import SimulationResult
+    from .result_table import SimulationResult
 
     start = time.perf_counter()
     _require(scene)
