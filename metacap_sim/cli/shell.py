@@ -45,7 +45,7 @@ OPTION_OF = {"radius": "--radius", "angle": "--angle", "thickness": "--thickness
              "ring_angle": "--ring-angle", "ribs": "--ribs", "rib_thickness": "--rib-thickness",
              "rib_angle": "--rib-angle", "rib_width": "--rib-width",
              "ribs_outside": "--ribs-inside"}
-MAX_ELEMENTS = {"shell": 480, "solid": 120}  # 4 x the defaults: a solve of minutes at most
+MAX_ELEMENTS = {"shell": 480, "solid": 120, "3d": 48}  # 4 x the defaults: a solve of minutes at most
 MAX_MODE = 24  # --modes: Fourier modes 2..24 (the metacap's first unstable one is n = 2 or 3)
 LAW_SPAN = (1e-15, 1e3)  # [m^3]: the volume span of a P-V law (pvlaw)
 
@@ -116,10 +116,11 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
               help="Compressible neo-Hookean: Young's modulus E (with --poisson; not with "
                    "--material mooney-rivlin or gent).")
 @click.option("--poisson", type=float, default=None, help="Poisson's ratio (with E).")
-@click.option("--model", "level", type=click.Choice(["shell", "solid"]), default="shell",
-              show_default=True,
+@click.option("--model", "level", type=click.Choice(["shell", "solid", "3d"]),
+              default="shell", show_default=True,
               help="'shell': the axisymmetric Kirchhoff shell (fast); 'solid': the section "
-                   "meshed through its thickness (Q9 elements; for deep ribs, slower).")
+                   "meshed through its thickness (Q9 elements; for deep ribs, slower); '3d': "
+                   "half a rib pitch in 3-D with discrete ribs (Q2 hexahedra; minutes).")
 @click.option("--rib-model", type=click.Choice(["layer", "beam", "slotted", "bonded"]),
               default=None,
               help="Smeared radial ribs. Shell: 'layer' (default) bonded to the shell "
@@ -129,7 +130,8 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
 @click.option("--elements", type=click.IntRange(min=8), default=None,
               help="Segments (shell, default 120, at most "
                    f"{MAX_ELEMENTS['shell']}) or Q9 elements (solid, default 30, at most "
-                   f"{MAX_ELEMENTS['solid']}) along the meridian.")
+                   f"{MAX_ELEMENTS['solid']}) along the meridian; 3d: hexahedra from pole to "
+                   f"edge (default 12, at most {MAX_ELEMENTS['3d']}).")
 @click.option("--dv-max", type=Quantity("volume", "mL"), default=None,
               help="Largest volume change (default 2.4 x the cap volume: past eversion).")
 @click.option("--modes", "max_mode", type=click.IntRange(min=2, max=MAX_MODE), default=None,
@@ -225,12 +227,15 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
     if load == "volume":
         _check_volume_span(geometry, dv_max)
     level_ribs = SOLID_RIBS if level == "solid" else SHELL_RIBS
-    if rib_model is not None and rib_model not in level_ribs:
+    if level == "3d" and rib_model is not None:
+        raise click.UsageError("--rib-model smears the ribs of the axisymmetric levels; "
+                               "--model 3d meshes them as they are")
+    if level != "3d" and rib_model is not None and rib_model not in level_ribs:
         raise click.UsageError(f"--rib-model {rib_model} is not a rib model of --model {level} "
                                f"(choose {' or '.join(level_ribs)})")
-    rib_model = rib_model or level_ribs[0]
+    rib_model = "discrete" if level == "3d" else rib_model or level_ribs[0]
     if elements is None:
-        elements = 120 if level == "shell" else 30
+        elements = {"shell": 120, "solid": 30, "3d": 12}[level]
     if elements > MAX_ELEMENTS[level]:
         raise click.UsageError(f"--elements {elements}: --model {level} takes 8 to "
                                f"{MAX_ELEMENTS[level]} elements")
@@ -245,8 +250,13 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
               delta_max=delta_max, load_radius=load_radius, modes=modes, full_path=full_path,
               output=output, as_json=as_json, plot=plot, plot_geometry=plot_geometry)
         return
-    path = solve_cap(geometry, material, elements=elements, dv_max=dv_max, model=level,
-                     rib_model=rib_model, modes=modes)
+    if level == "3d":
+        from ..cap_3d import solve_cap_3d
+
+        path = solve_cap_3d(geometry, material, n_phi=elements, n_theta=2, dv_max=dv_max)
+    else:
+        path = solve_cap(geometry, material, elements=elements, dv_max=dv_max, model=level,
+                         rib_model=rib_model, modes=modes)
     if output:
         write_path_csv(path, output, full_path=full_path, normalised=normalised)
     if plot:
