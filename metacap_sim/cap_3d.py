@@ -300,12 +300,14 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
                  bulk_ratio: float = 1000.0, dv_max: float | None = None,
                  stop_after_first_peak: bool = False, max_steps: int = 400,
                  step: float = 0.05, max_step: float = 0.5, min_step: float = 1e-6,
-                 points: int = 60, tol: float = 1e-8, sector=None) -> CapPath:
+                 points: int = 40, tol: float = 1e-8, sector=None) -> CapPath:
     """Trace the volume-controlled equilibrium path of a clamped (ribbed) cap with the 3-D
     sector model (:class:`Cap3DModel`; mesh options of :func:`metacap_sim.cap_sector.
     sector_mesh`). The path runs from the undeformed state until dV reaches ``dv_max``
     [m^3] (default 2.4 x the cap volume: past eversion), or (``stop_after_first_peak``) a
-    few steps past the first pressure maximum. ``step``/``max_step``: initial and largest
+    few steps past the first pressure maximum, or when the path turns back in volume by a
+    quarter of that range (onto another branch, or the first volume fold of a cap that
+    ends there). ``step``/``max_step``: initial and largest
     arclength step in the scaled (x, P) metric; ``points``: at least this many steps over
     [0, dv_max]. Returns a :class:`metacap_sim.shell.CapPath` (dV [m^3], P [Pa], strain
     energy [J]; peaks, valleys and volume folds by cubic Hermite interpolation). Raises
@@ -387,8 +389,8 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
             break
         if V - fe.V0 >= dv_target:
             break
-        if V - fe.V0 < -0.5 * dv_target:
-            stop = "dv_negative"
+        if V - fe.V0 < max(Vs) - fe.V0 - 0.25 * dv_target:
+            stop = "turned_back"  # back by a quarter of the range: another branch
             break
     Ys, Ts = np.array(Ys), np.array(Ts)
     dv, p = np.array(Vs) - fe.V0, Ys[:, -1]

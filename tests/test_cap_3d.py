@@ -75,3 +75,16 @@ def test_refusals_are_one_line():
         sector_mesh(CapGeometry.metacap(rib_width=math.radians(44.9)), sector=math.pi / 9)
     with pytest.raises(SectorMeshError, match="n_phi"):
         sector_mesh(CapGeometry.plain(), n_phi=2)
+
+
+def test_cli_refuses_smeared_rib_models_and_compressible_materials_in_one_line(capsys):
+    from metacap_sim.cli import main
+
+    for argv, text in ((["cap", "--model", "3d", "--rib-model", "layer"],
+                        "meshes them as they are"),
+                       (["cap", "--model", "3d", "--plain", "--youngs-modulus", "1MPa",
+                         "--poisson", "0.3"], "incompressible")):
+        with pytest.raises(SystemExit) as exit_:
+            main(argv)
+        err = capsys.readouterr().err
+        assert exit_.value.code == 2 and text in err and len(err.strip().splitlines()) == 1

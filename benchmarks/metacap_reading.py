@@ -1,0 +1,205 @@
+"""Which reading of the paper's Fig. 1c makes its statements true? (issue 22)
+
+The paper gives the metacap's dimensions (R = 30 mm, phi = 57.85 deg, t/R = 0.075,
+phi_o = 5 deg, phi_c = 8 deg, t_c/R = 0.133, N = 8 radial ribs, phi_r = 47.85 deg,
+theta_r = 35 deg, t_r/R = 0.267) but not what some of them mean. Each reading below is one
+choice of four, traced with the 3-D level (metacap_sim.cap_3d: half a rib pitch, discrete
+ribs, Q2/P1-disc, volume control with arc length; incompressible neo-Hookean,
+mu = 0.36 MPa, kappa/mu = 1000; no constant tuned):
+
+- ``width``: theta_r is each rib's azimuthal width (35 deg of the 45 deg pitch) or the gap
+  between two ribs (``gap``: ribs 10 deg wide);
+- ``side``: ribs (and ring) on the ``convex`` side (the chamber's) or the ``concave`` one;
+- ``span``: the radial ribs run from the ring to the clamp (``clamp``: phi in
+  [Phi - phi_r, Phi]) or from the pole (``pole``: phi in [0, phi_r]);
+- ``heights``: t_r and t_c are ``added`` to the shell or the ``total`` thickness there.
+
+The paper's statements (Fig. 1d-f): the metacap is bistable, with a sharp pressure drop after
+its peak and a negative valley; the thin plain cap (t/R = 0.075) is monostable; the thick one
+(t/R = 0.15) has no fold; the metacap is monostable when t_c/R >= 0.2 or t_r/R <= 0.067 (here
+checked at t_c/R = 0.25 and t_r/R = 0.05 on every reading that makes the metacap bistable).
+Plain caps do not depend on the reading. The part ``convergence`` gives the plain thin cap's
+first peak on three meshes (n_phi = 12, 24, 48) and its observed order, and kappa/mu = 1e4.
+
+Run:  python benchmarks/metacap_reading.py [--parts readings,variants,plain,convergence]
+      [--n-phi 12 --n-theta 3]  (results/metacap_reading.json; resumable: cases already in
+      the JSON at the same mesh are kept)
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from metacap_sim.cap_3d import solve_cap_3d
+from metacap_sim.errors import MetacapError
+from metacap_sim.shell_geometry import DEG, CapGeometry, NeoHookean
+
+OUT = Path(__file__).parent / "results" / "metacap_reading.json"
+R = 0.030
+FACTORS = {"span": ("pole", "clamp"), "width": ("width", "gap"), "side": ("convex", "concave"),
+           "heights": ("added", "total")}
+PAPER = {"t_c": 4e-3, "t_r": 8e-3, "theta_r": 35 * DEG, "phi_r": 47.85 * DEG}
+
+
+def reading_geometry(span, width, side, heights, t_c=PAPER["t_c"], t_r=PAPER["t_r"]):
+    """The metacap of one reading: a CapGeometry and the radial ribs' polar span [rad]."""
+    base = CapGeometry.metacap()
+    pitch = 2 * math.pi / base.ribs
+    rib_width = PAPER["theta_r"] if width == "width" else pitch - PAPER["theta_r"]
+    lift = base.thickness if heights == "total" else 0.0
+    g = CapGeometry.metacap(rib_width=rib_width, ribs_outside=side == "convex",
+                            ring_thickness=max(t_c - lift, 0.0),
+                            rib_thickness=max(t_r - lift, 0.0))
+    rib_span = (g.angle - PAPER["phi_r"], g.angle) if span == "clamp" else (0.0, PAPER["phi_r"])
+    return g, rib_span
+
+
+def summarise(path):
+    """Class, extrema, energies and the path itself (SI) of a CapPath."""
+    try:
+        feats = path.law().features().to_dict()
+    except MetacapError as err:
+        feats = {"class": None, "error": str(err)}
+    drop = None
+    if path.peaks:
+        after = path.p[path.dv > path.peaks[0][0]]
+        if after.size:
+            drop = float((path.peaks[0][1] - after.min()) / path.peaks[0][1])
+    return {"class": feats.get("class"), "features": feats,
+            "peaks": [{"dv_m3": v, "p_pa": p} for v, p in path.peaks],
+            "valleys": [{"dv_m3": v, "p_pa": p} for v, p in path.valleys],
+            "volume_folds": [{"dv_m3": v, "p_pa": p} for v, p in path.volume_folds],
+            "drop_after_peak": drop, "steps": path.steps, "stop_reason": path.stop_reason,
+            "solve_s": round(path.solve_s, 1), "mesh": path.metadata["mesh"],
+            "dv_m3": [float(v) for v in path.dv], "p_pa": [float(p) for p in path.p],
+            "energy_j": [float(e) for e in path.energy]}
+
+
+def run(geometry, rib_span, mesh, **options):
+    try:
+        path = solve_cap_3d(geometry, NeoHookean(), rib_span=rib_span, **mesh, **options)
+    except MetacapError as err:
+        return {"class": None, "error": str(err)}
+    return summarise(path)
+
+
+def load():
+    return json.loads(OUT.read_text()) if OUT.exists() else {}
+
+
+def save(res):
+    OUT.parent.mkdir(exist_ok=True)
+    OUT.write_text(json.dumps(res, indent=1))
+
+
+def statements(res):
+    """Which of the paper's statements each reading makes true."""
+    plain = res.get("plain", {})
+    thin_ok = plain.get("thin", {}).get("class") == "monostable"
+    thick = plain.get("thick", {})
+    thick_ok = bool(thick) and not thick.get("volume_folds") and thick.get("class") is not None
+    out = {}
+    for name, case in res.get("readings", {}).items():
+        valley = case["valleys"][0]["p_pa"] if case.get("valleys") else None
+        var = res.get("variants", {}).get(name, {})
+        out[name] = {
+            "metacap_bistable": case.get("class") == "bistable",
+            "negative_valley": valley is not None and valley < 0,
+            "sharp_drop": (case.get("drop_after_peak") or 0) > 0.5,
+            "thin_monostable": thin_ok, "thick_no_fold": thick_ok,
+            "tc_0.25_monostable": var.get("tc_0.25", {}).get("class") in ("monostable",
+                                                                          "softening",
+                                                                          "monotone")
+            if var else None,
+            "tr_0.05_monostable": var.get("tr_0.05", {}).get("class") in ("monostable",
+                                                                          "softening",
+                                                                          "monotone")
+            if var else None}
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--parts", default="plain,readings,variants,convergence")
+    ap.add_argument("--n-phi", type=int, default=12)
+    ap.add_argument("--n-theta", type=int, default=3)
+    ap.add_argument("--only", default=None, help="comma-separated reading names")
+    args = ap.parse_args(argv)
+    parts = args.parts.split(",")
+    mesh = {"n_phi": args.n_phi, "n_theta": args.n_theta}
+    res = load()
+    res["conditions"] = {"material": "incompressible neo-Hookean, mu = 0.36 MPa",
+                         "bulk_ratio": 1000.0, "mesh": mesh, "sector": "half a rib pitch",
+                         "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}
+    if "plain" in parts:
+        plain = res.setdefault("plain", {})
+        for name, tR in (("thin", 0.075), ("thick", 0.15)):
+            if name not in plain:
+                plain[name] = run(CapGeometry.plain(thickness=tR * R), None,
+                                  {"n_phi": 2 * args.n_phi, "n_theta": 1})
+                save(res)
+                print(name, plain[name]["class"], plain[name].get("peaks"), flush=True)
+    names = ["/".join(c) for c in itertools.product(*FACTORS.values())]
+    if args.only:
+        names = [n for n in names if n in args.only.split(",")]
+    if "readings" in parts:
+        readings = res.setdefault("readings", {})
+        for name in names:
+            if readings.get(name, {}).get("mesh_options") == mesh:
+                continue
+            g, span = reading_geometry(*name.split("/"))
+            t0 = time.perf_counter()
+            readings[name] = dict(run(g, span, mesh), mesh_options=mesh,
+                                  wall_s=round(time.perf_counter() - t0, 1))
+            save(res)
+            c = readings[name]
+            print(name, c["class"], c.get("peaks", [])[:1], c.get("valleys", [])[:1],
+                  c.get("wall_s"), flush=True)
+    if "variants" in parts:
+        variants = res.setdefault("variants", {})
+        for name in names:
+            if res.get("readings", {}).get(name, {}).get("class") != "bistable":
+                continue
+            var = variants.setdefault(name, {})
+            for key, change in (("tc_0.25", {"t_c": 0.25 * R}), ("tr_0.05", {"t_r": 0.05 * R})):
+                if key in var:
+                    continue
+                g, span = reading_geometry(*name.split("/"), **change)
+                var[key] = run(g, span, mesh)
+                save(res)
+                print(name, key, var[key]["class"], flush=True)
+    if "convergence" in parts and "convergence" not in res:
+        g = CapGeometry.plain(thickness=0.075 * R)
+        rows = []
+        for n in (12, 24, 48):
+            p = solve_cap_3d(g, n_phi=n, n_theta=1, stop_after_first_peak=True)
+            rows.append({"n_phi": n, "peak_pa": p.peaks[0][1], "peak_dv_m3": p.peaks[0][0],
+                         "solve_s": round(p.solve_s, 1)})
+            print(rows[-1], flush=True)
+        pk = [r["peak_pa"] for r in rows]
+        order = math.log2(abs(pk[1] - pk[0]) / abs(pk[2] - pk[1]))
+        stiff = solve_cap_3d(g, n_phi=24, n_theta=1, bulk_ratio=1e4, stop_after_first_peak=True)
+        res["convergence"] = {"case": "plain cap t/R = 0.075, first peak", "meshes": rows,
+                              "observed_order": order,
+                              "richardson_pa": pk[2] + (pk[2] - pk[1]) / (2 ** order - 1),
+                              "bulk_ratio_1e4_n_phi_24_pa": stiff.peaks[0][1]}
+        save(res)
+        print(res["convergence"], flush=True)
+    res["statements"] = statements(res)
+    save(res)
+    for name, st in res["statements"].items():
+        print(name, {k: v for k, v in st.items() if v is not None})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
