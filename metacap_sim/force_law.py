@@ -30,13 +30,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputTypeError
+from .errors import InputTypeError, PVLawError
 from .interpolation import INTERPOLATIONS
 from .loaders import check_options, read_law_table
+from .path import FoldingPath
 from .pvlaw import LawKind, TabulatedLaw
 
-__all__ = ["FORCE", "ForceLaw", "as_force_law", "get_force_law", "load_force_law",
-           "shipped_force_law_names"]
+__all__ = ["FORCE", "ForceLaw", "ForcePath", "as_force_law", "get_force_law",
+           "load_force_law", "load_force_path", "shipped_force_law_names"]
 
 FORCE = LawKind(
     short="force", x="delta", y="F", x_word="deflection", y_word="force", x_si="m", y_si="N",
@@ -50,7 +51,8 @@ FORCE = LawKind(
     unit_options=("--length-unit and --force-unit", "length_unit= and force_unit=",
                   "mm and N"),
     keys=("delta_m", "f_n", "zeros_m", "everted_delta_m", "range_m", "noise_n"),
-    barrier="forward", stiffness_key="initial_stiffness_n_per_m")
+    barrier="forward", stiffness_key="initial_stiffness_n_per_m",
+    path_words=("deflection", "deflection", "deflecting", "deflection-controlled"))
 
 OPTIONS = ("interpolation", "extrapolate", "shift_force", "delta_offset", "f0_tol",
            "smoothing")
@@ -122,8 +124,43 @@ def load_force_law(path, length_unit=None, force_unit=None, *, name=None,
         options["interpolation"] = metadata["interpolation"]
     source = str(path)
     law_name = name or metadata.get("name") or Path(source).stem
-    return ForceLaw.from_arrays(delta, force, name=law_name, metadata=metadata, source=source,
-                                lines=lines, **options)
+    try:
+        return ForceLaw.from_arrays(delta, force, name=law_name, metadata=metadata,
+                                    source=source, lines=lines, **options)
+    except PVLawError as err:
+        if "strictly increasing" not in str(err):
+            raise
+        raise PVLawError(f"{err}; if the table is an equilibrium path that folds in "
+                         "deflection, load it as a path: load_force_path(...)") from None
+
+
+class ForcePath(FoldingPath):
+    """A force-deflection equilibrium path (delta [m], F [N]) in path order, delta not
+    necessarily monotone (a cap that snaps back under a rigid indenter, an arc-length run):
+    :class:`~metacap_sim.path.FoldingPath` with a force law's words and units. Its
+    ``inflation_law()`` is the deflection-controlled push as a :class:`ForceLaw` (a jump at
+    fixed delta at each deflection fold), ``deflation_law()`` the pull back; ``dv`` and ``p``
+    hold delta and F. ``f0_tol``/``shift_force`` as for :meth:`ForceLaw.from_arrays`."""
+
+    LAW = ForceLaw
+
+    def __init__(self, delta, force, *, name="path", metadata=None, interpolation="auto",
+                 source=None, lines=None, f0_tol=None, shift_force=False):
+        super().__init__(delta, force, name=name, metadata=metadata,
+                         interpolation=interpolation, source=source, lines=lines,
+                         p0_tol=f0_tol, shift_pressure=shift_force)
+
+
+def load_force_path(path, length_unit=None, force_unit=None, *, name=None,
+                    **options) -> ForcePath:
+    """Load a force-deflection path (delta need not be monotone) from a CSV table or an
+    ``.rpt`` report, as :func:`load_force_law` reads it without the check that delta
+    increases; ``options`` (``interpolation``, ``f0_tol``, ``shift_force``) go to
+    :class:`ForcePath`."""
+    check_options(options, ("interpolation", "f0_tol", "shift_force"), "load_force_path")
+    metadata, delta, force, lines = read_law_table(path, FORCE, length_unit, force_unit)
+    return ForcePath(delta, force, name=name or metadata.get("name") or Path(str(path)).stem,
+                     metadata=metadata, source=str(path), lines=lines, **options)
 
 
 def shipped_force_law_names() -> list[str]:
@@ -139,7 +176,6 @@ def get_force_law(name_or_path, **options) -> ForceLaw:
     :func:`load_force_law`."""
     import difflib
 
-    from .errors import PVLawError
     from .library import data_dir
 
     text = str(name_or_path)

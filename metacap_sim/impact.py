@@ -168,10 +168,40 @@ class ImpactResult:
         return "\n".join(lines)
 
     def plot(self, path):
-        """Draw deflection, speeds, contact force and energies against time."""
-        from .impact_figures import plot_impact
+        """Draw deflection and impactor position, speeds, contact force and energies against
+        time [ms], with the events marked (matplotlib's backend left as it is)."""
+        import matplotlib.pyplot as plt
 
-        plot_impact(self, path)
+        s = self.series
+        t = s["t"] * 1e3
+        fig, axes = plt.subplots(2, 2, figsize=(9, 5.6), sharex=True, layout="constrained")
+        (ax_d, ax_v), (ax_n, ax_e) = axes
+        ax_d.plot(t, s["delta"] * 1e3, label="apex deflection")
+        ax_d.plot(t, s["impactor_x"] * 1e3, "--", label="impactor")
+        ax_d.set(ylabel="position [mm]")
+        ax_v.plot(t, s["speed"], label="apex")
+        ax_v.plot(t, s["impactor_speed"], "--", label="impactor")
+        ax_v.set(ylabel="speed [m/s]")
+        ax_n.plot(t, s["contact_force"], label="contact")
+        if np.any(s["actuator_force"]):
+            ax_n.plot(t, s["actuator_force"], label="actuator")
+        ax_n.set(xlabel="time [ms]", ylabel="force [N]")
+        for key, label in (("kinetic_energy", "kinetic"), ("strain_energy", "strain"),
+                           ("dissipated", "dissipated")):
+            ax_e.plot(t, s[key] * 1e3, label=label)
+        ax_e.set(xlabel="time [ms]", ylabel="energy [mJ]")
+        styles = {"contact": ":", "separation": "-.", "snap": "-", "closed": "--"}
+        shown = set()
+        for ev in self.events:
+            for ax in axes.flat:
+                ax.axvline(ev["t_s"] * 1e3, color="0.5", lw=0.8, ls=styles[ev["kind"]],
+                           label=None if ev["kind"] in shown or ax is not ax_d else ev["kind"])
+            shown.add(ev["kind"])
+        for ax in axes.flat:
+            ax.legend(fontsize=8)
+        fig.suptitle(f"{self.scene}: {self.stats['verdict']}", fontsize=10)
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
 
 
 def simulate_impact(scene, t1=None, *, save_at=None, rtol=None, atol=None,
@@ -194,8 +224,8 @@ def simulate_impact(scene, t1=None, *, save_at=None, rtol=None, atol=None,
 class _Run:
     """The segments of one run and their bookkeeping (events, collision losses)."""
 
-    def __init__(self, scene, t1, rtol, atol, max_steps, times):
-        self.scene, self.t1, self.times = scene, t1, times
+    def __init__(self, scene, t1, rtol, atol, max_steps, times, until=()):
+        self.scene, self.t1, self.times, self.until = scene, t1, times, until
         cap, hit, act = scene.cap, scene.impactor, scene.actuator
         law = cap.law
         feats = law.features()
@@ -211,6 +241,7 @@ class _Run:
         self.prm = {"m": self.m, "mc": self.mc, "c": self.c, "kc": self.kc or 0.0,
                     "rigid": float(self.rigid), "fa": act.force if act else 0.0,
                     "z_down": self.z_down or 0.0, "z_ev": self.z_ev or 0.0,
+                    "f_scale": float(np.max(np.abs(law.f))), "l_scale": law.delta_max,
                     **_padded_table(law)}
         self.wave = act.waveform if act else None
         self.segment = _program(self.wave, max_steps)
@@ -240,7 +271,7 @@ class _Run:
             out, seconds = self.segment(prm, self.rtol, self.atol, t, self.t1, y, mode,
                                         touching, active)
             compile_s += seconds
-            ts, ys, code, mask, n = (np.asarray(a) for a in out)
+            ts, ys, code, gaps, n = (np.asarray(a) for a in out)
             keep = np.isfinite(ts)
             ts, ys = ts[keep], ys[keep]
             if int(code) not in self.segment.ok:
@@ -251,9 +282,10 @@ class _Run:
             steps, rejected = steps + int(n[0]), rejected + int(n[1])
             parts.append((ts, ys, together, w_hit))
             t, y = float(ts[-1]), ys[-1].copy()
-            if not mask.any() or t >= self.t1:
+            if int(code) != self.segment.ok[1] or t >= self.t1:
                 break
-            fired = [EVENTS[k] for k in (2, 3, 0, 1) if mask[k]]
+            due = gaps <= 1e-9  # the events at this time (simultaneous ones too)
+            fired = [EVENTS[k] for k in (2, 3, 0, 1) if due[k]] or [EVENTS[int(np.argmin(gaps))]]
             while fired:
                 kind = fired.pop(0)
                 if kind in ("snap", "closed"):
@@ -283,13 +315,16 @@ class _Run:
                     events.append(self._event("closed", t, y, together, w_hit))
                 if not fired and together and self._pulls(t, y):
                     fired.append("separation")  # e.g. at z_down of an undamped cap
+            if any(e["kind"] in self.until for e in events[1:]):
+                break
         else:
             raise SolverError(f"scene '{self.scene.name}': more than {MAX_SEGMENTS} contact "
                               "events before t1 (a chattering contact); give the cap some "
                               "damping or a contact_stiffness")
         run_s = time.perf_counter() - t0 - compile_s
         series = self._series(parts)
-        self._check_range(series)
+        if not self.until:
+            self._check_range(series)
         stats = self._stats(series, events, (steps, rejected), len(parts), run_s, compile_s)
         if self.times is not None:
             series = _resampled(series, self.times, [e["t_s"] for e in events])
@@ -418,9 +453,10 @@ def _imposed(scene, t1, times):
 
 
 def simulated_threshold_speed(scene, lo=None, hi=None, rel=1e-4):
-    """The impact speed above which ``scene``'s impactor snaps its cap [m/s], by bisection on
-    runs of :func:`simulate_impact` (for damping and soft contacts, where the energy balance
-    has no closed form); inf when the law cannot snap."""
+    """The impact speed above which ``scene``'s impactor snaps its cap [m/s], to the relative
+    width ``rel``, by bisection on runs of the ODE (for damping and soft contacts, where the
+    energy balance has no closed form), from [lo, hi] (default: 0.5 and 1.5 times the rigid
+    undamped v*, widened until the upper end snaps); inf when the law cannot snap."""
     import dataclasses
 
     feats = scene.cap.law.features()
@@ -428,15 +464,20 @@ def simulated_threshold_speed(scene, lo=None, hi=None, rel=1e-4):
         return float("inf")
     base = float(threshold_speed(feats.energy_barrier, scene.impactor.mass, scene.cap.mass))
     lo = base * 0.5 if lo is None else lo
-    hi = base * 4.0 if hi is None else hi
+    hi = base * 1.5 if hi is None else hi
+
+    # each run ends at the snap, or when a rigid contact lets go on the way back (the cap
+    # alone then turns back too), or at a t1 long enough for a start just above the threshold
+    until = ("snap",) + (("separation",) if scene.impactor.contact_stiffness is None else ())
+    t1 = max(scene.t1, 1e3 * _z_down(feats) / base)
 
     def snaps(v):
         hit = dataclasses.replace(scene.impactor, speed=v)
-        run = simulate_impact(dataclasses.replace(scene, impactor=hit))
-        return run.snapped
+        return _Run(dataclasses.replace(scene, impactor=hit), t1, RTOL, ATOL, 4096, None,
+                    until=until).result().snapped
 
     while not snaps(hi):
-        lo, hi = hi, hi * 2
+        lo, hi = hi, hi * 1.5
         if hi > 1e3 * base:
             return float("inf")
     while hi - lo > rel * hi:
@@ -513,39 +554,40 @@ class _Segment:
             du = jnp.where(joint, a_joint, a_cap)
             return jnp.stack([dx, dv, dd, du, c * dd**2, -fa * dd])
 
-        def contact_force(t, y, args, **kwargs):
+        def distances(t, y, args):
+            """How far each event is, scaled to order one: each g_i > 0 before event i and
+            0 at it (1 while inactive): the contact force (a rigid contact's N, a penalty
+            contact's overlap x - delta), the gap delta - x while apart, z_down - delta and
+            z_e - delta."""
             prm, mode, touching, active = args
             x, v, d, u, f, fa = forces(t, y, args)
             rigid = prm["rigid"] > 0
-            value = jnp.where(rigid, prm["m"] * (f + prm["c"] * u + fa)
-                              / jnp.where(rigid, prm["m"] + prm["mc"], 1.0), x - d)
-            on = active[0] & jnp.where(rigid, mode == 0, touching)
-            return jnp.where(on, value, 1.0)
+            n = prm["m"] * (f + prm["c"] * u + fa) / jnp.where(rigid, prm["m"] + prm["mc"], 1.0)
+            push = jnp.where(rigid, n / prm["f_scale"], (x - d) / prm["l_scale"])
+            return jnp.stack([
+                jnp.where(active[0] & jnp.where(rigid, mode == 0, touching), push, 1.0),
+                jnp.where(active[1], (d - x) / prm["l_scale"], 1.0),
+                jnp.where(active[2], (prm["z_down"] - d) / prm["l_scale"], 1.0),
+                jnp.where(active[3], (prm["z_ev"] - d) / prm["l_scale"], 1.0)])
 
-        def gap(t, y, args, **kwargs):
-            prm, mode, touching, active = args
-            return jnp.where(active[1], y[0] - y[2], -1.0)
-
-        def snap(t, y, args, **kwargs):
-            prm, mode, touching, active = args
-            return jnp.where(active[2], y[2] - prm["z_down"], -1.0)
-
-        def closed(t, y, args, **kwargs):
-            prm, mode, touching, active = args
-            return jnp.where(active[3], y[2] - prm["z_ev"], -1.0)
+        def first(t, y, args, **kwargs):
+            return jnp.min(distances(t, y, args))
 
         term = dfx.ODETerm(field)
-        event = dfx.Event((contact_force, gap, snap, closed),
-                          root_finder=optx.Newton(rtol=1e-10, atol=1e-14),
-                          direction=(False, True, True, True))
+        # one scalar condition: the first event to come; bisection between the steps, as the
+        # minimum has kinks where the nearest event changes
+        event = dfx.Event(first, root_finder=optx.Bisection(rtol=1e-13, atol=1e-15),
+                          direction=False)
 
         def segment(prm, rtol, atol, t0, t1, y0, mode, touching, active):
-            sol = dfx.diffeqsolve(term, dfx.Tsit5(), t0, t1, None, y0,
-                                  args=(prm, mode, touching, active),
+            args = (prm, mode, touching, active)
+            sol = dfx.diffeqsolve(term, dfx.Tsit5(), t0, t1, None, y0, args=args,
                                   saveat=dfx.SaveAt(t0=True, steps=True),
                                   stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
                                   event=event, max_steps=max_steps, throw=False)
-            return (sol.ts, sol.ys, sol.result._value, jnp.stack(sol.event_mask),
+            last = jnp.max(jnp.where(jnp.isfinite(sol.ts), jnp.arange(sol.ts.size), 0))
+            return (sol.ts, sol.ys, sol.result._value,
+                    distances(sol.ts[last], sol.ys[last], args),
                     jnp.stack([sol.stats["num_steps"], sol.stats["num_rejected_steps"]]))
 
         self._jit = jax.jit(segment)

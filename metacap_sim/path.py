@@ -53,7 +53,7 @@ import numpy as np
 
 from . import ppoly
 from .errors import PVLawError
-from .pvlaw import check_magnitudes, checked_points
+from .pvlaw import PVLaw, check_magnitudes, checked_points
 
 __all__ = ["Fold", "FoldingPath"]
 
@@ -83,37 +83,43 @@ class FoldingPath:
     ``source``/``lines`` (file and 1-based line of each point) go into messages.
     """
 
+    LAW = PVLaw  # the class of the laws it implies; its KIND words the messages
+
     def __init__(self, dv, p, *, name="path", metadata=None, interpolation="auto",
                  source=None, lines=None, p0_tol=None, shift_pressure=False):
+        kind = self.LAW.KIND
+        x, xu, y, yu = kind.x, kind.x_si, kind.y, kind.y_si
+        what, smallest, rising, _ = kind.path_words
         where = source or name
         if interpolation not in PATH_INTERPOLATIONS:
             raise PVLawError(f"{where}: path interpolation '{interpolation}' is not one of "
                              f"{', '.join(PATH_INTERPOLATIONS)}")
-        dv, p, lines, at = checked_points(dv, p, where, source, lines, "point")
+        dv, p, lines, at = checked_points(dv, p, where, source, lines, "point", kind)
         if dv.size < 4:
             raise PVLawError(f"{where}: {dv.size} points; a path needs at least 4")
-        check_magnitudes(where, dv, p, "path")
+        check_magnitudes(where, dv, p, "path", kind)
         span = np.max(np.abs(dv))
         if abs(dv[0]) > 1e-9 * span:
-            raise PVLawError(f"{at(0)}: the path starts at dV = {dv[0]:.6g} m^3; it must start "
-                             "at 0 (the undeformed state)")
+            raise PVLawError(f"{at(0)}: the path starts at {x} = {dv[0]:.6g} {xu}; it must "
+                             "start at 0 (the undeformed state)")
         dv[0] = 0.0
         low = np.flatnonzero(dv < -1e-9 * span)
         if low.size:
-            raise PVLawError(f"{at(low[0])}: dV = {dv[low[0]]:.6g} m^3 < 0; a path's volume "
-                             "change stays >= 0 (the undeformed state is its smallest volume)")
+            raise PVLawError(f"{at(low[0])}: {x} = {dv[low[0]]:.6g} {xu} < 0; a path's {what} "
+                             f"stays >= 0 (the undeformed state is its smallest {smallest})")
         if dv[1] <= 0:
-            raise PVLawError(f"{at(1)}: dV = {dv[1]:.6g} m^3 after 0; a path must start by "
-                             "inflating (dV rising from 0)")
+            raise PVLawError(f"{at(1)}: {x} = {dv[1]:.6g} {xu} after 0; a path must start by "
+                             f"{rising} ({x} rising from 0)")
         top = np.max(np.abs(p))
         if not top > 0:
-            raise PVLawError(f"{where}: every pressure is zero")
+            raise PVLawError(f"{where}: every {kind.y_word} is zero")
         tol = 1e-4 * top if p0_tol is None else float(p0_tol)
         if shift_pressure:
             p = p - p[0]
         elif abs(p[0]) > tol:
-            raise PVLawError(f"{at(0)}: P(0) = {p[0]:.6g} Pa; a path must start at zero gauge "
-                             f"pressure (|P(0)| <= {tol:.3g} Pa), or pass shift_pressure=True")
+            raise PVLawError(f"{at(0)}: {y}(0) = {p[0]:.6g} {yu}; a path must start at zero "
+                             f"{kind.zero} (|{y}(0)| <= {tol:.3g} {yu}), or pass "
+                             f"{kind.options[1]}=True")
         self.name = name
         self.metadata = dict(metadata or {})
         if source:
@@ -294,21 +300,22 @@ class FoldingPath:
         return dv[keep], p[keep], jumps
 
     def _law(self, direction, name, jump_width, options):
-        from .pvlaw import PVLaw
-
+        kind = self.LAW.KIND
         if not self.folds:
             dv, p, jumps = self.dv, self.p, []
         else:
             dv, p, jumps = self._branch(direction, jump_width)
-        kind = "inflation" if direction > 0 else "deflation"
+        way = "inflation" if direction > 0 else "deflation"
+        xu = kind.x_si.replace("^", "")
         meta = dict(self.metadata)
-        meta["law"] = f"volume-controlled {kind} of path '{self.name}'" + (
-            " (jumps at fixed dV at " + "; ".join(f"{v:.6g} m3 {a:.6g} -> {b:.6g} Pa"
-                                                 for v, a, b in jumps) + ")" if jumps else "")
+        meta["law"] = f"{kind.path_words[3]} {way} of path '{self.name}'" + (
+            f" (jumps at fixed {kind.x} at " + "; ".join(
+                f"{v:.6g} {xu} {a:.6g} -> {b:.6g} {kind.y_si}" for v, a, b in jumps) + ")"
+            if jumps else "")
         if jumps:
             options.setdefault("interpolation", "pchip")
-        options.setdefault("p0_tol", float("inf"))  # the path was validated
-        return PVLaw.from_arrays(dv, p, name=name or self.name, metadata=meta, **options)
+        options.setdefault(kind.options[0], float("inf"))  # the path was validated
+        return self.LAW.from_arrays(dv, p, name=name or self.name, metadata=meta, **options)
 
     def inflation_law(self, name=None, *, jump_width=1e-6, **options):
         """The volume-controlled inflation law as a :class:`PVLaw`: the path while dV
@@ -324,8 +331,11 @@ class FoldingPath:
         return self._law(-1, name, jump_width, options)
 
     def __repr__(self):
-        return (f"FoldingPath('{self.name}', {self.dv.size} points, dV up to "
-                f"{np.max(self.dv) * 1e6:.4g} mL, {len(self.folds)} volume fold(s), "
+        kind = self.LAW.KIND
+        unit, f = kind.shown
+        return (f"{type(self).__name__}('{self.name}', {self.dv.size} points, {kind.x} up to "
+                f"{np.max(self.dv) * f:.4g} {unit}, {len(self.folds)} "
+                f"{kind.path_words[1]} fold(s), "
                 f"{self.interpolation})")
 
 

@@ -64,6 +64,9 @@ class LawKind:
     keys: tuple  # JSON keys: (point x, point y, zeros, everted, range, noise)
     barrier: str  # "reverse": E(z_down) - E(everted); "forward": E(z_down)
     stiffness_key: str | None = None  # JSON key of the initial slope y'(0), if reported
+    # the words of a folding path (metacap_sim.path): what x is, how it starts rising, what
+    # controls the laws it implies
+    path_words: tuple = ("volume change", "volume", "inflating", "volume-controlled")
 
 
 PV = LawKind(

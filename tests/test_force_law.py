@@ -196,3 +196,24 @@ def test_any_force_table_loads_or_fails_in_one_line(tmp_path, text):
     assert feats.law_class in ("bistable", "monostable", "monotone", "softening", "irregular")
     if feats.energy_barrier is not None:
         assert math.isfinite(feats.energy_barrier)
+
+
+def test_a_force_path_that_folds_gives_the_deflection_controlled_push(tmp_path):
+    """A path whose deflection turns back (snap-back under a rigid indenter): the push jumps
+    at fixed delta from the fold to the later branch, as a P-V path's inflation law does."""
+    from metacap_sim.force_law import load_force_path
+
+    s = np.linspace(0.0, 1.0, 201)
+    delta = 10e-3 * s + 2e-3 * np.sin(2 * np.pi * s)  # turns back near s = 0.4, on at 0.6
+    force = 3.0 * np.sin(np.pi * s) + 0.5 * s
+    path = write(tmp_path, "delta [mm],F [N]\n" + "\n".join(
+        f"{d * 1e3:.12g},{f:.12g}" for d, f in zip(delta, force)))
+    folding = load_force_path(path)
+    assert [f.kind for f in folding.folds] == ["max", "min"]
+    push = folding.inflation_law()
+    assert isinstance(push, ForceLaw) and np.all(np.diff(push.delta) > 0)
+    assert "deflection-controlled inflation" in push.metadata["law"]
+    with pytest.raises(PVLawError, match="delta must be strictly increasing; if the table is "
+                       "an equilibrium path"):
+        load_force_law(path)
+    assert "delta up to" in repr(folding) and "deflection fold(s)" in repr(folding)

@@ -1,6 +1,6 @@
 """Write the shipped force-deflection laws: bistable cubics F(delta) for the passive gripper.
 
-    F(delta) = k0 delta (1 - delta / z_down) (1 - delta / z_e)      [N], delta in [0, 1.25 z_e]
+    F(delta) = k0 delta (1 - delta / z_down) (1 - delta / z_e)      [N], delta in [0, 1.5 z_e]
 
 k0 [N/m] is the initial stiffness of the paper's metacap (R = 30 mm, t = 2.25 mm, Fig. 1f/g
 geometry) under an apex point load computed by metacap_sim.cap_load (shell level, 60
@@ -33,7 +33,7 @@ def cubic(delta, k0, z_down=Z_DOWN, z_e=Z_E):
 
 def write(name, mu, folder):
     k0 = K0_ELITE32 * mu / MU["elite32"]
-    delta = np.linspace(0.0, 1.25 * Z_E, ROWS)
+    delta = np.linspace(0.0, 1.5 * Z_E, ROWS)
     lines = [
         f"# name: {name}",
         "# source: bistable cubic F = k0 delta (1 - delta/z_down) (1 - delta/z_e) (see "

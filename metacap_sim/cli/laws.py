@@ -114,7 +114,7 @@ def plot(laws, read_law, output):
     if any(forces) and not all(forces):
         raise click.UsageError("force laws and P-V laws do not share axes; plot them apart")
     if all(forces):
-        from ..impact_figures import plot_force_laws
+        from ..force_figures import plot_force_laws
 
         plot_force_laws(loaded, output)
     else:
