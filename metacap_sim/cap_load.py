@@ -277,7 +277,8 @@ def apex_load_curve(geometry: CapGeometry | None = None, material=None, *,
         if load_radius > 0:
             raise
         raise SolverError(f"{err} (a point load kinks the pole of a thick shell: spread it "
-                          "over a load radius of about the thickness)") from None
+                          "over a load radius of about the thickness, load_radius= or "
+                          "--load-radius)") from None
     peaks, valleys, folds = ([(d * R, F * fN) for d, F in pts] for pts in trace.landmarks())
     r_s, z_s = meridians(fe, trace.y if keep_shapes else trace.y[:0])
     solve_s = time.perf_counter() - t_start
