@@ -263,6 +263,8 @@ class Tube:
         laminar = g_lam * d / mu <= RE_LAMINAR
         if fanno:
             laminar = laminar & (g_lam * xp.sqrt(rt) <= p2)
+        if xp is np and np.all(laminar):
+            return g_lam
         # the other states by Newton; laminar ones solve a stand-in (p1 = 2 p2), so no NaN
         # of theirs reaches a gradient through the branch not taken
         hi = xp.where(laminar, 2.0 * p2, p1)
@@ -349,9 +351,11 @@ class Tube:
             mach = np.minimum(mach, 1.0)  # the exit at the sonic pressure once choked
         cf = darcy_friction(re)[0] * self.length / (2.0 * self.diameter)
         share = np.log(p1 / p2) / cf
-        checks = [(mach >= 1.0 - 1e-9, lambda i: f"exit speed reaches the isothermal sound "
-                   f"speed sqrt(R T) (choked exit, M = {g[i] * np.sqrt(rt[i]) / p2[i]:.3g} "
-                   f"at p1 = {p1[i]:.6g} Pa, p2 = {p2[i]:.6g} Pa)"),
+        limit = ("choked exit" if self.balance == "fanno" else
+                 "the long-tube law has no choked limit: use balance 'fanno'")
+        checks = [(mach >= 1.0 - 1e-9, lambda i: f"the exit speed G R T / p reaches the "
+                   f"isothermal sound speed sqrt(R T) ({limit}; p1 = {p1[i]:.6g} Pa, "
+                   f"p2 = {p2[i]:.6g} Pa, G sqrt(R T) = {g[i] * np.sqrt(rt[i]):.6g} Pa)"),
                   (re > RE_BLASIUS_MAX, lambda i: f"Re = {re[i]:.3g} beyond Blasius' range "
                    f"(Re <= {RE_BLASIUS_MAX:.0e})")]
         if self.balance == "friction":
