@@ -20,6 +20,15 @@ API is used: ``Network``, ``Node``, ``Edge``, ``simulate_network``.
 Run:  python benchmarks/network_stiffness.py      (about 4-5 minutes on the 2-core machine)
 Writes results/network_stiffness.json and results/network_stiffness.png; ``--plot-only``
 redraws the figure from the JSON. Not run by the tests.
+
+``--root-finders`` (an experiment on the engine's internals, not the default run; about
+3 compiles): Kvaerno5 at V_d = 0.02 mL with three root finders for its stages, put in place
+of ``network.solve._solver`` for the run: ``chord`` (the engine's choice for the hybrid level,
+diffrax's VeryChord), ``newton`` (``optx.Newton(rtol, atol)``: its default Cauchy test asks
+|residual| < atol in f-space, below the round-off floor ||J|| eps |y| once a node's time
+constant is under eps |y| / atol ~ 2 us) and ``newton_rate`` (the same Newton stopped by its
+rate of convergence, ``cauchy_termination=False``). Writes
+results/network_stiffness_root_finders.json.
 """
 
 from __future__ import annotations
@@ -140,6 +149,46 @@ def main(log=print):
     plot(out)
 
 
+def root_finders(log=print):
+    """Kvaerno5 with each stage root finder on the 0.02 mL chain (see the module docstring)."""
+    import os
+
+    os.environ["METACAP_SIM_CACHE_DIR"] = "off"  # one program per root finder, not a kept one
+    import diffrax as dfx
+    import optimistix as optx
+
+    from metacap_sim.network import solve
+
+    finders = {"chord": lambda rtol, atol: None,
+               "newton": lambda rtol, atol: optx.Newton(rtol=rtol, atol=atol),
+               "newton_rate": lambda rtol, atol: optx.Newton(rtol=rtol, atol=atol,
+                                                             cauchy_termination=False)}
+    vd = 0.02 * ML
+    ref = reference(vd)[0]
+    rows, engine_solver = [], solve._solver
+    try:
+        for name, finder in finders.items():
+            def make(solver, rtol, atol, level, finder=finder):
+                rf = finder(rtol, atol)
+                return dfx.Kvaerno5() if rf is None else dfx.Kvaerno5(root_finder=rf)
+
+            solve._solver = make
+            solve._COMPILED.clear()
+            for rtol, atol in TOLERANCES:
+                r = one_run(network(vd), "kvaerno5", rtol, atol)
+                row = {"root_finder": name, "rtol": rtol, "ok": r["ok"]}
+                if r["ok"]:
+                    row.update(steps=r["steps"], rejected=r["rejected"],
+                               error=float(np.max(np.abs(r["p"] - ref)) / P_START))
+                else:
+                    row["error_message"] = r["error"].split("(diffrax")[0].strip()
+                rows.append(row)
+                log(row)
+    finally:
+        solve._solver = engine_solver
+    (RESULTS / "network_stiffness_root_finders.json").write_text(json.dumps(rows, indent=1))
+
+
 def plot(out):
     import matplotlib
 
@@ -169,7 +218,9 @@ def plot(out):
 
 
 if __name__ == "__main__":
-    if "--plot-only" in sys.argv:
+    if "--root-finders" in sys.argv:
+        root_finders()
+    elif "--plot-only" in sys.argv:
         plot(json.loads((RESULTS / "network_stiffness.json").read_text()))
     else:
         main()
