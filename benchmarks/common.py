@@ -1,19 +1,21 @@
 """Shared machinery of the speed/accuracy benchmarks (not part of the test suite).
 
 Two kinds of runner solve THE SAME equations, the scaled JAX vector field of
-:class:`metacap_sim.dynamics.Model`:
+:class:`metacap_sim.network.model.NetworkModel` (a one-chamber scene as its one-node
+network, ``Network.from_scene``):
 
-- :class:`OurRunner`: the library's public hook ``dynamics.make_run`` (what ``simulate``
-  runs): tolerances are traced arguments of the jitted solve, so one compilation serves every
-  tolerance of a sweep; results go through ``Run.result`` exactly as in ``simulate`` (events,
+- :class:`OurRunner`: the network engine's ``simulate_network`` (what ``simulate`` runs for
+  the ODE levels): tolerances are traced arguments of the jitted solve, so one compilation
+  serves every tolerance of a sweep; results go through the engine's own finishing (events,
   checks, ``SolverError``). ``check_against_simulate`` verifies that it reproduces
   ``simulate``.
-- :class:`ScipyRunner`: ``scipy.integrate.solve_ivp`` on the public ``dynamics.flat_problem``
-  (``Model.vector_field`` flattened to a vector and jitted, with the analytic Jacobian
-  ``jax.jacfwd`` of it, for Radau/BDF/LSODA); the
-  hybrid model's snaps are terminal ``solve_ivp`` events on ``Model.event_value`` followed by a
+- :class:`ScipyRunner`: ``scipy.integrate.solve_ivp`` on the public
+  ``network.peers.flat_problem`` (``NetworkModel.vector_field`` flattened to a vector and
+  jitted, with the analytic Jacobian ``jax.jacfwd`` of it, for Radau/BDF/LSODA); the
+  hybrid model's snaps are terminal ``solve_ivp`` events on the cap's fold value followed by a
   restart on the other branch at the same state (the jump is a change of branch at fixed gas
-  mass), the inertial model's snap time the crossing of the stability limit x_a (an event).
+  content), the inertial model's snap time the crossing of the stability limit x_a (an
+  event).
 
 Times: ``median_time`` of warm repeats; compile time = first call minus the warm median.
 """
@@ -29,7 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from metacap_sim import dynamics as dyn
+from metacap_sim import simulate
+from metacap_sim.network import Network, simulate_network
+from metacap_sim.network.peers import flat_problem
 
 RESULTS = Path(__file__).parent / "results"
 TOLERANCES = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10]
@@ -59,26 +63,26 @@ def repeats_for(seconds):
 
 # ============================================================================ our solvers
 class OurRunner:
-    """One (scene, model, solver) of the library through its public hook
-    ``dynamics.make_run``: compiled once (tolerances are traced arguments), then each
-    ``run(rtol)`` is one jitted solve plus the library's own finishing (observables, events,
-    checks, ``SolverError``), exactly what ``simulate`` does."""
+    """One (scene, model, solver) of the library through the network engine's
+    ``simulate_network`` (compiled once per structure: tolerances are traced arguments), each
+    ``run(rtol)`` one solve plus the engine's own finishing (observables, events, checks,
+    ``SolverError``), exactly what ``simulate`` does for the ODE levels."""
 
     def __init__(self, scene, model, solver, t1, prm_overrides=None, max_steps=None):
         self.model, self.solver, self.t1 = model, solver, float(t1)
         self.max_steps = max_steps
         self.scene = scene if not prm_overrides else with_parameters(scene, prm_overrides)
-        self.fn = dyn.make_run(self.scene, self.t1, model=model, solver=solver,
-                               max_steps=max_steps)
+        self.net = (self.scene if isinstance(self.scene, Network)
+                    else Network.from_scene(self.scene))
 
     def run(self, rtol):
-        """(SimulationResult, solve seconds, wall seconds of the whole call: solve +
-        observables + events, as ``simulate``)."""
+        """(result, solve seconds, wall seconds of the whole call: solve + observables +
+        events, as ``simulate``)."""
         start = time.perf_counter()
-        raw = self.fn(rtol=rtol, atol=ATOL_RATIO * rtol)
-        res = self.fn.result(raw)
+        res = simulate_network(self.net, self.t1, model=self.model, solver=self.solver,
+                               rtol=rtol, atol=ATOL_RATIO * rtol, max_steps=self.max_steps)
         wall = time.perf_counter() - start
-        return res, raw.run_s, wall
+        return res, res.stats["run_s"], wall
 
 
 def with_parameters(scene, overrides):
@@ -93,15 +97,14 @@ def with_parameters(scene, overrides):
 
 
 def check_against_simulate(scene, model, solver, t1, rtol):
-    """Snap times of the benchmark's runner (``make_run``, compiled at another tolerance
-    first) against a plain ``simulate`` call at the same tolerance: must be identical."""
+    """Snap times of the benchmark's runner (compiled at another tolerance first) against a
+    plain ``simulate`` call at the same tolerance: must be identical."""
     runner = OurRunner(scene, model, solver, t1)
     runner.run(rtol * 10)  # compile at another tolerance, then reuse
     ours = runner.run(rtol)[0]
-    pub = dyn.simulate(scene, t1, model=model, solver=solver, rtol=rtol,
-                       atol=ATOL_RATIO * rtol)
+    pub = simulate(scene, t1, model=model, solver=solver, rtol=rtol, atol=ATOL_RATIO * rtol)
     a, b = ours.snap_times, pub.snap_times
-    return {"make_run_snaps_s": a, "simulate_snaps_s": b,
+    return {"runner_snaps_s": a, "simulate_snaps_s": b,
             "recompiled_for_second_tolerance": ours.stats["compile_s"] > 0,
             "max_abs_diff_s": max((abs(x - y) for x, y in zip(a, b)), default=0.0)
             if len(a) == len(b) else None}
@@ -109,8 +112,8 @@ def check_against_simulate(scene, model, solver, t1, rtol):
 
 # ============================================================================ scipy peers
 class ScipyRunner:
-    """solve_ivp on the model's JAX vector field (``dynamics.flat_problem``: jitted, with the
-    Jacobian by jax.jacfwd)."""
+    """solve_ivp on the model's JAX vector field (``network.peers.flat_problem``: jitted, with
+    the Jacobian by jax.jacfwd)."""
 
     def __init__(self, scene, model, t1, prm_overrides=None):
         self.model, self.t1 = model, float(t1)
@@ -118,7 +121,7 @@ class ScipyRunner:
             scene = with_parameters(scene, prm_overrides)
         if scene.gates:
             raise NotImplementedError("scipy peer: gated vents (valve) not wired")
-        prob = self.problem = dyn.flat_problem(scene, model)
+        prob = self.problem = flat_problem(scene, model)
         self.folds, self.prm, self.y0, self.ix = prob.folds, prob.prm, prob.y0, prob.x_index
         self.nfev, self.budget = 0, SCIPY_MAX_NFEV
 

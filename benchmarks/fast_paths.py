@@ -1,5 +1,5 @@
-"""Fast paths: 256 gripper designs under jax.vmap (``dynamics.sweep``) against 256 sequential
-``simulate`` runs; cold CLI start of ``simulate`` with a warm persistent compilation cache and
+"""Fast paths: 256 gripper designs under jax.vmap (the public ``sweep`` at the hybrid level)
+against 256 sequential ``simulate`` runs; cold CLI start of ``simulate`` with a warm persistent compilation cache and
 with the cache off; cold CLI start of the quasi-static valve (and whether it imports JAX).
 
 Run:  python benchmarks/fast_paths.py   (results/fast_paths.json)
@@ -40,22 +40,23 @@ def cold(args, repeat, env=None):
 
 
 def vmap_designs():
-    from metacap_sim import dynamics as dyn
+    from metacap_sim import simulate, sweep
     from metacap_sim.network.scene_file import load_scene
+    from metacap_sim.network.solve import DEFAULT_SOLVER
 
     scene = load_scene("gripper_90mL")
     v0 = np.linspace(30e-6, 120e-6, N)
     out = {"designs": N, "parameter": "chamber.volume 30-120 mL", "model": "hybrid",
-           "solver": dyn.DEFAULT_SOLVER["hybrid"], "t1_s": 5.0}
+           "solver": DEFAULT_SOLVER["hybrid"], "t1_s": 5.0}
     try:
         start = time.perf_counter()
-        first = dyn.sweep(scene, 5.0, "chamber.volume", v0)
+        first = sweep(scene, 5.0, "chamber.volume", v0, model="hybrid")
         out["first_call_s"] = time.perf_counter() - start
         out["compile_s"] = first[0].stats["compile_s"]
         runs, walls = [], []
         for _ in range(3):
             start = time.perf_counter()
-            res = dyn.sweep(scene, 5.0, "chamber.volume", v0)
+            res = sweep(scene, 5.0, "chamber.volume", v0, model="hybrid")
             walls.append(time.perf_counter() - start)
             runs.append(res[0].stats["run_s"])
         out["warm_vmapped_solve_s"] = statistics.median(runs)
@@ -65,10 +66,10 @@ def vmap_designs():
         out["vmap_failure"] = failure_text(err)
         snaps_v = None
     # sequential: one compile, then 256 warm simulate() calls
-    dyn.simulate(dataclass_with_v0(scene, v0[0]), 5.0)
+    simulate(scene.with_parameter("chamber.volume", v0[0]), 5.0, model="hybrid")
     solve, start, snaps_s = 0.0, time.perf_counter(), []
     for v in v0:
-        r = dyn.simulate(dataclass_with_v0(scene, v), 5.0)
+        r = simulate(scene.with_parameter("chamber.volume", v), 5.0, model="hybrid")
         solve += r.stats["run_s"]
         snaps_s.append(r.snap_times[0] if r.snap_times else None)
     out["sequential_simulate_wall_s"] = time.perf_counter() - start
@@ -82,12 +83,6 @@ def vmap_designs():
             out["speedup_end_to_end"] = (out["sequential_simulate_wall_s"]
                                          / out["warm_sweep_call_s"])
     return out
-
-
-def dataclass_with_v0(scene, v):
-    import dataclasses
-
-    return dataclasses.replace(scene, chamber=dataclasses.replace(scene.chamber, volume=float(v)))
 
 
 def imports_of_valve_cli():

@@ -29,10 +29,9 @@ separate figures):
    (``python -c`` import + load + one default ``simulate_network``, timed as a whole from
    outside) with ``METACAP_SIM_CACHE_DIR=off`` and with the default cache warm (issue target:
    < 3 s with a warm compile cache).
-5. gripper_90mL: the first snap time by the network engine (``Network.from_scene``), the
-   quasi-static level (``simulate_quasistatic``) and the one-chamber hybrid model
-   (``dynamics.make_run``): warm medians, ratios, and their snap times against the quadrature
-   at 800 intervals x 8 Gauss points.
+5. gripper_90mL: the first snap time by the network engine (``Network.from_scene``) and the
+   quasi-static level (``simulate_quasistatic``): warm medians, ratios, and their snap times
+   against the quadrature at 800 intervals x 8 Gauss points.
 
 Run:  python benchmarks/network_speed.py     (~2-3 minutes on the 2-core machine)
 Writes results/network_speed.json and results/network_speed.png; ``--plot-only`` redraws
@@ -468,7 +467,6 @@ def main():
 
 
 def gripper():
-    from metacap_sim import dynamics as dyn
     from metacap_sim.quasistatic import simulate_quasistatic
 
     scene = load_scene("gripper_90mL")
@@ -486,18 +484,11 @@ def gripper():
         return first_snap(simulate_network(net, t1, solver="tsit5", rtol=tol[0],
                                            atol=tol[1]).events)
 
-    run = dyn.make_run(scene, t1, model="hybrid", solver="tsit5")
-
-    def hybrid():
-        return first_snap(run.result(run(rtol=tol[0], atol=tol[1])).events)
-
     def quasistatic():
         return first_snap(simulate_quasistatic(scene, t1=t1).events)
 
     for name, fn, how in (("network tsit5", network,
                            f"simulate_network rtol {tol[0]:g}, atol {tol[1]:g}"),
-                          ("hybrid tsit5 (make_run)", hybrid,
-                           f"make_run, rtol {tol[0]:g}, atol {tol[1]:g}, run + result"),
                           ("quasistatic", quasistatic, "simulate_quasistatic defaults")):
         start = time.perf_counter()
         first = fn()
@@ -506,10 +497,8 @@ def gripper():
         res[name] = {"how": how, "first_call_s": first_s, "seconds": sec, "repeats": reps,
                      "t_snap_s": t, "error": abs(t - ref) / ref}
     base = res["quasistatic"]["seconds"]
-    for name in ("network tsit5", "hybrid tsit5 (make_run)", "quasistatic"):
+    for name in ("network tsit5", "quasistatic"):
         res[name]["ratio_to_quasistatic"] = res[name]["seconds"] / base
-    res["ratio_network_to_hybrid"] = (res["network tsit5"]["seconds"]
-                                      / res["hybrid tsit5 (make_run)"]["seconds"])
     print("gripper_90mL:", {k: (f"{v['seconds'] * 1e3:.2f} ms", f"{v['error']:.1e}")
                             for k, v in res.items() if isinstance(v, dict) and "seconds" in v})
     return res
@@ -606,12 +595,11 @@ def summary(out):
               f"optimistix {imp['jax_diffrax_optimistix_s']:.2f} s)")
     g = out["gripper_90mL"]
     print("\ngripper_90mL first snap (warm median; error vs quadrature 800 x 8):")
-    for k in ("network tsit5", "hybrid tsit5 (make_run)", "quasistatic"):
+    for k in ("network tsit5", "quasistatic"):
         v = g[k]
         print(f"  {k:<26} {ms(v['seconds']):>10}  error {v['error']:.1e}  "
               f"{v['ratio_to_quasistatic']:.2f}x the quasistatic time  (first call "
               f"{v['first_call_s']:.2f} s)")
-    print(f"  network / hybrid = {g['ratio_network_to_hybrid']:.2f}")
 
 
 if __name__ == "__main__":

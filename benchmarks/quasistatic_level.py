@@ -4,7 +4,7 @@ Three ways to the first snap time of gripper_90mL, measured side by side in this
 
 - quadrature: ``metacap_sim.quasistatic.opening_times`` (t = integral m'/q dx to the fold) and
   ``simulate_quasistatic`` (the whole run to t1, with series and events);
-- the hybrid model: ``dynamics.make_run`` (diffrax, jitted, tolerances traced), over rtol;
+- the hybrid model: the network engine (diffrax, jitted, tolerances traced), over rtol;
 - the textbook formulation with scipy ``solve_ivp``: state = gas mass m, the cap volume by
   ``scipy.optimize.brentq`` on its branch at every call (m(x) = m), dm/dt = q(p(x)), a terminal
   event at m = m(x_a); LSODA, Radau and RK45 over rtol.
@@ -12,7 +12,7 @@ Three ways to the first snap time of gripper_90mL, measured side by side in this
 Errors are relative to the quadrature at 800 intervals and 8 Gauss points (checked against the
 hybrid model at rtol 1e-12). Each method's time at error <= 1e-6 is read off its
 work-precision curve (``common.time_at_error``). Plus the 256-design sweep of the opening time
-over the chamber volume (quadrature, and the hybrid model's vmapped ``dynamics.sweep``).
+over the chamber volume (quadrature, and the hybrid model's vmapped public ``sweep``).
 
 Run:  python benchmarks/quasistatic_level.py [--quick]
 Writes results/quasistatic_level.json and results/quasistatic_level.png.
@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 import numpy as np
 from common import RESULTS, OurRunner, dump, median_time, time_at_error
 
-from metacap_sim import dynamics as dyn
+from metacap_sim import sweep as sweep_designs
 from metacap_sim.quasistatic import _Context, opening_times, simulate_quasistatic
 from metacap_sim.network.scene_file import load_scene
 
@@ -145,7 +145,7 @@ def main():
     matched = {"quadrature opening_times": (quad["opening_times"]["seconds"], "measured")}
     matched["quadrature simulate_quasistatic"] = (quad["simulate_quasistatic"]["seconds"],
                                                   "measured")
-    matched["hybrid tsit5 (make_run)"] = at_target(out["hybrid"]["runs"])
+    matched["hybrid tsit5 (network engine)"] = at_target(out["hybrid"]["runs"])
     best = None
     for method, rows in peers.items():
         matched[f"scipy {method}"] = at_target(rows)
@@ -167,10 +167,12 @@ def main():
              "quadrature_s": sec, "t_min_s": float(times.min()), "t_max_s": float(times.max())}
     if not args.quick:
         start = time.perf_counter()
-        first = dyn.sweep(scene, 6.0, "chamber.volume", volumes, rtol=1e-8, atol=1e-10)
+        first = sweep_designs(scene, 6.0, "chamber.volume", volumes, model="hybrid",
+                              rtol=1e-8, atol=1e-10)
         sweep["hybrid_first_call_s"] = time.perf_counter() - start
         start = time.perf_counter()
-        runs = dyn.sweep(scene, 6.0, "chamber.volume", volumes, rtol=1e-8, atol=1e-10)
+        runs = sweep_designs(scene, 6.0, "chamber.volume", volumes, model="hybrid",
+                             rtol=1e-8, atol=1e-10)
         sweep["hybrid_warm_s"] = time.perf_counter() - start
         t_h = np.array([r.events[0]["t_s"] if r.events else np.inf for r in runs])
         finite = np.isfinite(t_h) & np.isfinite(times)

@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 
 from common import (RESULTS, SCIPY_METHODS, OurRunner, ScipyRunner, dump,  # noqa: E402
                     failure_text, median_time)
-from metacap_sim import dynamics as dyn  # noqa: E402
+from metacap_sim.network.solve import DEFAULT_SOLVER, SOLVERS  # noqa: E402
 from metacap_sim.network.scene_file import load_scene  # noqa: E402
 
 SCENE, T1 = "gripper_90mL", 5.0
@@ -59,7 +59,7 @@ def branch_of(x, x_a, x_b):
 def main(log=print):
     scene = load_scene(SCENE)
     t0 = time.perf_counter()
-    hyb = OurRunner(scene, "hybrid", dyn.DEFAULT_SOLVER["hybrid"], T1)
+    hyb = OurRunner(scene, "hybrid", DEFAULT_SOLVER["hybrid"], T1)
     hybrid = {}
     for tol in TOLS:
         hyb.run(tol)
@@ -69,7 +69,7 @@ def main(log=print):
                        "final_branch": branch_of(res.series["cap_dv"][-1], res.folds["x_a_m3"],
                                                  res.folds["x_b_m3"])}
     log(f"hybrid baseline {hybrid}")
-    ours = [s for s in dyn.SOLVERS]
+    ours = list(SOLVERS)
     runners = {s: None for s in ours}
     cells, stiffness, failed_at = [], {}, {}
     for M in sorted(INERTANCES, reverse=True):

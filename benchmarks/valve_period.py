@@ -131,7 +131,7 @@ def scene_quasistatic_period(scene):
 def dynamic_valve():
     """Hybrid time-domain valve over 10 s, if a valve scene is shipped, against the
     quasi-static period of the same design."""
-    from metacap_sim import dynamics as dyn
+    from metacap_sim import simulate
     from metacap_sim.network.scene_file import load_scene, shipped_scene_names
 
     names = [n for n in shipped_scene_names() if n.startswith("valve")]
@@ -146,10 +146,10 @@ def dynamic_valve():
             for tol in (1e-4, 1e-6, 1e-8):
                 row = {"scene": name, "solver": solver, "rtol": tol}
                 try:
-                    dyn.simulate(scene, 10.0, model="hybrid", solver=solver, rtol=tol,
-                                 atol=1e-2 * tol, max_segments=16)
-                    res = dyn.simulate(scene, 10.0, model="hybrid", solver=solver, rtol=tol,
-                                       atol=1e-2 * tol, max_segments=16)
+                    simulate(scene, 10.0, model="hybrid", solver=solver, rtol=tol,
+                             atol=1e-2 * tol)
+                    res = simulate(scene, 10.0, model="hybrid", solver=solver, rtol=tol,
+                                   atol=1e-2 * tol)
                     snaps = [e["t_s"] for e in res.events if e["kind"] == "snap"]
                     row.update(seconds=res.stats["run_s"], snaps=len(snaps))
                     if len(snaps) >= 2:

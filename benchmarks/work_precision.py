@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 from common import (RESULTS, SCIPY_METHODS, TOLERANCES, OurRunner, Reference,  # noqa: E402
                     ScipyRunner, check_against_simulate, dump, errors, failure_text,
                     our_series, time_at_error)
-from metacap_sim import dynamics as dyn  # noqa: E402
+from metacap_sim.network.solve import SOLVERS  # noqa: E402
 from metacap_sim.network.scene_file import load_scene  # noqa: E402
 
 MEASURES = {"snap_time_error": "snap-time error |t - t_ref| / t_ref",
@@ -45,7 +45,7 @@ def repeats(seconds):
 
 def run_case(name, scene_name, model, t1, solvers, tols, log):
     scene = load_scene(scene_name)
-    solvers = solvers or tuple(s for s in dyn.SOLVERS)
+    solvers = solvers or SOLVERS
     tols = tols or TOLERANCES
     case = {"case": name, "scene": scene_name, "model": model, "t1_s": t1, "runs": []}
     # ---------------------------------------------------------------- reference
@@ -70,7 +70,7 @@ def run_case(name, scene_name, model, t1, solvers, tols, log):
         checks["diffrax Dopri8 rtol 1e-12"] = {"failure": failure_text(err)}
     case["reference"]["cross_checks"] = checks
     log(f"[{name}] reference snaps {ref.snaps} ({ref.seconds:.1f} s); checks {checks}")
-    case["make_run_check"] = check_against_simulate(scene, model, solvers[0], t1, 1e-6)
+    case["runner_check"] = check_against_simulate(scene, model, solvers[0], t1, 1e-6)
 
     # ---------------------------------------------------------------- ours
     for solver in solvers:
