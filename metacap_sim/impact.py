@@ -48,6 +48,7 @@ delta < 0 with the stiffness F'(0)); a trajectory beyond the table's far end rai
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -80,7 +81,7 @@ def threshold_speed(barrier, impactor_mass, cap_mass=0.0):
     return np.where(np.isnan(e_b), np.inf, v)
 
 
-def snap_time_quadrature(law, impactor_mass, speed, cap_mass=0.0, n=2000):
+def snap_time_quadrature(law, impactor_mass, speed, cap_mass=0.0, n=200):
     """t_snap [s] of a rigid, undamped impact on ``law`` (module docstring): n-point
     Gauss-Legendre quadrature of 1/sqrt(u0^2 - 2E(delta)/(m + mc)) over [0, z_down] (a smooth
     integrand when the impact clears the barrier); None when it does not snap."""
@@ -92,10 +93,16 @@ def snap_time_quadrature(law, impactor_mass, speed, cap_mass=0.0, n=2000):
     u0 = m * float(speed) / (m + mc)
     if u0**2 <= 2 * feats.energy_barrier / (m + mc):
         return None
-    x, w = np.polynomial.legendre.leggauss(n)
+    x, w = _gauss_legendre(int(n))
     d = 0.5 * z * (x + 1.0)
     rate = np.sqrt(u0**2 - 2.0 * law.energy(d) / (m + mc))
     return float(0.5 * z * np.sum(w / rate))
+
+
+@functools.lru_cache(maxsize=4)
+def _gauss_legendre(n):
+    """Nodes and weights of n-point Gauss-Legendre on [-1, 1] (NumPy's costs O(n^3))."""
+    return np.polynomial.legendre.leggauss(n)
 
 
 def _z_down(feats):
