@@ -105,6 +105,10 @@ class ForceLaw(TabulatedLaw):
         """dF/d(delta) [N/m] at ``delta`` [m]."""
         return self._evaluate(delta, (1,))[0]
 
+    def energy(self, delta):
+        """Strain energy E(delta) = integral_0^delta F du [J] (exact for the interpolant)."""
+        return self._evaluate(delta, (-1,))[0]
+
     def force_and_stiffness(self, delta):
         """(F [N], dF/d(delta) [N/m]) at ``delta`` [m], sharing one table look-up."""
         return self._evaluate(delta, (0, 1))

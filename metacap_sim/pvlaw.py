@@ -312,6 +312,10 @@ class PVLaw(TabulatedLaw):
         """dP/d(dV) [Pa/m^3] at ``dv`` [m^3]."""
         return self._evaluate(dv, (1,))[0]
 
+    def energy(self, dv):
+        """Strain energy E(dV) = integral_0^dV P dv' [J] (exact for the interpolant)."""
+        return self._evaluate(dv, (-1,))[0]
+
     def pressure_and_stiffness(self, dv):
         """(P [Pa], dP/d(dV) [Pa/m^3]) at ``dv`` [m^3], sharing one table look-up."""
         return self._evaluate(dv, (0, 1))
