@@ -404,7 +404,12 @@ class _Run:
                  "segments": segments,
                  "energy_error_j": float(np.max(np.abs(total - start))),
                  "run_s": run_s, "compile_s": compile_s}
-        if self.z_down is None:
+        if self.scene.cap.start == "everted":
+            low = float(np.min(series["delta"]))
+            verdict = ("started everted; pushed back open past z_down (min delta "
+                       f"{low * 1e3:.4g} mm)" if low < self.z_down else
+                       f"started everted; stays closed (min delta {low * 1e3:.4g} mm)")
+        elif self.z_down is None:
             verdict = (f"cannot snap: force law '{self.law.name}' never returns to zero after "
                        f"its peak (class {feats.law_class}), so no impact closes it")
         else:
