@@ -29,6 +29,27 @@ and for a bare cap (dV/dx = 1) the sign of the bracket is DESIGN.md's stability 
 - **Actuator inverse**: the volume y(P) [m^3] of a monotone actuator law P_a(y) at the gauge
   pressure P: the root of P_a(y) = P.
 
+Several elements on one node (caps and actuators alike, each on a monotone piece, its
+*branch*, of its own law P_i; all at the node's gauge pressure P). At fixed content the total
+potential Pi(x_1..x_N) = sum_i E_i(x_i) + U(V) + P0 V (U' = -p) has the Hessian
+
+    H = diag(P_i'(x_i)) + (K / V) 1 1^T                                         [Pa/m^3]
+
+- **Node stability**: H is positive definite iff at most one element has P_i' <= 0 (the
+  volume-preserving mode x_i - x_j has the stiffness P_i' + P_j', which the gas does not see)
+  and, k the softest element,
+
+    g_N = P_k' (V + K sum_{j != k} 1/P_j') + K > 0                              [Pa]
+
+  (g_N = V det H / prod_{j != k} P_j'): the softest element on a chamber of the *effective*
+  volume V + K sum_{j != k} 1/P_j', each other element adding its compliance. N = 1 is g.
+  With one softening element, g_N > 0 <=> V/K + sum_i 1/P_i' < 0.
+- **Reduced content**: with the softest element k at x and the others on their branches at
+  its pressure, x_j(P_k(x)), the content is C_k(x) = (P0 + P_k(x)) (V0 + x + sum x_j)^n, whose
+  slope along x is V^(n-1) g_N (:func:`content_slope` with dV/dx = 1 + P_k' sum 1/P_j'): the
+  node is a bare cap with its other elements as actuators. Landing of the node's snap: the
+  first x beyond the onset where C_k returns to C_s rising (:func:`node_landing`).
+
 Users: the algebraic snap (:mod:`metacap_sim.snap`), the snap on a path
 (:mod:`metacap_sim.path_snap`), the coupling (:mod:`metacap_sim.coupling`), the valve
 (:mod:`metacap_sim.valve`) and the quadrature (:mod:`metacap_sim.quasistatic`). The
@@ -224,3 +245,76 @@ class ActuatorTable:
         dy = np.where(above, 1.0 / self.k_top, 1.0 / ka)
         on = p > 0
         return np.where(on, y, 0.0), np.where(on, dy, 0.0)
+
+
+def node_stability(stiffness, volume, bulk_modulus):
+    """g_N [Pa] of a gas node of gas volume ``volume`` V [m^3] and bulk modulus
+    ``bulk_modulus`` K [Pa] (n p) carrying elements of slopes ``stiffness`` P_i' [Pa/m^3]
+    (the last axis: one entry per element): the node is stable iff g_N > 0,
+
+        g_N = P_k' (V + K sum_{j != k} 1/P_j') + K,   k = argmin_i P_i',
+
+    and g_N = -inf where a second element has P_j' <= 0 (the mode x_k - x_j at fixed gas
+    volume then has the stiffness P_k' + P_j' <= 0). One element: DESIGN.md's P' V + K."""
+    xp = _xp(stiffness, volume, bulk_modulus)
+    k = xp.asarray(stiffness)
+    soft = xp.min(k, axis=-1)
+    first = xp.arange(k.shape[-1]) == xp.argmin(k, axis=-1)[..., None]
+    others = xp.where(first, xp.inf, k)
+    held = xp.min(others, axis=-1) > 0  # every element but the softest stiffens
+    compliance = xp.sum(1.0 / xp.where(others > 0, others, xp.inf), axis=-1)
+    g = soft * (volume + bulk_modulus * compliance) + bulk_modulus
+    return xp.where(held, g, -xp.inf)
+
+
+def branch_volume(law, p_gauge, lo, hi, xp=np):
+    """x [m^3] on the monotone piece [``lo``, ``hi``] of ``law`` (rising or falling) at the
+    gauge pressure ``p_gauge`` [Pa]: the root of P(x) = P there, the volume of an element
+    held on that branch of a law of any shape (a non-monotone actuator too).
+
+    Below the table (lo = 0, P between 0 and P(0) + (x < 0) P'(0)) the law is continued by
+    its slope at 0: x = (P - P(0)) / P'(0) < 0 (a cap drawn in). NumPy: NaN where P lies
+    outside the piece's pressure range otherwise (the element has left its branch). JAX: a
+    scalar, clamped to the piece."""
+    p_lo, p_hi = law.pressure(lo), law.pressure(hi)
+    rising = p_hi > p_lo
+    if xp is np:
+        p = np.asarray(p_gauge, dtype=float)
+        bottom, top = min(p_lo, p_hi), max(p_lo, p_hi)
+        inside = (p >= bottom) & (p <= top)
+        target = np.where(inside, p, 0.5 * (p_lo + p_hi))
+        x = find_root(lambda v: law.pressure(v) - target, np.full(p.shape, float(lo)),
+                      np.full(p.shape, float(hi)), xtol=1e-15)
+        drawn = (lo == 0) & rising & (p < p_lo)
+        x = np.where(drawn, (p - p_lo) / law.stiffness(0.0), x)
+        return np.where(inside | drawn, x, np.nan)
+    x = jax_root(lambda v: law.pressure(v) - p_gauge, lo, hi, increasing=bool(rising))
+    if lo == 0 and rising:
+        x = xp.where(p_gauge < p_lo, (p_gauge - p_lo) / law.stiffness(0.0), x)
+    return x
+
+
+def node_landing(content, target, grid, xp=np):
+    """The landing of a node's snap at fixed content [m^3]: the first x beyond ``grid[0]``
+    (the onset, ``grid`` ascending in the snap direction's coordinate) where the reduced
+    content ``content(x)`` (C_k of the module docstring, or any positive multiple) returns
+    to ``target`` = C_s from below, i.e. where the drive P_gas - P_k goes from + to -;
+    refined by a bracketed root. Any number of folds may lie between (a law with several
+    peaks); ``content`` is vectorised over the grid. Where P_k(x) lies beyond another
+    element's branch on the way, hold that element at its branch end: the sign of
+    C_k - C_s stays that of P_k - P_gas, the gas pressure staying on every branch down to the
+    landing (it falls monotonically along the jump). NumPy: NaN if the content does not
+    return within the grid (the landing lies beyond it); JAX: the grid's end then."""
+    below = content(grid[1:]) < target
+    if xp is np:
+        grid = np.asarray(grid, float)
+        back = np.flatnonzero(~below & np.concatenate(([True], below[:-1])))
+        if not back.size:
+            return np.nan
+        i = int(back[0]) + 1
+        return float(find_root(lambda x: content(x) - target, grid[i - 1], grid[i],
+                               xtol=1e-15))
+    back = ~below & xp.concatenate((xp.array([True]), below[:-1]))
+    i = xp.argmax(back) + 1
+    x = jax_root(lambda x: content(x) - target, grid[i - 1], grid[i])
+    return xp.where(xp.any(back), x, grid[-1])
