@@ -34,7 +34,8 @@ LAYERS = {
               "network.model", "network.results", "impact_scene"],
     "levels": ["snap", "path_snap", "coupling", "quasistatic", "dynamics", "network.solve",
                "network", "impact"],
-    "apps": ["simulation", "valve", "swimmer", "landscape", "fit", "plotting", "force_figures",
+    "apps": ["simulation", "valve", "swimmer", "landscape", "cap_landscape", "fit", "plotting",
+             "force_figures",
              ""],
     "cli": ["cli"],
 }
