@@ -322,6 +322,25 @@ def gripper_network_run(gripper):
     return simulate_network(gripper[1], **TIGHT)
 
 
+def test_a_one_chamber_scene_keeps_its_gas_on_the_network():
+    """Network.from_scene takes the chamber's gas constant as its species (a CO2 valve's
+    chamber holds CO2, and so does a feed given by its gas constant); another gas constant
+    is refused in one line naming the engine's gases."""
+    import dataclasses
+
+    from metacap_sim.scene import Chamber, Scene
+
+    scene = load_scene("gripper_10mL")
+    co2 = Scene(chamber=Chamber(volume=10e-6, gas_constant=R_CO2), cap=scene.cap,
+                sources={"feed": ConstantMassFlow(1e-6, gas_constant=R_CO2)})
+    net = Network.from_scene(co2)
+    assert net.nodes[0].species == "co2" and net.sources[0].device.species == "co2"
+    assert Network.from_scene(scene).nodes[0].species == "air"
+    helium = dataclasses.replace(co2, chamber=Chamber(volume=10e-6, gas_constant=2077.1))
+    with pytest.raises(SceneError, match=r"\[chamber\] gas_constant = 2077.1.*air.*co2"):
+        Network.from_scene(helium)
+
+
 def test_gripper_snap_agrees_with_the_one_chamber_engines(gripper, gripper_network_run):
     from metacap_sim.dynamics import simulate
     from metacap_sim.quasistatic import simulate_quasistatic

@@ -80,9 +80,19 @@ def test_scene_with_parameter_rebuilds_and_validates(gripper):
     raises(SceneError, lambda: gripper.with_parameter("pump.free_flow", -1.0), "free_flow")
 
 
+def test_the_one_chamber_segment_budget_is_gone(gripper):
+    """Every ODE-level scene runs on the network engine, which restarts after every event
+    without a segment budget: ``max_segments`` is no option of simulate or sweep."""
+    from metacap_sim import sweep
+
+    with pytest.raises(TypeError, match="max_segments"):
+        simulate(gripper, max_segments=4)
+    raises(InputTypeError, lambda: sweep(gripper, None, "chamber.volume", [1e-5],
+                                         max_segments=4), "max_segments", "valid options")
+
+
 # ---------------------------------------------------------------------------- item 10: options
 @pytest.mark.parametrize("options, kind, words", [
-    ({"max_segments": 0}, SceneError, ["max_segments = 0", ">= 1"]),
     ({"max_steps": 0}, SceneError, ["max_steps = 0", ">= 1"]),
     ({"max_steps": -5}, SceneError, ["max_steps = -5", ">= 1"]),
     ({"max_steps": 2.5}, SceneError, ["max_steps", "integer"]),

@@ -68,7 +68,7 @@ def simulate(scene, t1, model, solver, rtol, atol, max_steps, dt, times, csv_pat
     if hasattr(result, "summary"):  # an impact run says its own verdict and events
         click.echo(result.summary())
         return
-    if hasattr(result, "nodes"):
+    if hasattr(result, "nodes") and len(result.nodes) > 1:
         _network_summary(result, loaded)
         return
     for ev in result.events:

@@ -324,7 +324,8 @@ class Network:
         chamber's gas model (``polytropic``: a closed node of index ``chamber.n``)."""
         ch = scene.chamber
         gas = ch.gas if gas is None else gas
-        node = Node("chamber", ch.volume, gas=gas, pressure=ch.pressure,
+        species = _species_of(ch.gas_constant, "[chamber] gas_constant")
+        node = Node("chamber", ch.volume, gas=gas, pressure=ch.pressure, species=species,
                     temperature=ch.temperature, heat_transfer=ch.heat_transfer,
                     wall_temperature=ch.wall_temperature, caps=(("cap", scene.cap),),
                     n=ch.n if gas == "polytropic" else None,
@@ -332,9 +333,33 @@ class Network:
         edges = tuple(Edge(name, "chamber", AMBIENT, device,
                            gate=("cap", scene.gates[name]) if name in scene.gates else None)
                       for name, device in scene.vents.items())
-        feeds = tuple(Feed(name, "chamber", device) for name, device in scene.sources.items())
+        feeds = tuple(Feed(name, "chamber", _with_species(device, name))
+                      for name, device in scene.sources.items())
         return cls(nodes=(node,), edges=edges, sources=feeds, name=scene.name,
                    description=scene.description, t1=scene.t1, p0=scene.p0)
+
+
+def _species_of(gas_constant, where):
+    """The species (``air`` or ``co2``) whose gas constant is ``gas_constant`` [J/(kg K)]; a
+    network node or source holds one of them (SceneError naming ``where`` otherwise)."""
+    from ..species import SPECIES, species_arrays
+
+    r = species_arrays()[0]
+    match = [name for name, value in zip(SPECIES, r) if abs(gas_constant - value) <= 1e-9 * value]
+    if not match:
+        raise SceneError(f"{where} = {gas_constant:g} J/(kg K): the network engine's gases are "
+                         + ", ".join(f"{n} ({v:g} J/(kg K))" for n, v in zip(SPECIES, r)))
+    return match[0]
+
+
+def _with_species(device, name):
+    """A source device whose explicit ``gas_constant`` names its species (a CO2 valve's feed
+    given by its gas constant feeds CO2)."""
+    r = getattr(device, "gas_constant", None)
+    if r is None or not hasattr(device, "species"):
+        return device
+    return dataclasses.replace(device, species=_species_of(r, f"[components.{name}] "
+                                                             "gas_constant"))
 
 
 def _numbers(obj, prefix, skip=()):

@@ -246,10 +246,10 @@ def _compiled(mdl, solver, max_steps, dense, n_jumps, batch=None):
     return _COMPILED[key]
 
 
-def output_times(save_at, t1):
+def output_times(save_at, t1, limit=NETWORK_POINTS):
     """``save_at`` checked by the one check of every level
-    (:func:`~metacap_sim.inputs.as_times`)."""
-    return as_times(save_at, t1, limit=NETWORK_POINTS)
+    (:func:`~metacap_sim.inputs.as_times`), at most ``limit`` times."""
+    return as_times(save_at, t1, limit=limit)
 
 
 def jump_times(net, t1):
@@ -262,6 +262,12 @@ def jump_times(net, t1):
     return jumps[(jumps > 0) & (jumps <= t1)]
 
 
+def default_max_steps(model, t1):
+    """The step budget of a segment: 4096 for the hybrid model; for the inertial one 4096
+    plus 2000 per second of horizon ``t1`` [s] (a pump-driven snap takes ~250 steps)."""
+    return 4096 if model == "hybrid" else 4096 + int(2000 * t1)
+
+
 def _options(model, solver, rtol, atol, max_steps, t1):
     """(solver, rtol, atol, max_steps) of a run at the level ``model``, defaults filled in and
     checked."""
@@ -270,7 +276,7 @@ def _options(model, solver, rtol, atol, max_steps, t1):
     rtol = as_number(DEFAULT_TOL[model][0] if rtol is None else rtol, "rtol")
     atol = as_number(DEFAULT_TOL[model][1] if atol is None else atol, "atol")
     if max_steps is None:
-        max_steps = 4096 if model == "hybrid" else 4096 + int(2000 * t1)
+        max_steps = default_max_steps(model, t1)
     for name, value in (("rtol", rtol), ("atol", atol)):
         if not 0 < value < 1:
             raise SceneError(f"{name} = {value:g}: must be in (0, 1)")
@@ -338,10 +344,11 @@ class _Lane:
                                           **stats}, end)
 
 
-def _plan(net, t1, model, solver, max_steps, save_at, batch=None):
+def _plan(net, t1, model, solver, max_steps, save_at, batch=None, limit=NETWORK_POINTS):
     """(model, compiled functions, output times, their padded copy, jump times, t_stop) of
-    a run of ``net`` to ``t1``; ``batch``: the number of lanes of a vmapped sweep."""
-    times = None if save_at is None else output_times(save_at, t1)
+    a run of ``net`` to ``t1``; ``batch``: the number of lanes of a vmapped sweep; ``limit``:
+    the most output times."""
+    times = None if save_at is None else output_times(save_at, t1, limit)
     padded = None
     if times is not None:  # padded to a power of two (>= 8): few shapes, few compiles
         size = 1 << max(3, (times.size - 1).bit_length())
@@ -358,13 +365,15 @@ def _plan(net, t1, model, solver, max_steps, save_at, batch=None):
 
 def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, atol=None,
                      max_steps=None, save_at=None, params=None,
-                     max_events=100_000) -> NetworkResult:
+                     max_events=100_000, limit=NETWORK_POINTS) -> NetworkResult:
     """Simulate the network ``net`` (:class:`~metacap_sim.network.Network`) from 0 to ``t1``
     [s]. ``model``: ``hybrid`` (caps quasi-static on their laws, snapping at their stability
     limits) or ``inertial`` (each cap with its inertance and damping, for snap durations and
     overshoot; see :class:`~metacap_sim.scene.Cap`); ``save_at``: output times [s] (dense
     output; the event points are always added); ``params``: overrides by path
-    (``{"chamber.volume": 50e-6}``). Raises SolverError when a solve fails or a cap leaves its
+    (``{"chamber.volume": 50e-6}``); ``limit``: the most output times
+    (:data:`~metacap_sim.inputs.MAX_POINTS` for a one-chamber scene through
+    :func:`metacap_sim.simulate`). Raises SolverError when a solve fails or a cap leaves its
     table."""
     if not isinstance(net, Network):
         raise SceneError(f"network: expected a Network, got {type(net).__name__}")
@@ -372,7 +381,8 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
     t1 = net.t1 if t1 is None else as_positive(t1, "t1", "s")
     solver, rtol, atol, max_steps = _options(model, solver, rtol, atol, max_steps, t1)
     start = time.perf_counter()
-    mdl, fns, times, padded, jumps, t_stop = _plan(net, t1, model, solver, max_steps, save_at)
+    mdl, fns, times, padded, jumps, t_stop = _plan(net, t1, model, solver, max_steps, save_at,
+                                                    limit=limit)
     compiled_before = fns.compile_s
     prm = net.parameters()
     tab, y, gate = fns.setup(prm)
@@ -399,7 +409,8 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
 
 
 def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol=None,
-                  max_steps=None, save_at=None, max_events=100_000) -> list:
+                  max_steps=None, save_at=None, max_events=100_000,
+                  limit=NETWORK_POINTS) -> list:
     """Simulate the networks ``nets`` (:class:`~metacap_sim.network.Network`, the designs of
     one sweep: the same structure, other numbers) from 0 to ``t1`` [s] (None: the first's),
     all in one ``jax.vmap`` over their parameters: every segment is one batched solve of
@@ -420,7 +431,7 @@ def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol
     solver, rtol, atol, max_steps = _options(model, solver, rtol, atol, max_steps, t1)
     prms = [n.parameters() for n in nets]
     one = dict(model=model, solver=solver, rtol=rtol, atol=atol, max_steps=max_steps,
-               save_at=save_at, max_events=max_events)
+               save_at=save_at, max_events=max_events, limit=limit)
     shared = (len({repr(n.structure_key()) for n in nets}) == 1
               and all(p.keys() == prms[0].keys() for p in prms)
               and all(np.array_equal(jump_times(n, t1), jump_times(nets[0], t1)) for n in nets)
@@ -430,7 +441,7 @@ def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol
     start = time.perf_counter()
     size = len(nets)
     mdl, fns, times, padded, jumps, t_stop = _plan(nets[0], t1, model, solver, max_steps,
-                                                    save_at, batch=size)
+                                                    save_at, batch=size, limit=limit)
     compiled_before = fns.compile_s
     prm = {k: np.stack([np.asarray(p[k], np.float64) for p in prms]) for k in prms[0]}
     tabs, ys, gates = fns.setup(prm)
