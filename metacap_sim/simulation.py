@@ -16,6 +16,7 @@ the choice and its reason are in ``result.stats["model_choice"]``.
 from __future__ import annotations
 
 from .errors import InputTypeError, SceneError
+from .impact_scene import ImpactScene
 from .inputs import MAX_POINTS, NETWORK_POINTS, as_choice, as_count, as_positive, as_times, show
 from .scene import SCENE_MODELS, Scene
 
@@ -26,6 +27,11 @@ def choose_model(scene, model=None, ode_options=False):
     takes an ODE level."""
     from .network import Network
 
+    if isinstance(scene, ImpactScene):  # a ball on a force law: its own level
+        if model not in (None, "auto", "impact"):
+            raise SceneError(f"model = '{model}': an impact scene runs the impact level "
+                             "(model = 'auto')")
+        return "impact", "an impact scene: the impact level (metacap_sim.impact)"
     if isinstance(scene, Network):
         model = scene.model if model is None else as_choice(model, SCENE_MODELS, "model")
         if model == "quasistatic":
@@ -74,6 +80,16 @@ def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
     options = {"solver": solver, "rtol": rtol, "atol": atol, "max_steps": max_steps}
     given = [k for k, v in options.items() if v is not None]
     level, reason = choose_model(scene, model, bool(given))
+    if level == "impact":
+        from .impact import simulate_impact
+
+        if solver is not None:
+            raise SceneError("solver: the impact level runs Tsit5 between its events (it "
+                             "takes rtol, atol and max_steps)")
+        result = simulate_impact(scene, t1, save_at=save_at, rtol=rtol, atol=atol,
+                                 max_steps=max_steps)
+        result.stats["model_choice"] = reason
+        return result
     t_end = scene.t1 if t1 is None else as_positive(t1, "t1", "s")
     limit = output_limit(scene, level)
     if save_at is not None:
