@@ -5,6 +5,8 @@ All runs share one force table size (one compiled program for the rigid contact,
 penalty contact).
 """
 
+import json
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -191,3 +193,18 @@ def test_displacement_actuator_needs_the_valley_force_to_reopen(law):
     valley = -law.features().valleys[0].y
     assert run.stats["max_actuator_force_n"] == pytest.approx(valley, rel=1e-3)
     assert run.final()["delta_m"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_shipped_scene_runs_from_the_command_line(run_cli, tmp_path):
+    """passive_gripper (Fig. 2c): the ball snaps the Flex 80 cap, JSON like every scene."""
+    out_csv = tmp_path / "g.csv"
+    code, out, err = run_cli("simulate", "passive_gripper", "--json", "-o", str(out_csv))
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["model"] == "impact" and doc["stats"]["snapped"]
+    assert [e["kind"] for e in doc["events"]][:2] == ["contact", "snap"]
+    assert 2e-3 < doc["events"][1]["t_s"] < 6e-3
+    assert doc["final"]["t_s"] == pytest.approx(8e-3)
+    assert out_csv.read_text().splitlines()[1].startswith("t_s,delta_m,speed_m_s")
+    code, _, err = run_cli("simulate", "passive_gripper", "--model", "hybrid")
+    assert code == 2 and "impact" in err and err.count("\n") == 1
