@@ -211,3 +211,20 @@ def test_results_of_every_level_share_one_table(tmp_path):
     nds = net.to_xarray()
     assert nds.attrs["model"] == "hybrid"
     assert nds["box.mass_co2_kg"].values == rel([0.0, 0.5 * Q_CO2, Q_CO2], abs=1e-15)
+
+
+def test_a_cap_law_with_two_peaks_is_refused_in_one_line():
+    """The network engine's branch tables hold one unstable interval: a law with two pressure
+    peaks is refused at either ODE level, by name, before any compile."""
+    from metacap_sim.errors import SceneError
+    from metacap_sim.pvlaw import PVLaw
+
+    dv = np.linspace(0.0, 20e-6, 41)
+    p = 20e3 * np.sin(2 * np.pi * dv / 10e-6 - np.pi / 2) + 20e3 + 2e9 * dv  # two humps
+    law = PVLaw.from_arrays(dv, p, name="two_humps")
+    assert len(law.features().peaks) == 2
+    scene = Scene(chamber=Chamber(volume=30e-6), cap=Cap(law),
+                  sources={"feed": ConstantMassFlow(1e-6)})
+    for model in ("hybrid", "inertial"):
+        with pytest.raises(SceneError, match="two_humps' has 2 pressure peaks.*at most one"):
+            simulate(scene, 1.0, model=model)

@@ -44,8 +44,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._jax import jax_module, jax_numpy
-from ..chamber import first_unstable_interval
-from ..content import gas_content
+from ..content import gas_content, unstable_interval
 from ..errors import SceneError
 from ..numerics import jax_root, law_grid
 from ..units import T_REF
@@ -60,7 +59,6 @@ class NetworkModel:
     parameter dict ``prm`` (:meth:`Network.parameters`, floats or traced values)."""
 
     def __init__(self, net, level="hybrid"):
-        from ..chamber import check_law_for_hybrid
         from ..species import SPECIES, species_arrays
 
         self.net = net
@@ -72,7 +70,7 @@ class NetworkModel:
         self.act_tables = {}  # actuator name -> y(P) table
         for j, node in enumerate(net.nodes):
             for name, cap in node.caps:
-                check_law_for_hybrid(cap.law)
+                _one_peak(cap.law)
                 self.caps.append((j, name, cap.law))
             for name, act in node.actuators:
                 self.act_tables[name] = actuator_inverse(act.law)
@@ -188,7 +186,7 @@ class NetworkModel:
 
         slope_fn = jax.grad(content)
         end = law.dv_max
-        x_a, x_b, has_fold, lands = first_unstable_interval(content, grid, end)
+        x_a, x_b, has_fold, lands = unstable_interval(slope_fn, grid, end, jnp)
         c_ref = content(0.0 * grid[0])
         curvature = jax.grad(slope_fn)
 
@@ -579,3 +577,13 @@ def _stack(items, jnp, width=None):
     if items:
         return jnp.stack(items)
     return jnp.zeros((0, width) if width else 0)
+
+
+def _one_peak(law):
+    """SceneError unless the cap law ``law`` has at most one pressure peak: a cap's two
+    branch tables hold one unstable interval."""
+    peaks = law.features().peaks
+    if len(peaks) > 1:
+        raise SceneError(f"law '{law.name}' has {len(peaks)} pressure peaks; a cap of the "
+                         "network engine (hybrid or inertial) takes a law with at most one "
+                         "(one unstable interval)")
