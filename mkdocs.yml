@@ -34,6 +34,7 @@ nav:
       - Design landscapes: studies/design_landscape.ipynb
       - Calibration to a measured trace: studies/calibration.ipynb
       - Cap geometry: studies/cap_geometry.ipynb
+      - Reading of Fig. 1c in 3-D: studies/metacap_reading.ipynb
       - Passive gripper: studies/passive_gripper.ipynb
 plugins:
   - search
