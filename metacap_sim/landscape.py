@@ -15,6 +15,9 @@ grid family coordinates x scene axes (``v0`` chamber volumes for the closed-cham
   ``chamber`` with an aperture of conductance ``orifice_c``): ``frequency_hz``,
   ``mass_per_cycle_kg``, ``duty`` (NaN for a law that is not monostable).
 
+The family may also be a grid of cap geometries (:mod:`metacap_sim.cap_landscape`): each
+point's law is then solved from its geometry on the worker that computes it.
+
 NaN marks a value that does not exist (no snap at that V0, no barrier for a monostable law);
 a point whose computation raised is recorded with its message in ``error`` and does not stop
 the run. The variable ``class`` is always there (the plots shade the monostable region).
@@ -72,7 +75,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import MetacapError, MetacapWarning, SceneError
-from .family import Family
+from .family import Family, Member
 from .units import P_ATM, parse_list, parse_quantity
 
 FEATURES = {"class": None, "energy_barrier_j": "J", "stored_energy_j": "J",
@@ -196,6 +199,7 @@ def compute_point_batch(law, v0, inflow, spec):
     errors = np.full(shape, "", dtype=object)
     groups = spec.groups()
     try:
+        law = _law_of(law)
         feats = law.features()
     except Exception as err:  # noqa: BLE001  (recorded, the run goes on)
         errors[...] = _message(err)
@@ -280,6 +284,14 @@ def compute_point_batch(law, v0, inflow, spec):
     return values, cls, errors
 
 
+def _law_of(item):
+    """The law of a family member as its family loads it: a law, or a recipe whose
+    ``make_law()`` makes it here, on the worker (a cap of a :class:`~metacap_sim.cap_landscape.
+    CapGrid` solved from its geometry)."""
+    make = getattr(item, "make_law", None)
+    return item if make is None else make()
+
+
 def _compute_task(payload, task):
     """Run one task (a list of (law key, v0 subset, inflow subset)) on a worker."""
     laws, spec = payload["laws"], payload["spec"]
@@ -314,7 +326,7 @@ class _Grid:
         for m in family.members:
             fi = self.family_index(m.coords)
             self.members[fi] = m
-            self.law[fi], self.sha[fi] = m.path.name, m.sha
+            self.law[fi], self.sha[fi] = _member_name(m), m.sha
 
     def family_index(self, coords):
         return tuple(self.index[d][float(c)] for d, c in zip(self.family.dims, coords))
@@ -355,6 +367,12 @@ class _Grid:
         return items
 
 
+def _member_name(member):
+    """What the store's ``law`` variable says of a member: its file name, or its own name
+    (a point of a cap grid)."""
+    return member.path.name if isinstance(member, Member) else member.name
+
+
 def _match(old, new):
     """Index in ``new`` of each value of ``old`` (-1 where none matches to 1e-12)."""
     old, new = np.asarray(old, float), np.asarray(new, float)
@@ -375,7 +393,8 @@ def _match(old, new):
 def _config(family, axes, spec, interpolation):
     """The settings a stored point depends on besides its law, coordinates and axis values."""
     act = spec.actuator
-    return {"format": FORMAT, "dims": list(family.dims), "axes": list(axes),
+    cap = {} if isinstance(family, Family) else {"cap": family.config}  # a cap grid's settings
+    return {"format": FORMAT, "dims": list(family.dims), "axes": list(axes), **cap,
             "gas": spec.gas, "n": spec.n, "fluid": spec.fluid, "onset": spec.onset,
             "p0_pa": spec.p0, "interpolation": interpolation,
             "actuator": None if act is None else {
@@ -901,7 +920,9 @@ def landscape(family, measures, v0=None, actuator=None, store=None, workers=None
               callback=None):
     """Evaluate ``measures`` at every point of ``family`` x axes; see the module docstring.
 
-    ``family``: a :class:`~metacap_sim.family.Family`, or a folder/glob of law files.
+    ``family``: a :class:`~metacap_sim.family.Family`, a folder/glob of law files, or a
+    :class:`~metacap_sim.cap_landscape.CapGrid` (caps solved from their geometry on the
+    workers; :func:`metacap_sim.cap_landscape.cap_landscape` builds one).
     ``measures``: names (list or comma string) from :data:`MEASURES`. ``v0`` [m^3]: chamber
     volumes (an axis; needed by the snap measures); ``inflow`` [kg/s]: valve inflows (an axis;
     needed by the valve measures, with ``chamber`` [m^3] and ``orifice_c`` [m^3/(s Pa)]).
@@ -928,8 +949,8 @@ def landscape(family, measures, v0=None, actuator=None, store=None, workers=None
         _distributed()  # before any work
     inputs = [actuator] if isinstance(actuator, (str, Path)) and Path(actuator).is_file() \
         else []
-    fam = family if isinstance(family, Family) else Family.from_path(
-        family, coords=coords, interpolation=interpolation)
+    fam = Family.from_path(family, coords=coords, interpolation=interpolation) \
+        if isinstance(family, (str, os.PathLike)) else family
     groups = {MEASURES[m][0] for m in measures}
     axes = {}
     v0 = _axis(v0, "v0")
@@ -975,7 +996,8 @@ def landscape(family, measures, v0=None, actuator=None, store=None, workers=None
     path = None if store is None else Path(store)
     journal = None
     if path is not None:
-        inputs += [fam.source] * Path(fam.source).is_dir() + [m.path for m in fam.members]
+        if isinstance(fam, Family):
+            inputs += [fam.source] * Path(fam.source).is_dir() + [m.path for m in fam.members]
         kind = _check_store(path, overwrite, inputs)
         if overwrite and kind != "new":
             shutil.rmtree(path)

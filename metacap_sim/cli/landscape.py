@@ -1,12 +1,16 @@
 """The ``landscape`` command: measures over a family of laws (and chamber volumes, inflows),
-stored as Zarr, resumable, on this process or on Dask workers.
+stored as Zarr, resumable, on this process or on Dask workers. With ``--grid`` the family is
+a grid of cap geometries instead (t_c/R x t_r/R, the paper's Fig. 1f/1g), each point's law
+solved by the cap model with the ``cap`` command's geometry, material and model options.
 
 Start a cluster by hand with ``dask scheduler`` (it prints its address, tcp://HOST:8786) and
 ``dask worker tcp://HOST:8786 --nthreads 1`` on each machine (with metacap-sim installed), then
 pass ``--scheduler tcp://HOST:8786``.
 """
 
+import copy
 import json
+import re
 
 import click
 
@@ -38,10 +42,46 @@ class Axis(click.ParamType):
             self.fail(str(err), param, ctx)
 
 
+# the options of `metacap-sim cap` that fix the caps of a --grid (taken from that command)
+CAP_OPTIONS = ("radius", "angle", "thickness", "ring_thickness", "ring_start", "ring_angle",
+               "ribs", "rib_thickness", "rib_angle", "rib_width", "ribs_inside",
+               "material_name", "shear_modulus", "mooney_ratio", "gent_jm", "youngs_modulus",
+               "poisson", "level", "rib_model", "elements", "dv_max")
+GRID_OPTION = {"t_c": "ring_thickness", "t_r": "rib_thickness"}  # a grid coordinate's option
+_NEXT_AXIS = re.compile(r",(?=\s*[A-Za-z_]\w*\s*=)")  # the comma before 'name='
+
+
+def parse_grid(text):
+    """``t_c=0:0.33:5,t_r=0.05,0.1`` -> {name: values of name/R}: each axis in the syntax of
+    :func:`metacap_sim.landscape.parse_axis`, bare numbers (thickness over R)."""
+    from ..errors import SceneError
+    from ..landscape import parse_axis
+
+    out = {}
+    for part in _NEXT_AXIS.split(text.strip()):
+        name, eq, axis = part.partition("=")
+        name = name.strip()
+        if not eq or not axis.strip():
+            raise SceneError(f"--grid: '{part}' is not NAME=AXIS (e.g. t_c=0:0.33:5)")
+        if name not in GRID_OPTION:
+            raise SceneError(f"--grid: unknown coordinate '{name}'; choose t_c or t_r")
+        if name in out:
+            raise SceneError(f"--grid: {name} is given twice")
+        out[name] = parse_axis(axis, "dimensionless", "", f"--grid {name}")
+    return out
+
+
 @cli.command()
-@click.argument("family")
-@click.option("--measure", "measures", required=True,
-              help="Comma list of measures: class, energy_barrier_j, stored_energy_j, "
+@click.argument("family", required=False)
+@click.option("--grid", default=None,
+              help="Instead of FAMILY: a grid of caps solved from their geometry, over the "
+              "ring and rib thicknesses as ratios to the radius, NAME=AXIS[,NAME=AXIS] with "
+              "NAME t_c or t_r and AXIS start:stop:n or a list (e.g. t_c=0:0.33:5,"
+              "t_r=0:0.33:5); the other dimensions, the material and --model are the cap "
+              "command's options below. Default measures: class, E_r, E_b, first peak and "
+              "valley.")
+@click.option("--measure", "measures", default=None,
+              help="Comma list of measures (required with FAMILY): class, energy_barrier_j, stored_energy_j, "
               "loop_energy_j, peak_dv_m3, peak_p_pa, valley_dv_m3, valley_p_pa, de_total_j, "
               "de_air_j, de_cap_j, onset_dv_m3, post_dv_m3, critical_v0_m3, de_actuator_j, "
               "frequency_hz, mass_per_cycle_kg, duty.")
@@ -90,11 +130,13 @@ class Axis(click.ParamType):
               help="Run on a local Dask cluster of N worker processes (default: this process).")
 @click.option("--scheduler", default=None,
               help="Run on an existing Dask cluster (tcp://HOST:PORT; see 'dask scheduler').")
-def landscape(family, measures, coords, v0, gas, n, fluid, onset, p0, actuator, inflow,
+def landscape(family, grid, measures, coords, v0, gas, n, fluid, onset, p0, actuator, inflow,
               chamber, orifice_c, orifice_b, interpolation, store, overwrite, max_points,
-              retry_failed, plot_path, as_json, workers, scheduler):
+              retry_failed, plot_path, as_json, workers, scheduler, **cap_options):
     """Measures of every law of FAMILY (a folder or glob of law files whose '# t_c: 4 mm'
-    metadata lines are its coordinates) over the coordinates and the --v0 / --inflow axes.
+    metadata lines are its coordinates) over the coordinates and the --v0 / --inflow axes;
+    or, with --grid instead of FAMILY, of the caps of a geometry grid (each solved as
+    `metacap-sim cap` solves it, with the cap options below fixing the rest).
 
     Progress (points done, rate, time left) goes to stderr on a terminal; a run of 10,000
     points or more also prints its point count and, after the second batch, a time estimate.
@@ -103,12 +145,32 @@ def landscape(family, measures, coords, v0, gas, n, fluid, onset, p0, actuator, 
     from ..landscape import MAX_POINTS, check_measures, landscape as run, plot_landscape, to_json
     from ..library import get_law
 
+    ctx = click.get_current_context()
+    given = [o for o in CAP_OPTIONS
+             if ctx.get_parameter_source(o) is not click.core.ParameterSource.DEFAULT]
+    if (family is None) == (grid is None):
+        raise click.UsageError("give FAMILY (a folder or glob of law files) or --grid, "
+                               "one of them")
+    if grid is None and given:
+        raise click.UsageError(f"{_option(given[0])} goes with --grid (the caps of a "
+                               "geometry grid)")
+    if grid is not None:
+        for name in ("coords", "interpolation"):
+            if ctx.get_parameter_source(name) is not click.core.ParameterSource.DEFAULT:
+                raise click.UsageError(f"--{name} goes with FAMILY (law files), not --grid")
+    if grid is None and measures is None:
+        raise click.UsageError("--measure is required with FAMILY")
     if workers is not None and scheduler is not None:
         raise click.UsageError("--workers and --scheduler exclude each other")
     if n is not None and gas != "polytropic":
         raise click.UsageError("--n goes with --gas polytropic")
     check_outputs({"-o": (store, STORE), "--plot": (plot_path, FIGURE)},
                   [actuator] if actuator else [])
+    if grid is not None:
+        from ..cap_landscape import MEASURES as CAP_MEASURES
+
+        family = _cap_grid(grid, given, **cap_options)
+        measures = measures or ",".join(CAP_MEASURES)
     measures = check_measures(measures)
     act = get_law(actuator, interpolation=interpolation) if actuator else None
     ds = run(family, measures, v0=v0, actuator=act, store=store, workers=workers,
@@ -143,3 +205,85 @@ def landscape(family, measures, coords, v0, gas, n, fluid, onset, p0, actuator, 
             click.echo(f"  {m:18s} no values")
     if store:
         click.echo(f"stored in {store}")
+
+
+def _option(name):
+    """The command-line spelling of the cap option ``name``."""
+    from .shell import cap
+
+    return next(p.opts[0] for p in cap.params if p.name == name)
+
+
+def _cap_grid(text, given, *, radius, angle, thickness, ring_thickness, ring_start, ring_angle,
+              ribs, rib_thickness, rib_angle, rib_width, ribs_inside, material_name,
+              shear_modulus, mooney_ratio, gent_jm, youngs_modulus, poisson, level, rib_model,
+              elements, dv_max):
+    """The :class:`~metacap_sim.cap_landscape.CapGrid` of ``--grid`` with the cap options
+    (values in SI, as the cap command converts them), refusing what the cap command refuses."""
+    from ..cap_landscape import CapGrid
+    from ..errors import MetacapError
+    from ..shell import (CapGeometry, CapGeometryError, CompressibleNeoHookean, Gent,
+                         MooneyRivlin, NeoHookean)
+    from .shell import MAX_ELEMENTS, OPTION_OF
+
+    try:
+        ratios = parse_grid(text)
+    except MetacapError as err:
+        raise click.UsageError(str(err)) from None
+    for name in ratios:
+        option = GRID_OPTION[name]
+        if option in given:
+            raise click.UsageError(f"{_option(option)} and --grid {name} exclude each other")
+    for option, value, owner in (("--mooney-ratio", mooney_ratio, "mooney-rivlin"),
+                                 ("--gent-jm", gent_jm, "gent")):
+        if value is not None and material_name != owner:
+            raise click.UsageError(f"{option} goes with --material {owner}, not "
+                                   f"--material {material_name}")
+    if youngs_modulus is not None or poisson is not None:
+        if material_name != "neo-hookean":
+            raise click.UsageError("--youngs-modulus/--poisson are the compressible neo-Hookean: "
+                                   f"not with --material {material_name}")
+        if shear_modulus is not None or youngs_modulus is None or poisson is None:
+            raise click.UsageError("give --youngs-modulus and --poisson together, without "
+                                   "--shear-modulus")
+        material = CompressibleNeoHookean(youngs_modulus, poisson)
+    else:
+        mu = shear_modulus if shear_modulus is not None else 0.36e6
+        material = {"mooney-rivlin": lambda: MooneyRivlin(
+                        mu, 0.2 if mooney_ratio is None else mooney_ratio),
+                    "gent": lambda: Gent(mu) if gent_jm is None else Gent(mu, gent_jm),
+                    "neo-hookean": lambda: NeoHookean(mu)}[material_name]()
+    try:
+        geometry = CapGeometry(radius=radius, angle=angle, thickness=thickness,
+                               ring_thickness=ring_thickness, ring_start=ring_start,
+                               ring_angle=ring_angle, ribs=ribs, rib_thickness=rib_thickness,
+                               rib_angle=rib_angle, rib_width=rib_width,
+                               ribs_outside=not ribs_inside)
+    except CapGeometryError as err:
+        raise click.UsageError(err.render(OPTION_OF)) from None
+    if dv_max is not None and not dv_max > 0:
+        raise click.UsageError(f"--dv-max must be > 0 (got {dv_max * 1e6:.6g} mL)")
+    if elements is None:
+        elements = 120 if level == "shell" else 30
+    if elements > MAX_ELEMENTS[level]:
+        raise click.UsageError(f"--elements {elements}: --model {level} takes 8 to "
+                               f"{MAX_ELEMENTS[level]} elements")
+    values = {name: r * radius for name, r in ratios.items()}
+    try:
+        return CapGrid(values, geometry, material, model=level, rib_model=rib_model,
+                       elements=elements, dv_max=dv_max, names=OPTION_OF)
+    except MetacapError as err:
+        raise click.UsageError(re.sub(r"^(t_[cr])\b", r"--grid \1", str(err))) from None
+
+
+def _copy_cap_options():
+    """Give the landscape command the cap command's options of :data:`CAP_OPTIONS` (their
+    types, defaults and help, one declaration for both commands)."""
+    from .shell import cap
+
+    for param in cap.params:
+        if param.name in CAP_OPTIONS:
+            landscape.params.append(copy.copy(param))
+
+
+_copy_cap_options()
