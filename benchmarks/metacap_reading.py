@@ -47,6 +47,7 @@ OUT = Path(__file__).parent / "results" / "metacap_reading.json"
 R = 0.030
 FACTORS = {"span": ("pole", "clamp"), "width": ("width", "gap"), "side": ("convex", "concave"),
            "heights": ("added", "total")}
+MAX_STEPS = 200  # a path not at its end by then is stored as it is (stop_reason max_steps)
 PAPER = {"t_c": 4e-3, "t_r": 8e-3, "theta_r": 35 * DEG, "phi_r": 47.85 * DEG}
 
 
@@ -86,7 +87,8 @@ def summarise(path):
 
 def run(geometry, rib_span, mesh, **options):
     try:
-        path = solve_cap_3d(geometry, NeoHookean(), rib_span=rib_span, **mesh, **options)
+        path = solve_cap_3d(geometry, NeoHookean(), rib_span=rib_span, max_steps=MAX_STEPS,
+                            **mesh, **options)
     except MetacapError as err:
         return {"class": None, "error": str(err)}
     return summarise(path)
@@ -97,8 +99,20 @@ def load():
 
 
 def save(res):
+    """Write ``res`` merged into the stored results (cases of other runs of this script, run
+    side by side on other readings, are kept)."""
     OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps(res, indent=1))
+    stored = load()
+    for key, value in res.items():
+        if isinstance(value, dict) and isinstance(stored.get(key), dict) \
+                and key not in ("conditions", "statements"):
+            stored[key].update(value)
+        else:
+            stored[key] = value
+    res.update(stored)
+    tmp = OUT.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(stored, indent=1))
+    tmp.replace(OUT)
 
 
 def statements(res):
@@ -133,7 +147,14 @@ def main(argv=None):
     ap.add_argument("--n-phi", type=int, default=12)
     ap.add_argument("--n-theta", type=int, default=3)
     ap.add_argument("--only", default=None, help="comma-separated reading names")
+    ap.add_argument("--verbose", action="store_true", help="every continuation step")
     args = ap.parse_args(argv)
+    if args.verbose:
+        import logging
+
+        logging.basicConfig(level=logging.DEBUG, format="%(asctime)s %(message)s")
+        for name in ("jax", "absl", "matplotlib"):
+            logging.getLogger(name).setLevel(logging.WARNING)
     parts = args.parts.split(",")
     mesh = {"n_phi": args.n_phi, "n_theta": args.n_theta}
     res = load()

@@ -44,6 +44,7 @@ Newton iteration; about 2 000 - 20 000 unknowns.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 
@@ -56,6 +57,8 @@ from .cap_sector import HEX_NODES, sector_mesh
 from .errors import MetacapError, SolverError
 from .shell import CapPath, classical_pressure
 from .shell_geometry import CapGeometry, NeoHookean
+
+log = logging.getLogger(__name__)
 
 
 def _lagrange3(x):
@@ -300,7 +303,7 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
                  bulk_ratio: float = 1000.0, dv_max: float | None = None,
                  stop_after_first_peak: bool = False, max_steps: int = 400,
                  step: float = 0.05, max_step: float = 0.5, min_step: float = 1e-6,
-                 points: int = 40, tol: float = 1e-8, sector=None) -> CapPath:
+                 points: int = 40, tol: float = 1e-7, sector=None) -> CapPath:
     """Trace the volume-controlled equilibrium path of a clamped (ribbed) cap with the 3-D
     sector model (:class:`Cap3DModel`; mesh options of :func:`metacap_sim.cap_sector.
     sector_mesh`). The path runs from the undeformed state until dV reaches ``dv_max``
@@ -346,7 +349,7 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
             ds_use = min(ds_use, dv_target / points / abs(dVds[-1]))
         pmax = max(ps, np.max(np.abs(np.array(Ys)[:, -1])))
         if abs(tau[-1]) > 0:
-            ds_use = min(ds_use, 0.05 * pmax / abs(tau[-1]))
+            ds_use = min(ds_use, 0.1 * pmax / abs(tau[-1]))
         while True:
             y_pred = y + ds_use * tau
             yk, w = y_pred.copy(), tau * scale ** 2
@@ -382,6 +385,8 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
         Us.append(fe.energy(y[:-1], False)[0])
         Vs.append(V)
         dVds.append(gv @ tau[:-1])
+        log.debug("step %d: dV = %.4g m^3, P = %.4g Pa, %d Newton iterations", n_steps,
+                  (V - fe.V0) * R ** 3, y[-1] * Ms, it + 1)
         if peak_at is None and Ts[-2][-1] > 0 >= tau[-1]:
             peak_at = n_steps
         if stop_after_first_peak and peak_at is not None and n_steps >= peak_at + 3:

@@ -119,7 +119,7 @@ def sector_mesh(geometry, *, n_phi=24, n_theta=4, shell_layers=1, rib_span=None,
     for top in sorted({tc, tr} - {0.0}):
         lo, hi = y_e[-1], t / 2 + top
         if hi > lo + 1e-12:
-            k = max(1, round((hi - lo) / t))
+            k = max(1, round((hi - lo) / (2 * t)))
             y_e += list(np.linspace(lo, hi, k + 1)[1:])
     y_e = np.array(y_e)
     # which elements exist
@@ -129,6 +129,11 @@ def sector_mesh(geometry, *, n_phi=24, n_theta=4, shell_layers=1, rib_span=None,
     in_span = ribs & (pc > span[0]) & (pc < span[1])
     on_rib = ribs & (tc_ < half)
     top = y_e[1:] - t / 2  # height of each element row's top above the shell
+    s = 1.0 if g.ribs_outside else -1.0
+
+    def flip(c):  # the element's third axis outward (right-handed) on either side
+        return c if s > 0 else 2 - c
+
     elems, kinds = [], []
     npn, ntn, nyn = 2 * phi_e.size - 1, 2 * th_e.size - 1, 2 * y_e.size - 1
     for i in range(pc.size):
@@ -142,7 +147,7 @@ def sector_mesh(geometry, *, n_phi=24, n_theta=4, shell_layers=1, rib_span=None,
                     kind = 2
                 else:
                     continue
-                elems.append([((2 * i + a) * ntn + 2 * j + b) * nyn + 2 * k + c
+                elems.append([((2 * i + a) * ntn + 2 * j + b) * nyn + 2 * k + flip(c)
                               for a, b, c in HEX_NODES])
                 kinds.append(kind)
     grid = np.array(elems)
@@ -155,7 +160,6 @@ def sector_mesh(geometry, *, n_phi=24, n_theta=4, shell_layers=1, rib_span=None,
     ui, rest = np.divmod(used, ntn * nyn)
     uj, uk = np.divmod(rest, nyn)
     phi_n, th_n, y_n = _with_mid(phi_e), _with_mid(th_e), _with_mid(y_e)
-    s = 1.0 if g.ribs_outside else -1.0
     rho = 1.0 + s * y_n[uk]
     ph, th = phi_n[ui], th_n[uj]
     X = np.stack([rho * np.sin(ph) * np.cos(th), rho * np.sin(ph) * np.sin(th),

@@ -53,6 +53,9 @@ def test_undeformed_volume_is_the_cap_volume():
     g = CapGeometry.metacap()
     m = Cap3DModel(g, NeoHookean(), n_phi=8, n_theta=2)
     assert -m.V0 * R ** 3 == pytest.approx(g.cap_volume, rel=1e-4)
+    inside = Cap3DModel(CapGeometry.metacap(ribs_outside=False), NeoHookean(), n_phi=8,
+                        n_theta=2)  # ribs on the concave side: no element inverted
+    assert inside.V0 == pytest.approx(m.V0, rel=1e-12)
     U, grad, _ = m.energy(m.q0)
     assert U == pytest.approx(0.0, abs=1e-14) and np.abs(grad).max() < 1e-10
 
