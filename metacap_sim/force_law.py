@@ -109,10 +109,6 @@ class ForceLaw(TabulatedLaw):
         """Strain energy E(delta) = integral_0^delta F du [J] (exact for the interpolant)."""
         return self._evaluate(delta, (-1,))[0]
 
-    def force_and_stiffness(self, delta):
-        """(F [N], dF/d(delta) [N/m]) at ``delta`` [m], sharing one table look-up."""
-        return self._evaluate(delta, (0, 1))
-
 
 def load_force_law(path, length_unit=None, force_unit=None, *, name=None,
                    **options) -> ForceLaw:

@@ -206,10 +206,6 @@ class TabulatedLaw:
         """Energy E(x) = integral_0^x y dx' [J] (exact for the interpolant)."""
         return self._evaluate(x, (-1,))[0]
 
-    def value_and_slope(self, x):
-        """(y, dy/dx) at ``x``, sharing one table look-up."""
-        return self._evaluate(x, (0, 1))
-
     def _evaluate(self, dv, orders):
         """The requested derivatives (0: P, 1: P', -1: E) at dv, with the range policy."""
         if is_jax_array(dv):
