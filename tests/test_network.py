@@ -341,14 +341,22 @@ def test_a_one_chamber_scene_keeps_its_gas_on_the_network():
         Network.from_scene(helium)
 
 
+# the one-chamber hybrid engine's runs at rtol 1e-10, atol 1e-12 (recorded before that engine
+# was retired): gripper_90mL's snap (time, onset and landing volumes, pressure), the valve's
+# first three snaps
+HYBRID_GRIPPER_SNAP = {"t_s": 2.614286456804623, "dv_before_m3": 5.051169353957737e-06,
+                       "dv_after_m3": 1.6554652194555704e-05, "p_pa": 39963.52579087397}
+HYBRID_VALVE_SNAPS = [("snap", 1.8378138814817846), ("snap_back", 1.8661334642175373),
+                      ("snap", 2.835794915984508)]
+
+
 def test_gripper_snap_agrees_with_the_one_chamber_engines(gripper, gripper_network_run):
-    from metacap_sim.dynamics import simulate
     from metacap_sim.quasistatic import simulate_quasistatic
 
     scene, net = gripper
     (t_net,) = gripper_network_run.snap_times
-    hybrid = simulate(scene, model="hybrid", **TIGHT)
-    (t_hyb,) = [e["t_s"] for e in hybrid.events if e["kind"] == "snap"]
+    hev = HYBRID_GRIPPER_SNAP
+    t_hyb = hev["t_s"]
     quasi = simulate_quasistatic(scene)
     (t_qs,) = [e["t_s"] for e in quasi.events if e["kind"] == "snap"]
     assert t_net == rel(t_hyb, 1e-8)
@@ -358,14 +366,12 @@ def test_gripper_snap_agrees_with_the_one_chamber_engines(gripper, gripper_netwo
     assert t_tight == rel(t_qs, 1e-9)
     # the state at the snap: same onset and landing volumes and pressures
     (ev,) = gripper_network_run.events
-    (hev,) = [e for e in hybrid.events if e["kind"] == "snap"]
     assert ev["dv_before_m3"] == rel(hev["dv_before_m3"], 1e-7)
     assert ev["dv_after_m3"] == rel(hev["dv_after_m3"], 1e-7)
     assert ev["p_pa"] == rel(hev["p_pa"], 1e-7)
 
 
 def test_valve_scene_cycles_agree_with_the_one_chamber_engines():
-    from metacap_sim.dynamics import simulate
     from metacap_sim.quasistatic import simulate_quasistatic
 
     scene = load_scene("valve")
@@ -375,7 +381,7 @@ def test_valve_scene_cycles_agree_with_the_one_chamber_engines():
         return [(e["kind"], e["t_s"]) for e in events if e["kind"].startswith("snap")][:3]
 
     net = snaps(simulate_network(Network.from_scene(scene), t1, **TIGHT).events)
-    hyb = snaps(simulate(scene, t1, model="hybrid", **TIGHT).events)
+    hyb = HYBRID_VALVE_SNAPS
     qs = snaps(simulate_quasistatic(scene, t1).events)
     assert [k for k, _ in net] == ["snap", "snap_back", "snap"]
     assert [k for k, _ in hyb] == [k for k, _ in net] == [k for k, _ in qs]

@@ -4,7 +4,7 @@ its gas (quasi-static against hybrid)."""
 import numpy as np
 import pytest
 
-from metacap_sim.dynamics import simulate
+from metacap_sim import simulate
 from metacap_sim.library import get_law
 from metacap_sim.network.scene_file import load_scene
 from metacap_sim.swimmer import (stroke_energies, tethered_stroke_energy, untethered_valve,
@@ -20,7 +20,7 @@ def untethered():
 
 def test_tethered_stroke_energy_hybrid_equals_coupled_snap():
     scene = load_scene("swimmer")
-    run = simulate(scene, 1.6, max_steps=256)
+    run = simulate(scene, 1.6, model="hybrid", max_steps=256)
     (energy,) = stroke_energies(run, scene.actuator.law)
     expected = tethered_stroke_energy(scene.cap.law, scene.actuator.law, scene.chamber.volume)
     assert energy == pytest.approx(expected[0], rel=1e-6)

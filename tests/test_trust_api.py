@@ -9,7 +9,7 @@ import pytest
 
 from metacap_sim import (Cap, Chamber, MetacapError, Orifice, Pump, Scene, SceneError, Valve,
                          couple, get_law, load_scene, predict_snap, simulate, sweep)
-from metacap_sim.dynamics import make_run
+from metacap_sim.network import Network, simulate_network
 from metacap_sim.errors import InputTypeError
 from metacap_sim.gas import IdealGas
 from metacap_sim.valve import MassInflow, dynamic_cycle, dynamic_runs, valve_scene
@@ -107,20 +107,21 @@ def test_the_one_chamber_segment_budget_is_gone(gripper):
 ])
 def test_simulate_options_are_checked(gripper, options, kind, words):
     raises(kind, lambda: simulate(gripper, **options), *words)
-    if "rtol" not in options and "atol" not in options:
-        raises(kind, lambda: make_run(gripper, **options), *words)
+    raises(kind, lambda: simulate_network(Network.from_scene(gripper), **options), *words)
     options = {"t1": 1.0, **options}
     t1 = options.pop("t1")
     raises(kind, lambda: sweep(gripper, t1, "chamber.volume", [1e-5], **options), *words)
 
 
-def test_run_call_checks_tolerances_and_parameters(gripper):
-    run = make_run(gripper, 0.5)
-    raises(SceneError, lambda: run(rtol=0.0), "rtol")
-    raises(SceneError, lambda: run(atol=-1e-9), "atol")
-    raises(SceneError, lambda: run(params={"chamber.volume": -1e-5}), "volume", "> 0")
-    raises(SceneError, lambda: run(params={"chamber.volum": 1e-5}), "chamber.volume")
-    assert run.parameters({"chamber.volume": 2e-5})["chamber.volume"] == 2e-5
+def test_network_run_checks_tolerances_and_parameters(gripper):
+    net = Network.from_scene(gripper)
+    raises(SceneError, lambda: simulate_network(net, 0.5, rtol=0.0), "rtol")
+    raises(SceneError, lambda: simulate_network(net, 0.5, atol=-1e-9), "atol")
+    raises(SceneError, lambda: simulate_network(net, 0.5, params={"chamber.volume": -1e-5}),
+           "volume", "> 0")
+    raises(SceneError, lambda: simulate_network(net, 0.5, params={"chamber.volum": 1e-5}),
+           "chamber.volume")
+    assert net.with_parameters({"chamber.volume": 2e-5}).parameters()["chamber.volume"] == 2e-5
 
 
 def test_simulate_and_sweep_refuse_other_objects(gripper):

@@ -9,7 +9,7 @@ import warnings
 
 import pytest
 
-from metacap_sim import dynamics, library
+from metacap_sim import library, simulation
 from metacap_sim.errors import SceneError
 from metacap_sim.library import data_dir, shipped_law_names
 from metacap_sim.network.scene_file import load_scene, shipped_scene_names
@@ -147,7 +147,7 @@ def test_bad_output_formats_are_refused_before_anything_is_written(run_cli, tmp_
 
 
 def test_missing_output_folder_is_refused_before_simulating(run_cli, monkeypatch):
-    monkeypatch.setattr(dynamics, "simulate", lambda *a, **k: pytest.fail("simulated"))
+    monkeypatch.setattr(simulation, "simulate", lambda *a, **k: pytest.fail("simulated"))
     code, _, err = run_cli("simulate", "gripper_10mL", "-o", "/no/such/folder/g.csv")
     assert one_line_error(code, err) and "/no/such/folder" in err and "does not exist" in err
 
