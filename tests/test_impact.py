@@ -90,9 +90,19 @@ def test_cap_mass_raises_the_threshold_by_the_collision(law):
     assert run.event_time("snap") == pytest.approx(
         reference_snap(1.02 * v_star, mass=mc), rel=1e-6)
     assert run.stats["energy_error_j"] < 1e-9 * E_B
-    # the cap runs ahead of the impactor into the everted state
+    # the cap runs ahead of the impactor into the everted state: the time to close is the
+    # snap time plus the cap's own run from z_down (F < 0 there pulls it on) to z_e
     kinds = [e["kind"] for e in run.events]
     assert kinds.index("separation") < kinds.index("closed")
+    t_snap = reference_snap(1.02 * v_star, mass=mc)
+    u_snap = run.events[kinds.index("snap")]["speed_m_s"]
+
+    def at_b(t, y):
+        return y[0] - B
+    at_b.terminal, at_b.direction = True, 1
+    alone = solve_ivp(lambda t, y: [y[1], -cubic(y[0]) / mc], (0, 0.05), [A, u_snap],
+                      method="DOP853", rtol=1e-12, atol=1e-15, events=at_b)
+    assert run.event_time("closed") == pytest.approx(t_snap + alone.t_events[0][0], rel=1e-6)
 
 
 def test_damping_moves_the_threshold_as_scipy_says(law):
