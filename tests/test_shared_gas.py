@@ -261,3 +261,37 @@ def test_bad_input_is_named():
         follow_node([law], 1e-5, 0.5)
     with pytest.raises(SceneError, match="mass_flow"):
         fill_node([law], 1e-5, 0.0, 1.0)
+
+
+def test_node_law_numpy_equals_jax():
+    """node_stability, branch_volume (a falling branch) and node_landing in JAX, jitted."""
+    from metacap_sim._jax import jax_module
+    from metacap_sim.content import branch_volume, node_landing
+
+    jax = jax_module()
+    jnp = jax.numpy
+    law = get_law("swimmer_cap")
+    peak, valley = law.features().peaks[0].dv, law.features().valleys[0].dv
+    k = np.array([[-2e9, 5e9, 8e9], [3e9, 1e9, 2e9], [-1e9, -1e9, 4e9]])
+    p = np.array([5e3, 15e3, 25e3])
+    a, b = 2.0, 5.0  # C = x^3/3 - (a + b) x^2/2 + a b x returns to C(a) at (3b - a)/2
+
+    def cubic(x):
+        return x**3 / 3 - (a + b) * x**2 / 2 + a * b * x
+
+    @jax.jit
+    def jax_side(k, p):
+        g = node_stability(k, 3e-5, 1.3e5)
+        x = jax.vmap(lambda q: branch_volume(law, q, peak, valley, xp=jnp))(p)
+        land = node_landing(cubic, cubic(a), jnp.linspace(a, 10.0, 41), xp=jnp)
+        return g, x, land
+
+    g, x, land = jax_side(jnp.asarray(k), jnp.asarray(p))
+    assert np.asarray(g) == pytest.approx(node_stability(k, 3e-5, 1.3e5), rel=1e-13)
+    mine = branch_volume(law, p, peak, valley)
+    assert np.asarray(x) == pytest.approx(mine, rel=1e-10)
+    assert law.pressure(mine) == pytest.approx(p, rel=1e-12)
+    assert float(land) == pytest.approx((3 * b - a) / 2, rel=1e-12)
+    assert node_landing(cubic, cubic(a), np.linspace(a, 10.0, 41)) == pytest.approx(
+        (3 * b - a) / 2, rel=1e-13)
+    assert np.isnan(node_landing(cubic, cubic(a), np.linspace(a, 5.5, 41)))
