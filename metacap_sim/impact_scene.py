@@ -224,13 +224,14 @@ def impact_scene_from_dict(data, name="impact", folder=None) -> ImpactScene:
         if len(parts[ctype]) > 1:
             raise SceneError(f"{where}: at most one {ctype}, found {len(parts[ctype])}")
     t1 = parse_quantity(data.get("t1", "10 ms"), "time", "s", f"{where} t1")
-    try:
-        return ImpactScene(parts["cap"][0], next(iter(parts["impactor"]), None),
-                           next(iter(parts["linear_actuator"]), None), t1=t1,
-                           name=str(data.get("name", name)),
-                           description=str(data.get("description", "")))
-    except SceneError as err:
-        raise SceneError(f"{where}: {err}") from None
+    return ImpactScene(parts["cap"][0], next(iter(parts["impactor"]), None),
+                       next(iter(parts["linear_actuator"]), None), t1=t1,
+                       name=str(data.get("name", name)),
+                       description=str(data.get("description", "")))
+
+
+def _a(noun):
+    return f"{'an' if noun[0] in 'aeiou' else 'a'} {noun}"
 
 
 def _component(ctype, cname, table, folder):
@@ -239,11 +240,11 @@ def _component(ctype, cname, table, folder):
     schema = SCHEMA[ctype]
     for key in table:
         if key != "type" and key not in schema:
-            raise SceneError(f"{where}: unknown key '{key}' of a {ctype}; valid keys: "
+            raise SceneError(f"{where}: unknown key '{key}' of {_a(ctype)}; valid keys: "
                              f"{', '.join(schema)}")
     for key in REQUIRED[ctype]:
         if key not in table:
-            raise SceneError(f"{where}: missing '{key}' (a {ctype} needs "
+            raise SceneError(f"{where}: missing '{key}' ({_a(ctype)} needs "
                              f"{', '.join(REQUIRED[ctype])})")
     values = {key: parse_quantity(v, *schema[key], f"{where} {key}")
               for key, v in table.items() if key != "type" and schema.get(key)}

@@ -9,6 +9,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from metacap_sim.errors import MetacapError, SceneError
@@ -218,3 +220,44 @@ def test_shipped_scene_runs_from_the_command_line(run_cli, tmp_path):
     assert out_csv.read_text().splitlines()[1].startswith("t_s,delta_m,speed_m_s")
     code, _, err = run_cli("simulate", "passive_gripper", "--model", "hybrid")
     assert code == 2 and "impact" in err and err.count("\n") == 1
+
+
+@st.composite
+def impact_documents(draw):
+    """Impact scene documents with keys from the schema, some misspelt, and values with
+    units, bare numbers, negative numbers, wrong units and wrong types."""
+    value = st.one_of(st.sampled_from(["30 g", "-2 g", "5.8 m/s", "1 N*s/m", "2e5 N/m",
+                                       "3 mm", "4 N", "1 km/s", "x", "0"]),
+                      st.floats(-10, 10), st.integers(-3, 3), st.booleans(), st.none())
+    comps = {"cap": {"type": "cap", "force_law": draw(st.sampled_from(
+        ["passive_gripper_flex80", "passive_gripper_elite32", "passive_gripper_flex80",
+         "missing.csv", "passive"]))}}
+    for key in draw(st.lists(st.sampled_from(["mass", "damping", "start", "mass", "damping", "masss"]),
+                             max_size=3, unique=True)):
+        comps["cap"][key] = draw(st.sampled_from(["everted", "undeformed"]) if key == "start"
+                                 else value)
+    for name, ctype in (("ball", "impactor"), ("rod", "linear_actuator")):
+        if draw(st.booleans()):
+            keys = {"impactor": ["mass", "speed", "contact_stiffness", "sped"],
+                    "linear_actuator": ["force", "displacement", "waveform"]}[ctype]
+            table = {"type": ctype}
+            for key in draw(st.lists(st.sampled_from(keys), max_size=3, unique=True)):
+                table[key] = ({"shape": "step"} if key == "waveform" and draw(st.booleans())
+                              else draw(value))
+            comps[name] = table
+    doc = {"components": comps}
+    if draw(st.booleans()):
+        doc["t1"] = draw(value)
+    return doc
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(doc=impact_documents())
+def test_any_impact_document_loads_or_fails_in_one_line(doc):
+    try:
+        scene = impact_scene_from_dict(doc)
+    except Exception as err:  # noqa: BLE001 - the property: only one-line MetacapErrors
+        assert isinstance(err, MetacapError), repr(err)
+        assert "\n" not in str(err)
+        return
+    assert isinstance(scene, ImpactScene) and scene.t1 > 0
