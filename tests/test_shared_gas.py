@@ -206,8 +206,9 @@ def test_two_identical_caps_snap_at_their_peak_for_any_chamber():
         # peak, so moved by 0.1 mL) the potential falls to the landing
         start = np.array(first.dv_before) + np.array([0.1, -0.1]) * UL
         assert brute.minimum(first.content, start) == pytest.approx(after, rel=1e-7, abs=1e-13)
-        assert [Cubic(law).pressure(v) for v in after] == pytest.approx([first.p_after] * 2, rel=1e-9, abs=1e-5)
-    assert predict_snap(law, 1e-6).snaps[0] == bool(False)
+        assert [Cubic(law).pressure(v) for v in after] == pytest.approx([first.p_after] * 2,
+                                                                        rel=1e-9, abs=1e-5)
+    assert not predict_snap(law, 1e-6).snaps[0]
 
 
 # ---------------------------------------------------------------- two different caps
