@@ -1109,10 +1109,57 @@ def _coord_label(ds, d):
     return scale, f"{d} [{shown}]" if shown and shown != "1" else d
 
 
+CLASS_COLORS = {"monostable": "0.55", "bistable": "#1f77b4", "softening": "#ff7f0e",
+                "monotone": "#2ca02c", "irregular": "#9467bd"}
+
+
+def _class_map(ax, ds, dims):
+    """The law class of every point of a two-coordinate landscape, one colour a class (a
+    cell around each point), its failed points crossed out (a cap whose model failed)."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    def edges(v):
+        if v.size == 1:
+            return np.array([v[0] - 0.5, v[0] + 0.5])
+        mid = 0.5 * (v[1:] + v[:-1])
+        return np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
+
+    xs, xl = _coord_label(ds, dims[0])
+    ys, yl = _coord_label(ds, dims[1])
+    x, y = ds[dims[0]].values * xs, ds[dims[1]].values * ys
+    cls = ds["class"].transpose(dims[1], dims[0]).values.astype(str)
+    names = [c for c in CLASS_COLORS if c in set(cls.ravel())]
+    code = np.full(cls.shape, np.nan)
+    for k, c in enumerate(names):
+        code[cls == c] = k
+    if names:
+        ax.pcolormesh(edges(x), edges(y), np.ma.masked_invalid(code), vmin=-0.5,
+                      vmax=len(names) - 0.5,
+                      cmap=ListedColormap([CLASS_COLORS[c] for c in names]))
+    key = [Patch(color=CLASS_COLORS[c], label=c) for c in names]
+    err = ds["error"]
+    for d in err.dims:
+        if d not in dims:
+            err = err.isel({d: -1})
+    failed = (err.transpose(dims[1], dims[0]).values != "") & (cls == "")
+    if failed.any():
+        gx, gy = np.meshgrid(x, y)
+        ax.plot(gx[failed], gy[failed], "kx", ms=9, mew=2)
+        key.append(Line2D([], [], color="k", marker="x", ls="", mew=2,
+                          label="failed (see error)"))
+    ax.legend(handles=key, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.17),
+              ncol=min(3, max(1, len(key))))
+    ax.set(xlabel=xl, ylabel=yl, title="law class", xlim=edges(x)[[0, -1]],
+           ylim=edges(y)[[0, -1]])
+
+
 def plot_landscape(ds, path, measures=None):
-    """Draw ``ds`` into ``path``: with two family coordinates, one contour map per numeric
-    measure over them (a measure with an axis at its last value), the monostable region
-    shaded and its boundary dashed (the paper's Fig. 1f/1g/4e); with one, lines against the
+    """Draw ``ds`` into ``path``: with two family coordinates, a map of the law classes
+    (when ``class`` is a measure) and one contour map per numeric measure over them (a
+    measure with an axis at its last value), the monostable region shaded and its boundary
+    dashed (the paper's Fig. 1f/1g/4e); with one, lines against the
     coordinate (or, for a measure with an axis, against the axis, one line per law, as
     Fig. 3f)."""
     from matplotlib.lines import Line2D
@@ -1130,13 +1177,18 @@ def plot_landscape(ds, path, measures=None):
         raise SceneError(f"a landscape plot takes one or two family coordinates; this one has "
                          f"{', '.join(fam_dims)}")
     mono = (ds["class"] == "monostable").astype(float).where(ds["law"] != "")
-    panels = max(1, len(numeric))
+    shown = (["class"] if "class" in measures and len(fam_dims) == 2 else []) + numeric
+    shown = shown or ["class"]
+    panels = len(shown)
     cols = min(3, panels)
     rows = math.ceil(panels / cols)
     fig, axs = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.9 * rows), squeeze=False)
     for ax in axs.flat[panels:]:
         ax.set_visible(False)
-    for ax, m in zip(axs.flat, numeric or ["class"]):
+    for ax, m in zip(axs.flat, shown):
+        if m == "class" and len(fam_dims) == 2:
+            _class_map(ax, ds, fam_dims)
+            continue
         label, scale, unit = LABELS.get(m, (m, 1.0, ""))
         var = ds[m] if m != "class" else mono
         extra = [d for d in var.dims if d not in fam_dims]
@@ -1167,7 +1219,7 @@ def plot_landscape(ds, path, measures=None):
                     ax.contour(x, y, np.nan_to_num(mz, nan=0.0), levels=[0.5], colors="k",
                                linestyles="--", linewidths=1.2)
                     key.append(Line2D([], [], color="k", ls="--", lw=1.2,
-                                      label="mono-/bistable boundary"))
+                                      label="boundary of the monostable region"))
                 ax.legend(handles=key, fontsize=8, loc="upper center",
                           bbox_to_anchor=(0.5, -0.17))  # below the map, hiding none of it
             ax.set(xlabel=xl, ylabel=yl, title=title)

@@ -165,6 +165,14 @@ def test_a_point_whose_cap_model_fails_is_recorded_and_retried(tmp_path, monkeyp
                                                                     ""]
     assert "stalled" in str(ds["error"].values[1])
     assert float(ds["peak_p_pa"][0]) == law.features().peaks[0].p
+    import matplotlib.pyplot as plt
+
+    two = cap_landscape(t_c=t_c, t_r=[0.0, 0.01], store=tmp_path / "two.zarr")
+    monkeypatch.setattr(plt.Figure, "savefig", lambda fig, *a, **k: drawn.append(fig))
+    drawn = []
+    plot_landscape(two, tmp_path / "two.png", ["class", "peak_p_pa"])
+    labels = [t.get_text() for t in drawn[0].axes[0].get_legend().get_texts()]
+    assert labels == [law.features().law_class, "failed (see error)"]
     monkeypatch.setattr(CapPoint, "make_law", lambda self: law)
     again = cap_landscape(t_c=t_c, store=store, retry_failed=True)
     assert (again.attrs["computed"], again.attrs["failed"]) == (1, 0)
