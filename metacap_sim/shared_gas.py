@@ -24,19 +24,20 @@ The path in C (fed slowly, C rising):
   branches (P drops: they deflate).
 
 So the first element to reach a peak is the one with the lowest peak pressure, but it snaps
-only if g_N reaches 0 on its falling branch; where the gas, held by the other elements'
-compliance, keeps g_N > 0 along all of it (a small V0), it crosses it without a snap and a
-higher-peak element snaps first. An isothermal node fed by a constant mass flow q [kg/s] has
+only if g_N reaches 0 on its falling branch; where the stiff gas of a small V0 keeps g_N > 0
+along all of it (against the other elements' compliance, which enlarges the effective volume),
+it crosses it without a snap and a higher-peak element snaps first; this is the only way a
+higher peak snaps first. An isothermal node fed by a constant mass flow q [kg/s] has
 C = m R T = C0 + q R T t, so the time of any state is t = (C - C0) / (q R T)
 (:func:`fill_node`). Laws are continued below their tables by their slope at 0 (a cap drawn in
 at P < 0). Not modelled: cascades (a snap or a falling leg that pushes another element off its
-branch, e.g. an everted cap below its valley pressure) and the reverse path (C falling): both
-raise SolverError.
+branch, e.g. an everted cap below its valley pressure: SolverError) and the reverse path
+(C falling).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -306,6 +307,6 @@ def fill_node(laws, v0, mass_flow, t1, *, temperature=T_REF, gas_constant=R_AIR,
     def time(c):
         return (np.asarray(c) - c0) / (q * rt)
 
-    snaps = tuple(NodeSnap(**{**s.__dict__, "t_s": float(time(s.content))}) for s in path.snaps)
+    snaps = tuple(replace(s, t_s=float(time(s.content))) for s in path.snaps)
     return NodePath(content=path.content, p_gauge=path.p_gauge, dv=path.dv, snaps=snaps,
                     t=time(path.content))
