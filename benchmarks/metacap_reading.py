@@ -175,7 +175,8 @@ def main(argv=None):
     if "readings" in parts:
         readings = res.setdefault("readings", {})
         for name in names:
-            if readings.get(name, {}).get("mesh_options") == mesh:
+            done = readings.get(name, {})
+            if done.get("mesh_options") == mesh and "error" not in done:
                 continue
             g, span = reading_geometry(*name.split("/"))
             t0 = time.perf_counter()
