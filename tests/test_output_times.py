@@ -1,5 +1,6 @@
 """Output on the user's time grid (``save_at``), the overshoot of inertial snaps against the
-moving equilibrium, and the polytropic gas kept to closed chambers.
+moving equilibrium, and the polytropic gas kept to closed chambers: one-chamber scenes on the
+network engine (the ODE levels of ``metacap_sim.simulate``).
 
 The output times are traced: only their number shapes the compiled solve. Events are located
 on the solver's steps, so they must not move with the output grid.
@@ -10,19 +11,41 @@ import dataclasses
 import numpy as np
 import pytest
 
+import metacap_sim
 from metacap_sim._jax import jax_module
-from metacap_sim.dynamics import Model, _quintic_hermite, make_run, simulate, sweep
 from metacap_sim.errors import InputTypeError, SceneError
 from metacap_sim.flow import CO2Canister, ConstantMassFlow, Orifice
 from metacap_sim.pvlaw import PVLaw
 from metacap_sim.scene import Cap, Chamber, Scene
+from metacap_sim.network import Network, simulate_network
+from metacap_sim.network import solve as network_solve
+from metacap_sim.network.events import quintic_hermite
+from metacap_sim.network.model import NetworkModel
 from metacap_sim.network.scene_file import load_scene
+from metacap_sim.species import species_arrays
 from metacap_sim.units import P_ATM, R_AIR, T_REF
 
 RT = R_AIR * T_REF
 LINEAR_K = 2e9  # Pa/m^3
 LINEAR = PVLaw.from_arrays(np.linspace(0, 30e-6, 16), LINEAR_K * np.linspace(0, 30e-6, 16),
                            name="linear")
+
+
+def _ode_level(scene, model):
+    """``model``, else the scene's ODE level (hybrid for ``auto``, which would take the
+    quadrature)."""
+    return model or (scene.model if scene.model in ("hybrid", "inertial") else "hybrid")
+
+
+def simulate(scene, t1, *, model=None, **options):
+    """The public simulate at an ODE level (:func:`_ode_level`)."""
+    return metacap_sim.simulate(scene, t1, model=_ode_level(scene, model), **options)
+
+
+def sweep(scene, t1, path, values, *, model=None, **options):
+    """The public sweep at an ODE level (one vmapped network batch)."""
+    return metacap_sim.sweep(scene, t1, path, values, model=_ode_level(scene, model),
+                             **options)
 
 
 @pytest.fixture(scope="module")
@@ -75,17 +98,17 @@ def test_hybrid_output_keeps_the_snap_and_its_time(gripper, hybrid_steps):
 
 
 def test_other_times_of_the_same_length_do_not_recompile(gripper):
-    run = make_run(gripper, 1.0, save_at=np.linspace(0.0, 1.0, 9))
-    first = run.simulate()
-    compiled = len(run._runner.executables)
-    second = run.simulate(save_at=np.linspace(0.0, 1.0, 9) ** 2)
-    assert len(run._runner.executables) == compiled
+    net = Network.from_scene(gripper)
+    first = simulate_network(net, 1.0, save_at=np.linspace(0.0, 1.0, 9))
+    compiled = len(network_solve._COMPILED)
+    second = simulate_network(net, 1.0, save_at=np.linspace(0.0, 1.0, 9) ** 2)
+    assert len(network_solve._COMPILED) == compiled
     assert second.stats["compile_s"] == 0.0
     assert first.events[0]["t_s"] == pytest.approx(second.events[0]["t_s"], rel=1e-12)
     assert np.array_equal(second.series["t"][[0, 1, -1]], [0.0, 1.0 / 64, 1.0])
-    # lengths are padded to a power of two: 12 times share the executable of 9
-    third = run.simulate(save_at=np.linspace(0.0, 1.0, 12))
-    assert len(run._runner.executables) == compiled
+    # lengths are padded to a power of two: 12 times share the program of 9
+    third = simulate_network(net, 1.0, save_at=np.linspace(0.0, 1.0, 12))
+    assert len(network_solve._COMPILED) == compiled and third.stats["compile_s"] == 0.0
     assert third.series["t"].size == 12 + 2  # and the snap's two points
 
 
@@ -129,13 +152,13 @@ def test_sweep_lanes_share_the_output_times(gripper):
 ])
 def test_bad_output_times_raise_one_line(gripper, times, words):
     with pytest.raises(SceneError) as err:
-        make_run(gripper, 1.0, save_at=times)
+        simulate(gripper, 1.0, save_at=times)
     message = str(err.value)
     assert "\n" not in message
     for word in words:
         assert word in message
     with pytest.raises(InputTypeError, match="save_at"):
-        make_run(gripper, 1.0, save_at="0.5 s")
+        simulate(gripper, 1.0, save_at="0.5 s")
 
 
 # ---------------------------------------------------------------------------- overshoot
@@ -147,7 +170,7 @@ def _fixed_landing_overshoot(res, ev, target):
     window = (t >= ev["t_s"]) & (t <= stop)
     points = np.max(s["cap_dv"][window]) - target
     k = np.flatnonzero((t[1:] > ev["t_s"]) & (t[:-1] < stop) & (t[1:] > t[:-1])) + 1
-    c = _quintic_hermite(t, s["cap_dv"], s["cap_rate"], s["cap_accel"], k)
+    c = quintic_hermite(t, s["cap_dv"], s["cap_rate"], s["cap_accel"], k)
     u = np.linspace(0.0, 1.0, 401)[:, None]
     x = sum(c[i] * u**i for i in range(6))
     tu = t[k - 1] + u * (t[k] - t[k - 1])
@@ -155,24 +178,34 @@ def _fixed_landing_overshoot(res, ev, target):
     return points, dense
 
 
-def _landing_at(scene, masses):
-    """x = F^-1(m) on the landing branch [m^3] for gas masses [kg] (independent of the
-    solver's observables)."""
+def _cap_tables(scene):
+    """(model, the cap's tables) of the scene's one-node network (its setup: no solve)."""
+    net = Network.from_scene(scene)
+    mdl = NetworkModel(net, "inertial")
+    return mdl, jax_module().jit(mdl.setup)(net.parameters())["caps"][0]
+
+
+def _landing_at(scene, contents):
+    """x on the landing branch [m^3] in equilibrium with the gas contents p V = T sum m_i R_i
+    [J] (the branch table of the network model, independent of the solver's observables)."""
     jax = jax_module()
-    mdl = Model(scene, "inertial")
-    prm = mdl.derived(scene.parameters())
-    folds = mdl.fold_state(prm)
-    return np.asarray(jax.vmap(lambda m: mdl.phys.cap_volume(prm, m, 1, folds))(
-        np.asarray(masses, float)))
+    mdl, cap = _cap_tables(scene)
+    return np.asarray(jax.vmap(lambda c: mdl.branch_volume(cap, c, 1))(
+        np.asarray(contents, float)))
+
+
+def _contents(res):
+    """p V = T sum_i m_i R_i [J] of the chamber at the saved points."""
+    (node,) = res.nodes.values()
+    return node["temperature"] * (node["mass"] @ species_arrays()[0])
 
 
 def test_overshoot_in_a_closed_chamber_is_the_fixed_mass_one(gripper):
     """A CO2 canister that runs dry just past the fold's gas mass: the chamber is closed
     through the snap, so the moving equilibrium is the fixed-mass landing."""
-    m0 = P_ATM * gripper.chamber.volume / RT
-    fold = Model(gripper, "hybrid").fold_state(
-        Model(gripper, "hybrid").derived(gripper.parameters()))
-    need = (float(fold[2]) - m0) * R_AIR / 188.92  # kg of CO2 to reach the fold
+    c0 = P_ATM * gripper.chamber.volume
+    need = (float(_cap_tables(gripper)[1]["c_top"]) - c0) / (188.92 * T_REF)  # kg of CO2
+
     scene = Scene(chamber=Chamber(volume=gripper.chamber.volume),
                   cap=Cap(gripper.cap.law, damping_ratio=0.3),
                   sources={"can": CO2Canister(pressure=100e3, orifice=Orifice(2e-10),
@@ -182,7 +215,7 @@ def test_overshoot_in_a_closed_chamber_is_the_fixed_mass_one(gripper):
     s = res.series
     i = int(np.searchsorted(s["t"], ev["t_s"]))
     assert s["flows"][i, 0] < 1e-5 * np.max(s["flows"])  # the canister is empty
-    target = float(_landing_at(scene, [s["gas_mass"][i]])[0])  # landing at that mass
+    target = float(_landing_at(scene, [_contents(res)[i]])[0])  # landing at that content
     points, dense = _fixed_landing_overshoot(res, ev, target)
     assert ev["overshoot_m3"] > 0.04 * target
     assert ev["overshoot_m3"] == pytest.approx(dense, rel=1e-6)
@@ -203,11 +236,14 @@ def test_overshoot_under_inflow_is_measured_from_the_moving_equilibrium(gripper)
         s, t = res.series, res.series["t"]
         old, _ = _fixed_landing_overshoot(res, ev, ev["dv_after_m3"])
         window = (t >= ev["t_s"]) & (t <= ev["t90_s"] + 10 * ev["duration_s"])
-        moving = np.max((s["cap_dv"] - _landing_at(gripper, s["gas_mass"]))[window])
+        moving = np.max((s["cap_dv"] - _landing_at(gripper, _contents(res)))[window])
         new = ev["overshoot_m3"]
         if ratio < 1:  # measured: new 0.636 uL, old 0.670 uL
             assert new > 0.04 * ev["dv_after_m3"]
-            assert new == pytest.approx(moving, rel=1e-3)
+            # the one-chamber engine's number; the saved steps' maximum lies below the dense
+            # output's by their spacing (0.3 % on the network engine's steps)
+            assert new == pytest.approx(6.360837745299201e-07, rel=1e-5)
+            assert new == pytest.approx(moving, rel=5e-3)
             assert new >= moving
             assert old > 1.03 * new
         else:  # measured: old 0.380 uL (zeta 1), 0.999 uL (zeta 3): all drift
