@@ -11,7 +11,7 @@ import pytest
 from metacap_sim import predict_snap
 from metacap_sim.content import node_stability
 from metacap_sim.errors import SceneError
-from metacap_sim.flow import ConstantMassFlow
+from metacap_sim.flow import ConstantMassFlow, Pump
 from metacap_sim.gas import IdealGas
 from metacap_sim.library import get_law
 from metacap_sim.quasistatic import simulate_quasistatic
@@ -296,3 +296,33 @@ def test_node_law_numpy_equals_jax():
     assert node_landing(cubic, cubic(a), np.linspace(a, 10.0, 41)) == pytest.approx(
         (3 * b - a) / 2, rel=1e-13)
     assert np.isnan(node_landing(cubic, cubic(a), np.linspace(a, 5.5, 41)))
+
+
+def test_a_pump_times_the_same_path():
+    """A pressure-dependent source (a pump's curve q(p)) times the path by the quadrature
+    t = integral dC / (R T q(p)): one cap as the quasi-static level's; two caps pass through
+    the same states (the path in content does not depend on the feed); a constant q given as
+    a function is the exact linear time."""
+    pump = Pump(free_flow=1.5 / 60e3, stall_pressure=70e3)
+
+    def flow(p):
+        return pump.mass_flow(p, T_REF, 0.0)
+
+    law, v0 = get_law("metacap_fig1"), 90e-6
+    scene = Scene(chamber=Chamber(volume=v0), cap=Cap(law), sources={"pump": pump}, t1=3.0,
+                  name="pumped")
+    (ev,) = [e for e in simulate_quasistatic(scene).events if e["kind"] == "snap"]
+    (snap,) = fill_node([law], v0, flow, 3.0).snaps
+    assert snap.t_s == pytest.approx(ev["t_s"], rel=1e-10)
+    assert snap.dv_after[0] == pytest.approx(ev["dv_after_m3"], rel=1e-10)
+    laws = [get_law("thin_cap"), get_law("swimmer_cap")]
+    pumped = fill_node(laws, v0, flow, 3.5)
+    steady = fill_node(laws, v0, 2e-5, 4.0)
+    assert [s.element for s in pumped.snaps] == [s.element for s in steady.snaps] == [0, 1]
+    for a, b in zip(pumped.snaps, steady.snaps):
+        assert a.content == pytest.approx(b.content, rel=1e-12)
+        assert a.dv_after == pytest.approx(b.dv_after, rel=1e-10)
+    assert pumped.t[-1] == pytest.approx(3.5, rel=1e-12)
+    t_const = fill_node(laws, v0, lambda p: 2e-5 + 0.0 * p, 4.0)
+    assert [s.t_s for s in t_const.snaps] == pytest.approx([s.t_s for s in steady.snaps],
+                                                           rel=1e-12)
