@@ -45,7 +45,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .content import (branch_volume, content_slope, gas_content, node_landing, node_stability,
+from .content import (branch_volume, content_slope, gas_content, node_landing,
                       unstable_interval)
 from .errors import SceneError, SolverError
 from .inputs import as_count, as_positive
