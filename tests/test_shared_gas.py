@@ -15,7 +15,7 @@ from metacap_sim.flow import ConstantMassFlow, Pump
 from metacap_sim.gas import IdealGas
 from metacap_sim.library import get_law
 from metacap_sim.quasistatic import simulate_quasistatic
-from metacap_sim.scene import Cap, Chamber, Scene
+from metacap_sim.scene import Actuator, Cap, Chamber, Scene
 from metacap_sim.shared_gas import fill_node, follow_node
 from metacap_sim.units import P_ATM, R_AIR, T_REF
 
@@ -326,3 +326,17 @@ def test_a_pump_times_the_same_path():
     t_const = fill_node(laws, v0, lambda p: 2e-5 + 0.0 * p, 4.0)
     assert [s.t_s for s in t_const.snaps] == pytest.approx([s.t_s for s in steady.snaps],
                                                            rel=1e-12)
+
+
+def test_an_actuator_is_an_element_of_the_node():
+    """A cap and a (monotone) actuator on one node: the quasi-static level's cap-with-actuator
+    scene, whose actuator follows y(P) on the same gas (the node's other element)."""
+    law, act, v0, q = get_law("metacap_fig1"), get_law("bending_actuator"), 20e-6, 2e-5
+    scene = Scene(chamber=Chamber(volume=v0), cap=Cap(law), actuator=Actuator(act),
+                  sources={"feed": ConstantMassFlow(rate=q)}, t1=3.0, name="actuated")
+    (ev,) = [e for e in simulate_quasistatic(scene).events if e["kind"] == "snap"]
+    (snap,) = fill_node([law, act], v0, q, 3.0).snaps
+    assert snap.element == 0 and snap.t_s == pytest.approx(ev["t_s"], rel=1e-10)
+    assert snap.dv_before[0] == pytest.approx(ev["dv_before_m3"], rel=1e-10)
+    assert snap.dv_after[0] == pytest.approx(ev["dv_after_m3"], rel=1e-10)
+    assert snap.p_after == pytest.approx(ev["p_after_pa"], rel=1e-10)
