@@ -55,7 +55,9 @@ def first_index(t, times):
 # ============================================================================ bench network
 # tube pair: laminar (Re < 4, where the laminar/turbulent blend departs < 1e-9 from Poiseuille)
 VA, VB, PA = 0.1e-6, 0.05e-6, 30e3
-TUBE = Tube(length=1.0, diameter=0.1e-3)
+# (the friction balance: the closed form below is Poiseuille's without the acceleration term
+# ln(p1/p2) of the default Fanno balance, which moves these pressures by 1e-7)
+TUBE = Tube(length=1.0, diameter=0.1e-3, balance="friction")
 # choked vent: tau = V / (C rho0 R T) ~ 1.0 s; choked while P0/p <= b, i.e. t < 1.09 s
 V_VENT, P_VENT = 100e-6, 500e3
 NOZZLE = Orifice(conductance=1e-9, b=0.5)
