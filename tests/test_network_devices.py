@@ -165,24 +165,33 @@ def blasius(tube, p1, p2, gas):
 
 
 def test_tube_laminar_limit_is_poiseuille():
+    # the friction-only balance is the Poiseuille closed form; the default (Fanno) balance adds
+    # the acceleration term G^2 ln(p1/p2), which vanishes with the pressure drop
+    friction = Tube(length=TUBE.length, diameter=TUBE.diameter, balance="friction")
     for gas in (AIR, CO2, mixture([0.5, 0.5], 320.0)):
         for dp in (1e-3, 0.1, 1.0):
-            q = TUBE.edge_flow(P0 + dp, P0, gas, AIR if gas is CO2 else CO2)
+            q = friction.edge_flow(P0 + dp, P0, gas, AIR if gas is CO2 else CO2)
             assert q == approx(poiseuille(TUBE, P0 + dp, P0, gas), rel=1e-12, abs=0)
+            q_fanno = TUBE.edge_flow(P0 + dp, P0, gas, AIR if gas is CO2 else CO2)
+            assert q_fanno == approx(q, rel=1e-6, abs=0) and q_fanno <= q
             re = TUBE.reynolds(P0 + dp, P0, gas, AIR)
-            assert re == approx(4 * q / (math.pi * TUBE.diameter * gas.viscosity), rel=1e-15)
+            assert re == approx(4 * q_fanno / (math.pi * TUBE.diameter * gas.viscosity),
+                                rel=1e-15)
             assert re < 0.3
 
 
 def test_tube_turbulent_limit_is_blasius():
-    tube = Tube(length=2.0, diameter=4e-3)
+    # the friction-only balance with Blasius friction is the closed form of blasius()
+    tube = Tube(length=2.0, diameter=4e-3, balance="friction")
     q = tube.edge_flow(6e5, P0, AIR, AIR)
     assert tube.reynolds(6e5, P0, AIR, AIR) > 4e4
     assert q == approx(blasius(tube, 6e5, P0, AIR), rel=1e-3)
-    # in between the flow is below both laws
+    # in the transition (Re 2300-4000) the friction rises from Poiseuille's towards Blasius':
+    # the flow lies between the two laws' flows
     p = P0 + 2e3
+    assert 2300 < tube.reynolds(p, P0, AIR, AIR) < 4000
     q = tube.edge_flow(p, P0, AIR, AIR)
-    assert q < min(poiseuille(tube, p, P0, AIR), blasius(tube, p, P0, AIR))
+    assert blasius(tube, p, P0, AIR) < q < poiseuille(tube, p, P0, AIR)
 
 
 def test_tube_continuous_and_zero_at_equal_pressure():
@@ -215,7 +224,12 @@ def test_tube_antisymmetric_and_monotonic(p_a, p_b, y, t, dp):
     gas_a, gas_b = mixture([y, 1 - y], t), AIR
     q = TUBE.edge_flow(p_a, p_b, gas_a, gas_b)
     assert q == -TUBE.edge_flow(p_b, p_a, gas_b, gas_a)
-    assert TUBE.edge_flow(p_a + dp, p_b, gas_a, gas_b) > q
+    # raising either side's pressure never lowers the flow from it; raising the upstream one
+    # always raises it (a choked tube does not feel its downstream pressure)
+    q_up = TUBE.edge_flow(p_a + dp, p_b, gas_a, gas_b)
+    assert q_up >= q - 1e-12 * abs(q)  # choked: equal up to rounding
+    if p_a >= p_b:
+        assert q_up > q
     assert np.sign(q) == np.sign(p_a - p_b)
 
 
