@@ -107,9 +107,11 @@ def save(res):
         if isinstance(value, dict) and isinstance(stored.get(key), dict) \
                 and key not in ("conditions", "statements"):
             stored[key].update(value)
+            value.update(stored[key])  # in place: callers hold these dicts
         else:
             stored[key] = value
-    res.update(stored)
+    for key in stored.keys() - res.keys():
+        res[key] = stored[key]
     tmp = OUT.with_suffix(f".{os.getpid()}.tmp")
     tmp.write_text(json.dumps(stored, indent=1))
     tmp.replace(OUT)
