@@ -40,6 +40,17 @@ block elimination with SciPy's SuperLU), as in :func:`metacap_sim.shell.solve_ca
 
 Cost: element energies, gradients and Hessians by JAX (vmapped autodiff), one sparse LU per
 Newton iteration; about 2 000 - 20 000 unknowns.
+
+Measured (benchmarks/metacap_reading.py): the plain cap t/R = 0.075, first pressure maximum
+11.283 / 11.539 / 11.599 kPa at 12 / 24 / 48 elements from pole to edge (observed order 2.09,
+Richardson 11.618 kPa: +1.5 % over the axisymmetric solid level, -6.3 % under the Kirchhoff
+shell level, which is 8 % stiff at this thickness); kappa/mu = 1e4 moves it by +0.09 %. The
+metacap at 10 x 2 elements (about 2 600 unknowns): 150-200 steps, about 2 min of one core.
+
+Limits: the sector admits only the modes of the rib pattern, cos(k N theta); where the path
+meets a bifurcation (the tangent stiffness singular with a null vector that changes neither
+dV nor P) the continuation crawls and may turn back or reverse: there is no branch switching
+and no check of the tangent's negative eigenvalues.
 """
 
 from __future__ import annotations
