@@ -45,7 +45,8 @@ Measured (benchmarks/metacap_reading.py): the plain cap t/R = 0.075, first press
 11.283 / 11.539 / 11.599 kPa at 12 / 24 / 48 elements from pole to edge (observed order 2.09,
 Richardson 11.618 kPa: +1.5 % over the axisymmetric solid level, -6.3 % under the Kirchhoff
 shell level, which is 8 % stiff at this thickness); kappa/mu = 1e4 moves it by +0.09 %. The
-metacap at 10 x 2 elements (about 2 600 unknowns): 150-200 steps, about 2 min of one core.
+metacap at 10 x 2 elements (885 nodes, about 2 500 unknowns): 150-200 steps, 2-4 min of
+one core.
 
 Limits: the sector admits only the modes of the rib pattern, cos(k N theta); where the path
 meets a bifurcation (the tangent stiffness singular with a null vector that changes neither
