@@ -8,9 +8,12 @@ from .coupling import CouplingResult, couple, couple_sweep
 from .result_table import SimulationResult
 from .errors import MetacapError, PVLawError, SceneError, SolverError
 from .features import LawFeatures, law_features
+from .force_law import ForceLaw, get_force_law, load_force_law
 from .flow import (CheckValve, CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply, Tube,
                    iso6358_mass_flow)
 from .gas import IdealGas, RealGasIsotherm, make_gas
+from .impact import ImpactResult, simulate_impact, threshold_speed
+from .impact_scene import ImpactScene
 from .library import DEFAULT_LAW, get_law, shipped_law_names
 from .loaders import load_law, load_path
 from .network import Edge, Feed, Network, NetworkResult, Node, simulate_network
@@ -25,12 +28,14 @@ from .valve import MassInflow, SupplyInflow, Valve, ValveResult, quasistatic_cyc
 
 __all__ = [
     "Actuator", "CO2Canister", "Cap", "Chamber", "CheckValve", "ConstantMassFlow",
-    "CouplingResult", "DEFAULT_LAW", "Edge", "Feed", "FoldingPath", "IdealGas", "LawFeatures",
+    "CouplingResult", "DEFAULT_LAW", "Edge", "Feed", "FoldingPath", "ForceLaw", "IdealGas",
+    "ImpactResult", "ImpactScene", "LawFeatures",
     "MassInflow", "MetacapError", "Network", "NetworkResult", "Node", "Orifice", "PVLaw",
     "PVLawError", "Pump", "RealGasIsotherm", "RegulatedSupply", "Scene", "SceneError",
     "SimulationResult", "SnapResult", "SolverError", "SupplyInflow", "Tube", "Valve",
-    "ValveResult", "couple", "couple_sweep", "critical_volume", "get_law", "iso6358_mass_flow",
-    "law_features", "load_law", "load_path", "load_scene", "make_gas", "predict_snap",
+    "ValveResult", "couple", "couple_sweep", "critical_volume", "get_force_law", "get_law",
+    "iso6358_mass_flow",
+    "law_features", "load_force_law", "load_law", "load_path", "load_scene", "make_gas", "predict_snap",
     "quasistatic_cycle", "scene_from_dict", "shipped_law_names", "shipped_scene_names", "simulate",
-    "simulate_network", "snap_on_path", "sweep",
+    "simulate_impact", "simulate_network", "snap_on_path", "sweep", "threshold_speed",
 ]
