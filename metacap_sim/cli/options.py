@@ -85,8 +85,8 @@ def solver_options(command):
     ``--atol`` and ``--max-steps`` (None: the model's default)."""
     for option in reversed((
             click.option("--solver", default=None,
-                         help="diffrax solver: tsit5, dopri5, dopri8, kvaerno5, kvaerno5-chord, "
-                              "kvaerno3 (default: tsit5 for hybrid, kvaerno5 for inertial)."),
+                         help="diffrax solver: tsit5, dopri5, dopri8, kvaerno5 (default: "
+                              "tsit5 for hybrid, kvaerno5 for inertial)."),
             click.option("--rtol", type=float, default=None, help="Relative tolerance."),
             click.option("--atol", type=float, default=None,
                          help="Absolute tolerance (scaled states)."),
