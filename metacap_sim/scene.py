@@ -421,7 +421,8 @@ SCHEMA = {
                 "diameter": ("length", "mm", None), "cd": ("number", "", None),
                 "laminar_ratio": ("number", "", 0.999),
                 "opens_above": ("volume", "mL", None), "gate": ("text", "", None)},
-    "tube": {"length": ("length", "mm", REQUIRED), "diameter": ("length", "mm", REQUIRED)},
+    "tube": {"length": ("length", "mm", REQUIRED), "diameter": ("length", "mm", REQUIRED),
+             "balance": ("text", "", "fanno")},
     "check_valve": {"cracking_pressure": ("pressure", "kPa", REQUIRED), **_ORIFICE},
     # a syringe pump: a chamber whose plunger sweeps ``rate`` (an actual volume per time, not a
     # standard-volume mass flow) until ``stroke`` (None: 99 % of ``volume``) has been swept
@@ -521,7 +522,10 @@ MEANINGS = {
                 "gate": "the cap that gates it (a network; default: the cap of its upstream "
                         "chamber)"},
     "tube": {"length": "tube length (isothermal compressible flow, Poiseuille to Blasius)",
-             "diameter": "inner diameter of the tube (round, smooth wall)"},
+             "diameter": "inner diameter of the tube (round, smooth wall)",
+             "balance": "'fanno' (the isothermal Fanno balance: friction and the gas's "
+                        "acceleration, choked exits) or 'friction' (friction only: a long tube "
+                        "at a small pressure ratio)"},
     "check_valve": {"cracking_pressure": "pressure difference above which it opens (flow one "
                                          "way only, from 'from' to 'to')",
                     **_ISO6358},

@@ -184,3 +184,27 @@ def test_family_kinds_agree_with_the_scene_schema():
     assert all(KNOWN_KINDS[k] == SCHEMA["cap"][k][0] for k in shared)
     assert KNOWN_KINDS["chamber"] == SCHEMA["chamber"]["volume"][0]
     assert all(unit_factor(unit, kind) == 1.0 for kind, unit in _SI_SPELLING.items())
+
+
+def test_tube_balance_is_a_scene_key():
+    """A tube's `balance` reaches its law: the Fanno balance (the default) carries less flow
+    than the friction-only law at the same pressures (its acceleration term); a wrong name is
+    one line naming the key and the choices."""
+    import tomllib
+
+    text = (data_dir() / "scenes" / "swimmer_channel.toml").read_text()
+    doc = tomllib.loads(text)
+    assert "balance" not in doc["components"]["channel"]
+    fanno = load_scene("swimmer_channel").edges[0].device
+    doc["components"]["channel"]["balance"] = "friction"
+    friction = scene_from_dict(doc).edges[0].device
+    assert (fanno.balance, friction.balance) == ("fanno", "friction")
+    from metacap_sim.species import air
+
+    gas = air()
+    q_fanno = fanno.edge_flow(131325.0, 101325.0, gas, gas)
+    q_friction = friction.edge_flow(131325.0, 101325.0, gas, gas)
+    assert 0 < q_fanno < q_friction
+    doc["components"]["channel"]["balance"] = "fano"
+    with pytest.raises(SceneError, match=r"\[components.channel\]: tube balance = 'fano'"):
+        scene_from_dict(doc)

@@ -154,7 +154,7 @@ def network_from_dict(data, name, folder, p0, t1, model):
         kind = types[via]
         try:
             if kind == "tube":
-                device = Tube(length=v["length"], diameter=v["diameter"])
+                device = Tube(length=v["length"], diameter=v["diameter"], balance=v["balance"])
             elif kind == "check_valve":
                 device = CheckValve(cracking_pressure=v["cracking_pressure"],
                                     conductance=v["conductance"], b=v["b"], m=v["m"])
