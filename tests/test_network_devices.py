@@ -485,3 +485,30 @@ def test_iso6358_gradient_finite_at_equal_pressures():
     slope = float(jax.grad(lambda p: orifice.mass_flow(p, P0))(jnp.asarray(P0)))
     dp = 1e-3
     assert slope == approx(orifice.mass_flow(P0 + dp, P0) / dp, rel=1e-6)
+
+
+def test_a_run_that_leaves_the_tube_law_warns_once_naming_the_tube():
+    """A 50 mL chamber at 400 kPa gauge blown down through a short tube to ambient: the exit
+    chokes at the start (p1/p2 ~ 5 across a tube of f L/(2D) ~ 1), so the run warns in one line
+    naming the tube and the time (stats['warnings'] and a MetacapWarning); a gentle run through
+    the same tube does not warn."""
+    from metacap_sim.errors import MetacapWarning
+    from metacap_sim.network import Edge, Network, Node, simulate_network
+
+    tube = Tube(length=0.02, diameter=1e-3)
+
+    def run(pressure):
+        net = Network(nodes=(Node("tank", 50e-6, pressure=pressure),),
+                      edges=(Edge("nozzle", "tank", "ambient", tube),), name="blowdown", t1=0.2)
+        return simulate_network(net)
+
+    with pytest.warns(MetacapWarning, match=r"tube 'nozzle' leaves its law at t = 0 s: the "
+                                            r"exit speed .* \(choked exit"):
+        res = run(4e5)
+    (line,) = res.stats["warnings"]
+    assert line.startswith("tube 'nozzle' leaves its law at t = 0 s")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MetacapWarning)
+        assert "warnings" not in run(2e3).stats

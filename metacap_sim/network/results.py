@@ -108,6 +108,9 @@ class NetworkResult:
             if ev["kind"].startswith("snap"):
                 ev["p_after_pa"] = float(node["p_gauge"][min(i + 1, n - 1)])
         stats = {**stats, "observe_s": time.perf_counter() - start, "points": n}
+        tube_warnings = _tube_warnings(net, ts, nodes, flows, p0)
+        if tube_warnings:
+            stats["warnings"] = tube_warnings
         for k, (j, name, law) in enumerate(mdl.caps):
             x = elements[name]["dv"]
             pad_x = 1e-9 * law.dv_max
@@ -258,6 +261,40 @@ class NetworkResult:
         fig.tight_layout()
         fig.savefig(path, dpi=120)
         plt.close(fig)
+
+
+def _tube_warnings(net, ts, nodes, flows, p0):
+    """One line per tube edge whose law a run's saved points leave (:meth:`Tube.validity`:
+    a choked exit, Re beyond Blasius' range, or the friction-only law's acceleration term),
+    naming the tube and the time; each is also issued as a :class:`MetacapWarning` (the CLI
+    prints it as one line). Each side's gas is its node's mixture at its temperature; ambient
+    is air at p0 and 293.15 K."""
+    import warnings
+
+    from ..errors import MetacapWarning
+    from ..flow import Tube
+    from ..species import air, mixture
+    from .description import AMBIENT
+
+    def side(name):
+        if name == AMBIENT:
+            return np.full(ts.shape, float(p0)), air()
+        node = nodes[name]
+        masses = node["mass"]
+        return p0 + node["p_gauge"], mixture(masses / masses.sum(axis=1, keepdims=True),
+                                             node["temperature"])
+
+    lines = []
+    for edge in net.edges:
+        if not isinstance(edge.device, Tube) or ts.size == 0:
+            continue
+        (p_a, gas_a), (p_b, gas_b) = side(edge.a), side(edge.b)
+        hit = edge.device.validity(ts, p_a, p_b, flows[edge.name]["q"], gas_a, gas_b,
+                                   name=edge.name)
+        if hit is not None:
+            lines.append(hit[1])
+            warnings.warn(hit[1], MetacapWarning, stacklevel=2)
+    return lines
 
 
 def _observed(fns, prm, tab, pieces):
