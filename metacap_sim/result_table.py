@@ -32,8 +32,23 @@ def to_xarray(cols, attrs):
                       coords={"t_s": ("point", t)}, attrs=attrs)
 
 
+class TableResult:
+    """The CSV file and the xarray Dataset of a result whose ``columns()`` gives its
+    (header, array) pairs and whose ``scene``, ``model``, ``solver`` and ``t1`` name the run."""
+
+    def to_csv(self, path):
+        """Write the time series as CSV; each header names its unit (SI)."""
+        write_csv(path, f"scene: {self.scene}; model: {self.model}; solver: {self.solver}",
+                  self.columns())
+
+    def to_xarray(self):
+        """The time series as an ``xarray.Dataset`` (the CSV's columns, SI)."""
+        return to_xarray(self.columns(), {"scene": self.scene, "model": self.model,
+                                          "solver": self.solver, "t1_s": self.t1})
+
+
 @dataclass
-class SimulationResult:
+class SimulationResult(TableResult):
     """Time series (SI), events and solver statistics of one run."""
 
     scene: str
@@ -60,16 +75,6 @@ class SimulationResult:
         for k, name in enumerate(self.device_names):
             cols.append((f"delivered_{name}_kg", self.series["delivered"][:, k]))
         return cols
-
-    def to_csv(self, path):
-        """Write the time series as CSV; each header names its unit (SI)."""
-        write_csv(path, f"scene: {self.scene}; model: {self.model}; solver: {self.solver}",
-                  self.columns())
-
-    def to_xarray(self):
-        """The time series as an ``xarray.Dataset`` (the CSV's columns, SI)."""
-        return to_xarray(self.columns(), {"scene": self.scene, "model": self.model,
-                                          "solver": self.solver, "t1_s": self.t1})
 
     def final(self):
         """The state at t1 (SI), whether or not t1 is one of the output times: the one-chamber

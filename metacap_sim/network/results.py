@@ -7,12 +7,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..result_table import TableResult
 from .events import inertial_snaps
 from .tables import hermite
 
 
 @dataclass
-class NetworkResult:
+class NetworkResult(TableResult):
     """``t`` [s]; ``nodes[NAME]``: ``p_gauge`` [Pa], ``temperature`` [K], ``volume`` [m^3],
     ``mass`` [kg] per species (columns in ``species`` order); ``elements[NAME]``: ``dv``
     [m^3] of each cap and actuator; ``flows[NAME]``: ``q`` [kg/s] of each edge (a -> b) and
@@ -220,20 +221,6 @@ class NetworkResult:
             if "delivered" in f:
                 cols.append((f"{name}.delivered_kg", f["delivered"]))
         return cols
-
-    def to_csv(self, path):
-        """Write the time series as CSV (units in the headers)."""
-        from ..result_table import write_csv
-
-        write_csv(path, f"scene: {self.scene}; model: {self.model}; solver: {self.solver}",
-                  self.columns())
-
-    def to_xarray(self):
-        """The time series as an ``xarray.Dataset`` (the CSV's columns, SI)."""
-        from ..result_table import to_xarray
-
-        return to_xarray(self.columns(), {"scene": self.scene, "model": self.model,
-                                          "solver": self.solver, "t1_s": self.t1})
 
     @property
     def snap_times(self):
