@@ -222,9 +222,8 @@ def _cap_grid(text, given, *, radius, angle, thickness, ring_thickness, ring_sta
     (values in SI, as the cap command converts them), refusing what the cap command refuses."""
     from ..cap_landscape import CapGrid
     from ..errors import MetacapError
-    from ..shell import (CapGeometry, CapGeometryError, CompressibleNeoHookean, Gent,
-                         MooneyRivlin, NeoHookean)
-    from .shell import MAX_ELEMENTS, OPTION_OF
+    from ..shell import CapGeometry, CapGeometryError
+    from .shell import MAX_ELEMENTS, OPTION_OF, material_of
 
     try:
         ratios = parse_grid(text)
@@ -234,25 +233,8 @@ def _cap_grid(text, given, *, radius, angle, thickness, ring_thickness, ring_sta
         option = GRID_OPTION[name]
         if option in given:
             raise click.UsageError(f"{_option(option)} and --grid {name} exclude each other")
-    for option, value, owner in (("--mooney-ratio", mooney_ratio, "mooney-rivlin"),
-                                 ("--gent-jm", gent_jm, "gent")):
-        if value is not None and material_name != owner:
-            raise click.UsageError(f"{option} goes with --material {owner}, not "
-                                   f"--material {material_name}")
-    if youngs_modulus is not None or poisson is not None:
-        if material_name != "neo-hookean":
-            raise click.UsageError("--youngs-modulus/--poisson are the compressible neo-Hookean: "
-                                   f"not with --material {material_name}")
-        if shear_modulus is not None or youngs_modulus is None or poisson is None:
-            raise click.UsageError("give --youngs-modulus and --poisson together, without "
-                                   "--shear-modulus")
-        material = CompressibleNeoHookean(youngs_modulus, poisson)
-    else:
-        mu = shear_modulus if shear_modulus is not None else 0.36e6
-        material = {"mooney-rivlin": lambda: MooneyRivlin(
-                        mu, 0.2 if mooney_ratio is None else mooney_ratio),
-                    "gent": lambda: Gent(mu) if gent_jm is None else Gent(mu, gent_jm),
-                    "neo-hookean": lambda: NeoHookean(mu)}[material_name]()
+    material = material_of(material_name, shear_modulus, mooney_ratio, gent_jm, youngs_modulus,
+                           poisson)
     try:
         geometry = CapGeometry(radius=radius, angle=angle, thickness=thickness,
                                ring_thickness=ring_thickness, ring_start=ring_start,

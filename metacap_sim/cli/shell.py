@@ -171,44 +171,14 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
     control), written as 'delta [mm],F [N]'."""
     from ..cap_solid import RIB_MODELS as SOLID_RIBS
     from ..shell import RIB_MODELS as SHELL_RIBS
-    from ..shell import (
-        CapGeometry,
-        CapGeometryError,
-        CompressibleNeoHookean,
-        Gent,
-        MooneyRivlin,
-        NeoHookean,
-        solve_cap,
-        write_path_csv,
-    )
+    from ..shell import CapGeometry, CapGeometryError, solve_cap, write_path_csv
     from ..plotting import plot_geometry as draw_geometry
     from ..plotting import plot_path
 
     check_outputs({"--output": (output, TABLE), "--plot": (plot, FIGURE),
                    "--plot-geometry": (plot_geometry, FIGURE)})
-    for option, value, owner in (("--mooney-ratio", mooney_ratio, "mooney-rivlin"),
-                                 ("--gent-jm", gent_jm, "gent")):
-        if value is not None and material_name != owner:
-            raise click.UsageError(f"{option} goes with --material {owner}, not "
-                                   f"--material {material_name}")
-    if youngs_modulus is not None or poisson is not None:
-        if material_name != "neo-hookean":
-            raise click.UsageError("--youngs-modulus/--poisson are the compressible neo-Hookean: "
-                                   f"not with --material {material_name} (give "
-                                   "--shear-modulus)")
-        if shear_modulus is not None:
-            raise click.UsageError("give --shear-modulus or --youngs-modulus/--poisson, not both")
-        if youngs_modulus is None or poisson is None:
-            raise click.UsageError("--youngs-modulus and --poisson go together")
-        material = CompressibleNeoHookean(youngs_modulus, poisson)
-    else:
-        mu = shear_modulus if shear_modulus is not None else 0.36e6
-        if material_name == "mooney-rivlin":
-            material = MooneyRivlin(mu, 0.2 if mooney_ratio is None else mooney_ratio)
-        elif material_name == "gent":
-            material = Gent(mu) if gent_jm is None else Gent(mu, gent_jm)
-        else:
-            material = NeoHookean(mu)
+    material = material_of(material_name, shear_modulus, mooney_ratio, gent_jm, youngs_modulus,
+                           poisson)
     try:
         if plain:
             geometry = CapGeometry.plain(radius, angle, thickness)
@@ -302,6 +272,34 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
         if name:
             click.echo(f"wrote {name}")
 
+
+
+def material_of(material_name, shear_modulus, mooney_ratio, gent_jm, youngs_modulus, poisson):
+    """The cap material of the ``--material`` options (moduli in Pa), refusing in one line
+    the options that do not go together; the default shear modulus is 0.36 MPa."""
+    from ..shell import CompressibleNeoHookean, Gent, MooneyRivlin, NeoHookean
+
+    for option, value, owner in (("--mooney-ratio", mooney_ratio, "mooney-rivlin"),
+                                 ("--gent-jm", gent_jm, "gent")):
+        if value is not None and material_name != owner:
+            raise click.UsageError(f"{option} goes with --material {owner}, not "
+                                   f"--material {material_name}")
+    if youngs_modulus is not None or poisson is not None:
+        if material_name != "neo-hookean":
+            raise click.UsageError("--youngs-modulus/--poisson are the compressible neo-Hookean: "
+                                   f"not with --material {material_name} (give "
+                                   "--shear-modulus)")
+        if shear_modulus is not None:
+            raise click.UsageError("give --shear-modulus or --youngs-modulus/--poisson, not both")
+        if youngs_modulus is None or poisson is None:
+            raise click.UsageError("--youngs-modulus and --poisson go together")
+        return CompressibleNeoHookean(youngs_modulus, poisson)
+    mu = shear_modulus if shear_modulus is not None else 0.36e6
+    if material_name == "mooney-rivlin":
+        return MooneyRivlin(mu, 0.2 if mooney_ratio is None else mooney_ratio)
+    if material_name == "gent":
+        return Gent(mu) if gent_jm is None else Gent(mu, gent_jm)
+    return NeoHookean(mu)
 
 def _check_load_options(load, **given):
     """Refuse an option that does not go with ``--load`` (one line, exit 2)."""
