@@ -15,7 +15,7 @@ Run: python benchmarks/impact_speed.py  (writes benchmarks/results/impact_speed.
 """
 
 import json
-import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -27,16 +27,8 @@ from metacap_sim.impact import simulate_impact, threshold_speed
 from metacap_sim.impact_scene import ForceCap, ImpactScene, Impactor
 from metacap_sim.network.scene_file import load_scene
 
-RESULTS = Path(__file__).parent / "results"
-
-
-def median_s(fn, repeat):
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+sys.path.insert(0, str(Path(__file__).parent))
+from common import RESULTS, median_time  # noqa: E402
 
 
 def one_run():
@@ -44,7 +36,7 @@ def one_run():
     start = time.perf_counter()
     run = simulate_impact(scene)
     first = time.perf_counter() - start
-    warm = median_s(lambda: simulate_impact(scene), 20)
+    warm, _ = median_time(lambda: simulate_impact(scene), 20)
     return {"first_call_s": first, "warm_median_s": warm, "target_s": 0.05,
             "events": [(e["kind"], e["t_s"]) for e in run.events],
             "steps": run.stats["steps"]}
@@ -57,7 +49,7 @@ def thresholds():
     tt, mm = np.meshgrid(t, m, indexing="ij")
     barrier = (base * (tt / 2.25e-3) ** 2).ravel()
     masses = mm.ravel()
-    vectorised = median_s(lambda: threshold_speed(barrier, masses, 0.003), 200)
+    vectorised, _ = median_time(lambda: threshold_speed(barrier, masses, 0.003), 200)
     d = np.linspace(0.0, 12e-3, 81)
     laws = [ForceLaw.from_arrays(d, k * d * (1 - d / 4e-3) * (1 - d / 8e-3))
             for k in np.linspace(1e3, 1e4, 256)]
