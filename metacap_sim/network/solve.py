@@ -9,6 +9,11 @@ to the step-size controller as jump times, so no step straddles a discontinuity.
 Compiled once per network structure, solver, budgets and number of output times: the
 parameters, tolerances, times and branch/gate states are traced arguments, so a repeat call
 (another chamber volume, other output times of the same count) neither traces nor compiles.
+
+The solver ``auto`` (the hybrid level's default) picks Tsit5 or Kvaerno5 for each segment from
+the network's time constants at the segment's start (:mod:`metacap_sim.network.stiffness`:
+the eigenvalues of the exact Jacobian of the vector field, one compiled ``jacfwd`` per
+structure); the choice and its reason are in ``result.stats["solver_choice"]``.
 """
 
 from __future__ import annotations
@@ -25,25 +30,42 @@ from ..inputs import NETWORK_POINTS, as_choice, as_count, as_number, as_positive
 from .description import Network
 from .model import NetworkModel
 from .results import NetworkResult
+from .stiffness import choose_solver, jacobian_function
 
 SOLVERS = ("tsit5", "dopri5", "dopri8", "kvaerno5")
+AUTO = "auto"  # Tsit5 or Kvaerno5 per segment, from the Jacobian's time constants
 LEVELS = ("hybrid", "inertial")
-DEFAULT_SOLVER = {"hybrid": "tsit5", "inertial": "kvaerno5"}
+DEFAULT_SOLVER = {"hybrid": AUTO, "inertial": "kvaerno5"}
+FOLD_MARGIN = 1e-6  # a fold event fires when the content is this far from the fold [C_ref]
 DEFAULT_TOL = {"hybrid": (1e-8, 1e-10), "inertial": (1e-7, 1e-9)}
 _COMPILED: dict = {}
 
 
-def _solver(name, rtol, atol, level):
-    """A diffrax solver by name. Kvaerno5 takes a Newton root finder on the stiff inertial
-    caps (the chord iteration runs out of steps there) and diffrax's chord iteration in the
-    hybrid model (Newton stalls right after a snap there; measured on swimmer_channel)."""
+def _solver(name, rtol, atol):
+    """A diffrax solver by name. Kvaerno5 solves its stages by Newton's method on the exact
+    (``jacfwd``) Jacobian, stopped by its rate of convergence (``cauchy_termination=False``):
+    optimistix's default test asks |residual| < atol, below the round-off floor
+    eps ||J|| |y| of a stiff node (a 0.02 mL node: 6e-10 against atol 1e-10), so it never
+    stops; diffrax's chord iteration converges there but takes 4x the steps (issue 20)."""
     import diffrax as dfx
     import optimistix as optx
 
     if name == "kvaerno5":
-        return dfx.Kvaerno5(root_finder=optx.Newton(rtol=rtol, atol=atol)) \
-            if level == "inertial" else dfx.Kvaerno5()
+        return dfx.Kvaerno5(root_finder=optx.Newton(rtol=rtol, atol=atol,
+                                                    cauchy_termination=False))
     return {"tsit5": dfx.Tsit5, "dopri5": dfx.Dopri5, "dopri8": dfx.Dopri8}[name]()
+
+
+def _early(value):
+    """The fold event ``value`` (0 at the fold, in units of C_ref) moved FOLD_MARGIN inside
+    the branch: the cap snaps at C = C_fold -+ 1e-6 C_ref, so that no implicit stage reads the
+    branch table at the fold, where x(C) has a square-root singularity (dx/dC infinite).
+    The snap comes earlier by dt = 1e-6 C_ref / (dC/dt), a microsecond on the shipped
+    scenes."""
+    def early(t, y, args, **kwargs):
+        return value(t, y, args, **kwargs) - FOLD_MARGIN
+
+    return early
 
 
 class _Compiled:
@@ -56,11 +78,11 @@ class _Compiled:
         import optimistix as optx
 
         jax, jnp = jax_module(), jax_numpy()
-        self.mdl = mdl
+        self.mdl, self.solver = mdl, solver
         term = dfx.ODETerm(mdl.vector_field)
         conds = tuple(mdl.gate_value(g) for g in range(len(mdl.gates)))
         if mdl.level == "hybrid":  # inertial caps pass their folds: no branch events
-            conds += tuple(mdl.fold_value(k) for k in range(len(mdl.caps)))
+            conds += tuple(_early(mdl.fold_value(k)) for k in range(len(mdl.caps)))
         event = (dfx.Event(conds, root_finder=optx.Newton(rtol=1e-12, atol=1e-13))
                  if conds else None)
 
@@ -80,7 +102,7 @@ class _Compiled:
                 saveat = dfx.SaveAt(t0=True, t1=not inertial, steps=inertial, dense=True)
             controller = dfx.PIDController(rtol=rtol, atol=atol,
                                            jump_ts=jumps if n_jumps else None)
-            sol = dfx.diffeqsolve(term, _solver(solver, rtol, atol, mdl.level), t0, t1, None, y0,
+            sol = dfx.diffeqsolve(term, _solver(solver, rtol, atol), t0, t1, None, y0,
                                   args=(prm, tab, branch, gate), saveat=saveat,
                                   stepsize_controller=controller, event=event,
                                   max_steps=max_steps, throw=False)
@@ -114,6 +136,7 @@ class _Compiled:
         self.segment = _Traced(segment, "segment", key, self)
         self.cap_volumes = _Traced(cap_volumes, "cap_volumes", key, self)
         self.observe = _Traced(observe, "observe", key, self)
+        self.jacobian = _Traced(jacobian_function(mdl), "jacobian", key, self)
 
 
 def _on_times(sol, ts, inertial):
@@ -272,7 +295,8 @@ def _options(model, solver, rtol, atol, max_steps, t1):
     """(solver, rtol, atol, max_steps) of a run at the level ``model``, defaults filled in and
     checked."""
     as_choice(model, LEVELS, "model")
-    solver = DEFAULT_SOLVER[model] if solver is None else as_choice(solver, SOLVERS, "solver")
+    solver = (DEFAULT_SOLVER[model] if solver is None
+              else as_choice(solver, SOLVERS + (AUTO,), "solver"))
     rtol = as_number(DEFAULT_TOL[model][0] if rtol is None else rtol, "rtol")
     atol = as_number(DEFAULT_TOL[model][1] if atol is None else atol, "atol")
     if max_steps is None:
@@ -358,9 +382,64 @@ def _plan(net, t1, model, solver, max_steps, save_at, batch=None, limit=NETWORK_
     # a waveform edge at t1: stop one ulp before it, so no stage reads the far side
     t_stop = float(np.nextafter(t1, 0.0)) if jumps.size and jumps[-1] == t1 else t1
     jumps = jumps[jumps < t_stop]
-    fns = _compiled(mdl, solver, max_steps, None if times is None else padded.size,
-                    jumps.size, batch)
+    fns = _compiled(mdl, "tsit5" if solver == AUTO else solver, max_steps,
+                    None if times is None else padded.size, jumps.size, batch)
     return mdl, fns, times, padded, jumps, t_stop
+
+
+class _Choice:
+    """The solver of each segment of a run (or of a sweep's batch): the requested one, or
+    with ``auto`` the one :func:`~metacap_sim.network.stiffness.choose_solver` picks from the
+    Jacobian at the segment's start (the stiffest lane's in a batch). Keeps the compiled
+    functions of the solvers used, the seconds they spent compiling, and the choices for
+    ``stats["solver_choice"]``: the first, and each later one that changed the solver."""
+
+    def __init__(self, mdl, fns, solver, model, max_steps, dense, n_jumps, batch=None):
+        self.mdl, self.solver, self.max_steps = mdl, solver, max_steps
+        self.shape = (dense, n_jumps, batch)
+        self.used, self.before = {fns.solver: fns}, {}
+        self.watch(fns)
+        self.names, self.choices = [], []
+        if solver != AUTO:
+            reason = "requested" if model != "inertial" or solver != "kvaerno5" else \
+                "the inertial level's default (its caps' inertance is stiff)"
+            self.choices.append({"solver": solver, "reason": reason})
+
+    def segment(self, single, runs, t_stop):
+        """The compiled functions for the next segment; ``single``: the unbatched compiled
+        functions (their ``jacobian``), ``runs``: (prm, tab, t, y, branch, gate) per active
+        lane."""
+        name = self.solver
+        if name == AUTO:
+            picks = [choose_solver(single.jacobian(prm, tab, np.float64(t), y, b, g),
+                                   t_stop - t, self.max_steps)
+                     for prm, tab, t, y, b, g in runs]
+            name, choice = max(picks, key=lambda pick: pick[1]["explicit_steps"])
+            if not self.choices or self.choices[-1]["solver"] != name:
+                self.choices.append({**choice, "t_s": float(runs[0][2])})
+        if name not in self.used:
+            fns = _compiled(self.mdl, name, self.max_steps, *self.shape)
+            self.used[name] = fns
+            self.watch(fns)
+        if name not in self.names:
+            self.names.append(name)
+        return self.used[name]
+
+    def watch(self, fns):
+        """Count the compile seconds of ``fns`` from now on in :meth:`compile_s`."""
+        self.before.setdefault(id(fns), (fns, fns.compile_s))
+
+    def compile_s(self):
+        """Seconds spent compiling by the watched functions since the run began."""
+        return sum(f.compile_s - s for f, s in self.before.values())
+
+    def stats(self):
+        """``solver_choice`` for the stats: the first choice and the later changes."""
+        return {**self.choices[0], "changes": self.choices[1:]}
+
+    def label(self):
+        """The solvers used, in order of first use (``tsit5+kvaerno5``)."""
+        return "+".join(self.names)
 
 
 def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, atol=None,
@@ -383,29 +462,32 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
     start = time.perf_counter()
     mdl, fns, times, padded, jumps, t_stop = _plan(net, t1, model, solver, max_steps, save_at,
                                                     limit=limit)
-    compiled_before = fns.compile_s
+    choice = _Choice(mdl, fns, solver, model, max_steps,
+                     None if times is None else padded.size, jumps.size)
     prm = net.parameters()
     tab, y, gate = fns.setup(prm)
     setup_s = time.perf_counter() - start
-    compiled_in_setup = fns.compile_s
+    compiled_in_setup = choice.compile_s()
     lane = _Lane(net, y, gate, len(mdl.caps))
     run_start = time.perf_counter()
     for _ in range(max_events):
         ts_arg = np.zeros(1) if times is None else np.clip(padded, lane.t, t_stop)
         y = {k: np.asarray(v, np.float64) for k, v in lane.y.items()}
-        out = fns.segment(prm, tab, rtol, atol, np.float64(lane.t), t_stop, y, lane.branch,
+        seg = choice.segment(fns, [(prm, tab, lane.t, y, lane.branch, lane.gate)], t_stop)
+        out = seg.segment(prm, tab, rtol, atol, np.float64(lane.t), t_stop, y, lane.branch,
                           lane.gate, ts_arg, jumps)
-        lane.take(mdl, fns, prm, tab, out, times, t1, t_stop, (solver, rtol, max_steps))
+        lane.take(mdl, fns, prm, tab, out, times, t1, t_stop, (seg.solver, rtol, max_steps))
         if lane.y_end is not None:
             break
     else:
         raise SolverError(f"network '{net.name}': more than {max_events} events before t1 = "
                           f"{t1:g} s")
-    compile_s = fns.compile_s - compiled_before
-    run_s = time.perf_counter() - run_start - (fns.compile_s - compiled_in_setup)
-    return lane.result(mdl, fns, prm, tab, solver, t1, t_stop,
+    compile_s = choice.compile_s()
+    run_s = time.perf_counter() - run_start - (compile_s - compiled_in_setup)
+    return lane.result(mdl, fns, prm, tab, choice.label(), t1, t_stop,
                        {"setup_s": setup_s, "compile_s": compile_s, "run_s": run_s,
-                        "rtol": rtol, "atol": atol, "max_steps": max_steps})
+                        "rtol": rtol, "atol": atol, "max_steps": max_steps,
+                        "solver_choice": choice.stats()})
 
 
 def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol=None,
@@ -442,11 +524,12 @@ def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol
     size = len(nets)
     mdl, fns, times, padded, jumps, t_stop = _plan(nets[0], t1, model, solver, max_steps,
                                                     save_at, batch=size, limit=limit)
-    compiled_before = fns.compile_s
+    choice = _Choice(mdl, fns, solver, model, max_steps,
+                     None if times is None else padded.size, jumps.size, size)
     prm = {k: np.stack([np.asarray(p[k], np.float64) for p in prms]) for k in prms[0]}
     tabs, ys, gates = fns.setup(prm)
     setup_s = time.perf_counter() - start
-    compiled_in_setup = fns.compile_s
+    compiled_in_setup = choice.compile_s()
     tabs, ys, gates = (jax.tree_util.tree_map(np.asarray, a) for a in (tabs, ys, gates))
 
     def lane_of(tree, i):
@@ -454,8 +537,9 @@ def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol
 
     lanes = [_Lane(n, lane_of(ys, i), gates[i], len(mdl.caps)) for i, n in enumerate(nets)]
     tab_of = [lane_of(tabs, i) for i in range(size)]
-    single = _compiled(mdl, solver, max_steps, None if times is None else padded.size,
-                       jumps.size)  # the events' cap volumes and the observables, per run
+    single = _compiled(mdl, fns.solver, max_steps, None if times is None else padded.size,
+                       jumps.size)  # the events' cap volumes, the observables, the Jacobian
+    choice.watch(single)
     run_start = time.perf_counter()
     for _ in range(max_events):
         active = [lane.y_end is None for lane in lanes]
@@ -464,23 +548,28 @@ def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol
                   else np.clip(padded[None, :], t0[:, None], t_stop))
         y = {k: np.stack([np.asarray(lane.y[k], np.float64) for lane in lanes])
              for k in lanes[0].y}
-        out = fns.segment(prm, tabs, rtol, atol, t0, t_stop, y,
+        seg = choice.segment(single, [(prms[i], tab_of[i], lane.t, lane_of(y, i), lane.branch,
+                                       lane.gate) for i, lane in enumerate(lanes)
+                                      if active[i]], t_stop)
+        out = seg.segment(prm, tabs, rtol, atol, t0, t_stop, y,
                           np.stack([lane.branch for lane in lanes]),
                           np.stack([lane.gate for lane in lanes]), ts_arg, jumps)
         out = jax.tree_util.tree_map(np.asarray, out)
         for i, lane in enumerate(lanes):
             if active[i]:
                 lane.take(mdl, single, prms[i], tab_of[i], lane_of(out, i), times, t1,
-                          t_stop, (solver, rtol, max_steps))
+                          t_stop, (seg.solver, rtol, max_steps))
         if all(lane.y_end is not None for lane in lanes):
             break
     else:
         raise SolverError(f"sweep of network '{nets[0].name}': more than {max_events} events "
                           f"before t1 = {t1:g} s")
-    stats = {"setup_s": setup_s, "compile_s": fns.compile_s - compiled_before,
-             "run_s": time.perf_counter() - run_start - (fns.compile_s - compiled_in_setup),
-             "rtol": rtol, "atol": atol, "max_steps": max_steps, "lanes": size}
-    return [lane.result(mdl, single, prms[i], tab_of[i], solver, t1, t_stop, stats)
+    compile_s = choice.compile_s()
+    stats = {"setup_s": setup_s, "compile_s": compile_s,
+             "run_s": time.perf_counter() - run_start - (compile_s - compiled_in_setup),
+             "rtol": rtol, "atol": atol, "max_steps": max_steps, "lanes": size,
+             "solver_choice": choice.stats()}
+    return [lane.result(mdl, single, prms[i], tab_of[i], choice.label(), t1, t_stop, stats)
             for i, lane in enumerate(lanes)]
 
 

@@ -1,0 +1,89 @@
+"""How stiff a network is at a state, and the solver that suits it (issue 20).
+
+The network's scaled state y (contents C/C0, masses m/m0, delivered masses; cap volumes and
+rates on the inertial level) obeys dy/dt = f(t, y). Linearised about a state (t0, y0),
+
+    d(dy)/dt = J dy,      J = df/dy (t0, y0)      [1/s]   (exact: ``jax.jacfwd``),
+
+and each eigenvalue lambda_i of J is a rate: a time constant tau_i = 1 / |lambda_i| [s]. The
+zero eigenvalues (|lambda| below 1e-9 of the largest) are the invariants (the conserved masses,
+a closed node) and set no time scale. A small node behind a wide passage has a tiny tau: a
+node of volume V behind a conductance G = dq/dp [kg/(s Pa)] relaxes at tau = V / (G R T).
+
+An explicit Runge-Kutta pair (Tsit5) is stable only for steps h with h |lambda| inside its
+stability region, which reaches about |h lambda| = 3.3 on the negative real axis. Over the
+horizon t1 - t0 it needs at least
+
+    N_explicit = (t1 - t0) / (3.3 tau_min)                     [steps]
+
+however smooth the solution is; an implicit, L-stable method (Kvaerno5 with a Newton
+iteration on the exact Jacobian) takes the steps the accuracy asks for, each about ten times
+dearer, and its first call compiles for ten times longer. :func:`choose_solver` takes
+Kvaerno5 when N_explicit exceeds the segment's step budget (the explicit solve would run out
+of steps: the failure of issue 20) and Tsit5 otherwise, and says why. The shipped scenes sit
+below it (swimmer_channel 2,600 and untethered 2,300 of 4,096 at their starts; Tsit5 runs
+them in 940 and 1,500 steps); a 2 mL dead node in the chain of
+``benchmarks/network_stiffness.py`` asks 2e5, a 0.02 mL one 2e7.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+REAL_AXIS_STABILITY = 3.3  # |h lambda| at the edge of Tsit5's stability region (real axis)
+ZERO_RATE = 1e-9  # eigenvalues below this fraction of the largest: invariants, no time scale
+
+
+def jacobian_function(mdl):
+    """The function (prm, tab, t, y, branch, gate) -> J [1/s] (JAX, to be jitted): the exact
+    Jacobian df/dy of the network model ``mdl``'s vector field in its flattened scaled state
+    (``jax.flatten_util.ravel_pytree`` order)."""
+    from jax.flatten_util import ravel_pytree
+
+    from .._jax import jax_module
+
+    jax = jax_module()
+
+    def jacobian(prm, tab, t, y, branch, gate):
+        flat, unravel = ravel_pytree(y)
+
+        def field(z):
+            return ravel_pytree(mdl.vector_field(t, unravel(z), (prm, tab, branch, gate)))[0]
+
+        return jax.jacfwd(field)(flat)
+
+    return jacobian
+
+
+def time_constants(jacobian):
+    """(tau_min, tau_max) [s]: the fastest and slowest time constants 1/|lambda| of the
+    Jacobian ``jacobian`` [1/s] (NumPy eigenvalues), its zero eigenvalues left out;
+    (inf, inf) for a state with no dynamics."""
+    rates = np.abs(np.linalg.eigvals(np.asarray(jacobian, float)))
+    rates = rates[np.isfinite(rates)]
+    if rates.size == 0 or rates.max() == 0.0:
+        return np.inf, np.inf
+    rates = rates[rates > ZERO_RATE * rates.max()]
+    return 1.0 / rates.max(), 1.0 / rates.min()
+
+
+def choose_solver(jacobian, horizon, max_steps):
+    """(solver name, choice) for a solve over ``horizon`` [s] from a state whose Jacobian is
+    ``jacobian`` [1/s]: ``kvaerno5`` when an explicit solver would need more than its step
+    budget ``max_steps`` for stability alone (N_explicit = horizon / (3.3 tau_min)), else
+    ``tsit5``. ``choice`` is a JSON-ready dict: the solver, the fastest
+    and slowest time constants [s], the stiffness ratio horizon / tau_min, N_explicit and a
+    one-line reason."""
+    tau_min, tau_max = time_constants(jacobian)
+    ratio = horizon / tau_min
+    steps = ratio / REAL_AXIS_STABILITY
+    stiff = steps > max_steps
+    solver = "kvaerno5" if stiff else "tsit5"
+    reason = (f"fastest time constant {tau_min:.3g} s against a horizon of {horizon:.3g} s "
+              f"(ratio {ratio:.3g}): an explicit solver would need >= {steps:.3g} steps for "
+              f"stability, {'more' if stiff else 'not more'} than its budget of "
+              f"{max_steps} steps")
+    return solver, {"solver": solver, "reason": reason,
+                    "fastest_time_constant_s": float(tau_min),
+                    "slowest_time_constant_s": float(tau_max),
+                    "stiffness_ratio": float(ratio), "explicit_steps": float(steps)}
