@@ -41,6 +41,7 @@ gripper and of design sweeps (:func:`opening_times`).
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 
@@ -56,9 +57,12 @@ from .units import T_REF
 
 POINTS = 200           # minimum number of quadrature intervals (output nodes) per branch piece
 GAUSS = 8              # Gauss-Legendre points per interval
+SHARED_GAUSS = 4       # the same per law piece on the nodes all designs share (sweeps); on
+                       # gripper_90mL its opening times are those of GAUSS to 5e-15
 TAIL_PANELS = 120      # intervals of the asymptotic stretch (in u)
 TAIL_END = 1e-12       # |x_e - x| / dV_max where the asymptotic stretch ends (then held)
 MAX_LEGS = 20000       # branch pieces before giving up (no cycle found)
+BLOCK = 32768          # most values of one array in a sweep's node evaluation (256 KB)
 SERIES_KEYS = ("t", "p_gauge", "cap_dv", "cap_rate", "cap_accel", "actuator_dv", "gas_mass",
                "temperature", "flows", "delivered", "volume")
 _GL: dict = {}
@@ -167,34 +171,48 @@ class _Context:
     """Content function, its slope and the device flows of a scene for the numbers ``prm``
     (:meth:`Scene.parameters`; values may be arrays of designs, shape (n, 1))."""
 
-    def __init__(self, scene, prm):
-        self.scene, self.prm = scene, prm
+    def __init__(self, scene, prm, act=None):
         law = scene.cap.law
-        self.law = law
+        self.scene, self.law = scene, law
         self.breaks, self.coeffs = law.breaks, law.coeffs
         self.dcoeffs = ppoly.derivative(law.coeffs)
         self.dv_max = law.dv_max
         self.grid = law_grid(law, 0.0, law.dv_max, minimum=600)
-        self.v0, self.p0 = prm["chamber.volume"], prm["p0"]
-        self.t0, self.r = prm["chamber.temperature"], scene.chamber.gas_constant
-        self.rt = self.r * self.t0
+        self.r = scene.chamber.gas_constant
         self.devices = scene.devices()
         self.names = tuple(n for n, _, _ in self.devices)
-        self.live = [scene.device_with(n, prm) for n, _, _ in self.devices]
         self.kinds = [k for _, k, _ in self.devices]
-        self.ratio = [1.0 if k == "vent" else d.gas_constant / self.r
-                      for k, d in zip(self.kinds, self.live)]
         self.gate_names = tuple(scene.gates)
         self.gate_index = [self.names.index(n) for n in self.gate_names]
+        self.act = act if act is not None or scene.actuator is None else \
+            ActuatorTable(scene.actuator.law)
+        self._numbers(prm)
+        self.grid_law = self.law_at(self.grid)
+
+    def _numbers(self, prm):
+        """Take the scene's numbers ``prm`` (the design-dependent attributes)."""
+        self.prm = prm
+        self.v0, self.p0 = prm["chamber.volume"], prm["p0"]
+        self.t0 = prm["chamber.temperature"]
+        self.rt = self.r * self.t0
+        self.live = [self.scene.device_with(n, prm) for n in self.names]
+        self.ratio = [1.0 if k == "vent" else d.gas_constant / self.r
+                      for k, d in zip(self.kinds, self.live)]
         self.thresholds = [prm[f"{n}.opens_above"] for n in self.gate_names]
-        self.act = ActuatorTable(scene.actuator.law) if scene.actuator is not None else None
+
+    def rows(self, designs):
+        """The context of the designs ``designs`` (a slice) of a sweep's: its numbers of
+        shape (n, 1) sliced, the rest shared."""
+        part = copy.copy(self)
+        part._numbers({k: v[designs] if np.ndim(v) == 2 else v for k, v in self.prm.items()})
+        return part
 
     # ---------------------------------------------------------------- law
     def pressure(self, x):
         """(P, P') of the cap law at x, continued linearly outside the table."""
         b, n = self.breaks, self.breaks.size - 1
-        xc = np.clip(x, b[0], b[-1])
-        i = np.clip(np.searchsorted(b, xc, side="right") - 1, 0, n - 1)
+        xc = np.minimum(np.maximum(x, b[0]), b[-1])  # (np.clip costs more on small arrays)
+        i = np.minimum(np.searchsorted(b, xc, side="right") - 1, n - 1)
         t = xc - b[i]
         c0, c1, c2, c3 = self.coeffs[:, i]
         p = ((c0 * t + c1) * t + c2) * t + c3
@@ -207,19 +225,33 @@ class _Context:
             return z, z
         return self.act(p_gauge)
 
-    def content(self, x):
-        """m(x) [kg] (module docstring)."""
-        return self.state(x)[1]
+    def law_at(self, x):
+        """(P, P', y, dy/dP) at x: the cap law and the actuator volume at its pressure (the
+        same for every design)."""
+        p, k = self.pressure(x)
+        return (p, k) + tuple(self.actuator(p))
 
-    def slope(self, x):
-        """m'(x) [kg/m^3]."""
-        return self.state(x)[2]
+    def _gas(self, x, law=None):
+        """(P, P', y, dy/dP, V) at x: :meth:`law_at` (``law``: known already for these x;
+        the grid's is kept) and the gas volume V0 + x + y."""
+        if law is None:
+            law = self.grid_law if x is self.grid else self.law_at(x)
+        p, k, y, dy = law
+        return p, k, y, dy, self.v0 + (x + y)
+
+    def content(self, x):
+        """m(x) = p V / (R T) [kg] (module docstring; :mod:`.content`)."""
+        p, _, _, _, vol = self._gas(x)
+        return gas_content(self.p0 + p, vol) / self.rt
+
+    def slope(self, x, law=None):
+        """m'(x) [kg/m^3] (:mod:`.content`; ``law`` as for :meth:`_gas`)."""
+        p, k, _, dy, vol = self._gas(x, law)
+        return content_slope(self.p0 + p, vol, k, 1.0 + dy * k) / self.rt
 
     def state(self, x):
         """(P, m, m', y) at x: the content p V / (R T) and its slope (:mod:`.content`)."""
-        p, k = self.pressure(x)
-        y, dy = self.actuator(p)
-        vol = self.v0 + x + y
+        p, k, y, dy, vol = self._gas(x)
         return (p, gas_content(self.p0 + p, vol) / self.rt,
                 content_slope(self.p0 + p, vol, k, 1.0 + dy * k) / self.rt, y)
 
@@ -259,20 +291,20 @@ class _Context:
             sum(flows[..., k] * self.ratio[k] for k in range(flows.shape[-1]))
 
     def kink_pressures(self):
-        """Gauge pressures where a device law has a kink (the quadrature's break points)."""
+        """Gauge pressures [Pa] where a device law has a kink (the quadrature's break points):
+        numbers, or arrays over the designs of a sweep (inf where a design has no kink)."""
         out = [0.0] if self.act is not None else []
-        p0 = float(self.p0)
         for kind, device in zip(self.kinds, self.live):
             if isinstance(device, Pump):
-                out.append(float(device.p0) + float(device.stall_pressure) - p0)
+                out.append(device.p0 + device.stall_pressure - self.p0)
             orifice = device if isinstance(device, Orifice) else getattr(device, "orifice", None)
             if not isinstance(orifice, Orifice):
                 continue
-            up = p0 if kind == "vent" else float(device.supply_pressure(0.0))
-            ratios = [orifice.b] + ([orifice.laminar_ratio] if orifice.laminar_ratio else [])
-            for r in ratios:
-                if r > 0:
-                    out += [r * up - p0, up / r - p0]
+            up = self.p0 if kind == "vent" else device.supply_pressure(0.0)
+            for r in (orifice.b, orifice.laminar_ratio):
+                if np.any(np.asarray(r) > 0):
+                    with np.errstate(divide="ignore"):
+                        out += [r * up - self.p0, np.where(r > 0, up / r, np.inf) - self.p0]
         return out
 
     # ---------------------------------------------------------------- branches
@@ -855,7 +887,7 @@ def _folds(path):
 
 
 # ============================================================================ sweeps
-def opening_times(scene, parameter=None, values=None, *, gauss=4):
+def opening_times(scene, parameter=None, values=None, *, gauss=SHARED_GAUSS):
     """First snap times [s] of ``scene`` for each value of ``parameter`` (a name of
     :meth:`Scene.parameters`, e.g. ``"chamber.volume"``; None: the scene itself), as an
     array; inf where the cap never snaps (no unstable interval, or an equilibrium on the
@@ -870,46 +902,21 @@ def opening_times(scene, parameter=None, values=None, *, gauss=4):
     kink below the fold (an orifice choking, say) costs accuracy (~1e-8 relative) compared with
     :func:`simulate_quasistatic`.
     """
-    from .errors import MetacapError
-
     _require(scene)
     prm = scene.parameters()
     if parameter is None:
         n = 1
     else:
-        from .scene import check_path
-
-        check_path(parameter, prm)
-        vals = np.atleast_1d(as_array(values, f"opening_times {parameter}", "SI units"))
-        if vals.ndim != 1 or not vals.size:
-            raise SceneError(f"opening_times {parameter}: pass a 1-D sequence of at least one "
-                             "number")
-        if not np.all(np.isfinite(vals)):
-            i = int(np.flatnonzero(~np.isfinite(vals))[0])
-            raise SceneError(f"opening_times {parameter}[{i}] = {vals[i]}: not a finite number")
-        # every check of a scene's number is an interval (a < v < b, the rest fixed), so the
-        # smallest and largest values stand for all of them
-        for i in {int(np.argmin(vals)), int(np.argmax(vals))}:
-            try:
-                scene.with_parameter(parameter, float(vals[i]))
-            except MetacapError as err:
-                raise SceneError(f"opening_times {parameter}[{i}] = {vals[i]:g}: {err}") \
-                    from None
+        vals = _design_values(scene, parameter, np.atleast_1d(
+            as_array(values, f"opening_times {parameter}", "SI units")), "opening_times")
         n = vals.size
         prm = dict(prm)
-        prm[parameter] = vals.astype(float)[:, None]
+        prm[parameter] = vals[:, None]
     ctx = _Context(scene, prm)
     gx, gw = _gauss(as_count(gauss, "gauss"))
     law = ctx.law
     # ---- start and stability limit per design, shape (n, 1)
-    p_init = np.broadcast_to(np.asarray(prm["chamber.pressure"], float), (n, 1))
-    if np.any(p_init > 0):
-        peaks = _peaks(law)
-        top = peaks[0].dv if peaks else law.dv_max
-        x0 = find_root(lambda x: ctx.pressure(x)[0] - p_init, np.zeros((n, 1)),
-                       np.full((n, 1), top))
-    else:
-        x0 = np.zeros((n, 1))
+    x0 = _starts(ctx, n)
     def slope(x):  # m'(x) of every design, shape (n, ...)
         return np.broadcast_to(ctx.slope(x), np.broadcast_shapes(np.shape(x), (n, 1)))
 
@@ -963,3 +970,264 @@ def opening_times(scene, parameter=None, values=None, *, gauss=4):
         stuck |= (bad_hi | bad_lo) & (c_hi[:, 0] > c_lo[:, 0])
     out = np.where(has & ~stuck, total, math.inf)
     return np.where(has & (x0[:, 0] >= x_a[:, 0]), 0.0, out)
+
+
+def _design_values(scene, parameter, vals, caller):
+    """The values of a sweep of ``parameter`` (a path of :meth:`Scene.parameters`) as a 1-D
+    float array, validated as scenes: every check of a scene's number is an interval
+    (a < v < b, the rest fixed), so the scenes of the smallest and largest values
+    (:meth:`Scene.with_parameter`) stand for all of them. SceneError naming
+    ``parameter[i]`` for a refused value."""
+    from .errors import InputTypeError, MetacapError
+    from .scene import check_path
+
+    check_path(parameter, scene.parameters())
+    if vals.ndim != 1 or not vals.size:
+        raise SceneError(f"{caller} {parameter}: got {vals.size} value(s) of shape "
+                         f"{vals.shape}; pass a 1-D sequence of at least one number")
+    if not np.all(np.isfinite(vals)):
+        i = int(np.flatnonzero(~np.isfinite(vals))[0])
+        raise SceneError(f"{caller} {parameter}[{i}] = {vals[i]}: not a finite number")
+    for i in sorted({int(np.argmin(vals)), int(np.argmax(vals))}):
+        try:
+            scene.with_parameter(parameter, float(vals[i]))
+        except InputTypeError:
+            raise
+        except MetacapError as err:
+            raise SceneError(f"{caller} {parameter}[{i}] = {vals[i]:g}: {err}") from None
+    return vals.astype(float)
+
+
+def _starts(ctx, n):
+    """Start cap volume x0 [m^3] of each of ``n`` designs, shape (n, 1): in equilibrium with
+    the initial gauge pressure on the rising branch (0 for P = 0)."""
+    p_init = np.broadcast_to(np.asarray(ctx.prm["chamber.pressure"], float), (n, 1))
+    if not np.any(p_init > 0):
+        return np.zeros((n, 1))
+    peaks = _peaks(ctx.law)
+    top = peaks[0].dv if peaks else ctx.dv_max
+    return find_root(lambda x: ctx.pressure(x)[0] - p_init, np.zeros((n, 1)),
+                     np.full((n, 1), top))
+
+
+class _Quadrature:
+    """t(x) = integral m'/q ds of ``n`` designs at once (no gates), on nodes shared by all of
+    them: ``gauss`` Gauss-Legendre points on each piece between the law's break points and
+    the device kinks common to every design. ``cum`` [s] holds t at the piece ends (rows:
+    designs, or one row when the integrand does not depend on the design), ``bad`` the
+    pieces with a node where q <= 0 (an equilibrium, outside the quadrature's reach). The
+    nodes are evaluated for blocks of designs of at most BLOCK values (large temporaries
+    cost more than the work on them: memory traffic and, on some machines, page faults)."""
+
+    def __init__(self, ctx, n, cuts, gauss):
+        self.ctx, self.n, self.cuts = ctx, n, cuts
+        self.gx, self.gw = _gauss(gauss)
+        h = np.diff(cuts)
+        xn = (cuts[:-1, None] + h[:, None] * self.gx[None, :]).ravel()[None, :]
+        wn = (h[:, None] * self.gw[None, :]).ravel()
+        law = ctx.law_at(xn)
+        q = ctx.net(ctx.flows(xn, (), law[0]))
+        step = max(1, BLOCK // xn.size)
+        sums, bad = [], []
+        for j in range(0, n, step):
+            part = ctx.rows(slice(j, j + step))
+            q_part = q if q.shape[0] == 1 else part.net(part.flows(xn, (), law[0]))
+            ok = q_part > 0
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rate = np.where(ok, part.slope(xn, law) / np.where(ok, q_part, 1.0), 0.0)
+            sums.append((rate * wn).reshape(-1, h.size, gauss).sum(axis=2))
+            bad.append(~ok.reshape(-1, h.size, gauss).all(axis=2))
+            if rate.shape[0] == 1:  # the same for every design
+                break
+        sums, bad = np.concatenate(sums), np.concatenate(bad)
+        self.cum = np.concatenate([np.zeros((sums.shape[0], 1)), np.cumsum(sums, axis=1)],
+                                  axis=1)
+        self.bad = np.concatenate([np.zeros((bad.shape[0], 1), int), np.cumsum(bad, axis=1)],
+                                  axis=1)
+
+    def rate(self, x):
+        """(dt/dx = m'/q [s/m^3], q > 0) at x (designs, ...)."""
+        ctx = self.ctx
+        q = ctx.net(ctx.flows(x, ()))
+        ok = q > 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(ok, ctx.slope(x) / np.where(ok, q, 1.0), 0.0), ok
+
+    def piece(self, x):
+        return np.minimum(np.maximum(np.searchsorted(self.cuts, x, side="right") - 1, 0),
+                          self.cuts.size - 2)
+
+    def rows(self, table, i):
+        """table[design, i] for each design's index i (n,)."""
+        return table[np.arange(self.n) % table.shape[0], i]
+
+    def t(self, x):
+        """t(x) [s] for one x per design (n,): the sums to x's piece and a Gauss rule on the
+        rest of it."""
+        i = self.piece(x)
+        left = self.cuts[i]
+        width = x - left
+        rate, _ = self.rate(left[:, None] + width[:, None] * self.gx[None, :])
+        return self.rows(self.cum, i) + width * (np.broadcast_to(rate, (self.n, self.gx.size))
+                                                 @ self.gw)
+
+    def clear(self, lo, hi):
+        """True where q > 0 on every piece from x = lo to one piece beyond x = hi (n,), so
+        that no equilibrium lies in or next to the stretch [lo, hi]."""
+        i, j = self.piece(lo), np.minimum(self.piece(hi) + 2, self.cuts.size - 1)
+        return self.rows(self.bad, j) == self.rows(self.bad, i)
+
+    def solve(self, start, stop, target):
+        """x in [start, stop] with t(x) = target (n,), t rising there: the first piece from
+        start's on whose end t reaches target (stop's piece if none before it does), then
+        Newton steps on the piece's Gauss rule."""
+        k = np.arange(self.cuts.size - 1)
+        i0, i1 = self.piece(start), self.piece(stop)
+        cum = np.broadcast_to(self.cum, (self.n, self.cum.shape[1]))[:, 1:]
+        reach = (k >= i0[:, None]) & (k < i1[:, None]) & (cum >= target[:, None])
+        i = np.where(reach.any(axis=1), np.argmax(reach, axis=1), i1)
+        lo = np.where(i == i0, start, self.cuts[i])
+        hi = np.where(i == i1, stop, self.cuts[i + 1])
+        t_lo, t_hi = self.t(lo), self.t(hi)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = lo + (hi - lo) * np.clip(np.nan_to_num((target - t_lo) / (t_hi - t_lo)), 0, 1)
+        for _ in range(12):
+            rate, _ = self.rate(x[:, None])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                step = np.nan_to_num((target - self.t(x)) / rate[:, 0])
+            x_new = np.minimum(np.maximum(x + step, lo), hi)
+            done = np.all(np.abs(x_new - x) <= 1e-15 * self.ctx.dv_max)
+            x = x_new
+            if done:
+                break
+        return x
+
+
+def _shared_cuts(ctx, n):
+    """(cuts, kinks): the law's break points with the device kinks (:meth:`_Context.kink_pressures`)
+    that every design shares; ``kinks`` (designs, k) the x [m^3] of the kinks that differ
+    between designs (NaN where a design has fewer), which the shared nodes cannot resolve."""
+    law = ctx.law
+    shared, own = [law.breaks], [[] for _ in range(n)]
+    for level in ctx.kink_pressures():
+        levels = np.broadcast_to(np.ravel(level), (n,))
+        if np.all(levels == levels[0]):
+            shared.append(ppoly.crossings(law.breaks, law.coeffs, levels[0])[0])
+            continue
+        for j, value in enumerate(levels):
+            own[j] += list(ppoly.crossings(law.breaks, law.coeffs, value)[0])
+    kinks = np.full((n, max(len(k) for k in own)), np.nan)
+    for j, k in enumerate(own):
+        kinks[j, :len(k)] = k
+    return np.unique(np.concatenate(shared)), kinks
+
+
+def sweep_quasistatic(scene, t1, parameter, values, save_at=None):
+    """:func:`simulate_quasistatic` of ``scene`` with the number at ``parameter`` (a path of
+    :meth:`Scene.parameters`) set to each of ``values``, in one vectorised pass; a list of
+    :class:`~metacap_sim.result_table.SimulationResult`, one per value, with the events,
+    ``folds`` and ``final`` of that value's run, each series built on first use (by that
+    value's :func:`simulate_quasistatic`).
+
+    The pass (NumPy arrays over the designs, no gates): each design's start x0, stability
+    limits x_a, x_b (:func:`metacap_sim.content.unstable_interval`) and landing at fixed gas
+    mass; the time on the branches t(x) = integral m'/q ds on Gauss-Legendre nodes shared by
+    every design (the law's pieces, as :func:`opening_times`), so the snap time is
+    t(x_a) - t(x0) and the state at t1 the root of t(x) = t(x_t) + t1 - t_snap on the
+    upper branch (t(x) = t(x0) + t1 on the rising one when the cap has not snapped by t1).
+    A design the pass cannot answer exactly (an equilibrium next to its path, a kink of its
+    own inside it, a snap that leaves the table or starts at t = 0, more than one unstable
+    interval) and every design of a scene with gated vents run :func:`simulate_quasistatic`
+    instead. Values are validated as scenes (:func:`_design_values`)."""
+    from .result_table import LazySeries, SimulationResult
+
+    start = time.perf_counter()
+    _require(scene)
+    t1 = float(scene.t1 if t1 is None else as_positive(t1, "t1", "s"))
+    ts = None if save_at is None else as_times(save_at, t1)
+    vals = _design_values(scene, parameter, as_array(values, f"sweep {parameter}", "SI units"),
+                          "sweep")
+    n = vals.size
+
+    def single(i):
+        return simulate_quasistatic(scene.with_parameter(parameter, float(vals[i])), t1,
+                                    save_at=ts)
+
+    if scene.gates:
+        return [single(i) for i in range(n)]
+    prm = dict(scene.parameters())
+    prm[parameter] = vals[:, None]
+    ctx = _Context(scene, prm)
+    end = ctx.dv_max
+    x0 = _starts(ctx, n)[:, 0]
+    # ---- stability limits and landings, shape (n,)
+    slope_grid = np.atleast_2d(ctx.slope(ctx.grid))
+    falling = slope_grid < 0
+    runs = np.count_nonzero(falling[:, 1:] & ~falling[:, :-1], axis=1) + falling[:, 0]
+    # one row when the content does not depend on the design
+    x_a, x_b, has, lands = (np.broadcast_to(np.ravel(v), (n,))
+                            for v in unstable_interval(ctx.slope, ctx.grid, end))
+
+    def content(x):
+        return np.broadcast_to(ctx.content(x[:, None]), (n, 1))[:, 0]
+
+    m_top, m_bot, m_end = content(x_a), content(x_b), content(np.full(n, end))
+    up = has & lands & (m_end >= m_top)
+    x_t = landing(content, m_top, x_b, np.full(n, end))
+    lo = np.full(n, -0.5 * end)
+    down = has & lands & (content(lo) <= m_bot)
+    x_down = landing(content, m_bot, lo, x_a)
+    # ---- time along the branches
+    cuts, kinks = _shared_cuts(ctx, n)
+    quad = _Quadrature(ctx, n, cuts, SHARED_GAUSS)
+    t_x0 = quad.t(x0)
+    t_snap = np.where(has, quad.t(x_a) - t_x0, math.inf)
+    snapped = has & (t_snap < t1)
+    x_s = np.where(snapped, x_t, x0)
+    stop = np.where(has & ~snapped, x_a, end)
+    target = np.where(snapped, quad.t(x_t) - t_snap, t_x0) + t1
+    found = quad.t(stop) >= target
+    x1 = quad.solve(x_s, stop, target)
+    own_kink = np.zeros(n, bool)
+    for k in kinks.T:
+        own_kink |= (k >= x0) & (k <= np.where(snapped, x_a, x1))
+        own_kink |= snapped & (k >= x_t) & (k <= x1)
+    fast = (runs <= 1) & found & ~own_kink & ~(has & (x0 >= x_a)) & (up | ~snapped) \
+        & quad.clear(x0, np.where(has, x_a, x1)) & (quad.clear(x_t, x1) | ~snapped)
+    # ---- the results
+    p1, m1, _, y1 = (np.broadcast_to(v, (n, 1))[:, 0] for v in ctx.state(x1[:, None]))
+    p_a, p_t = (np.broadcast_to(ctx.pressure(x[:, None])[0], (n, 1))[:, 0] for x in (x_a, x_t))
+    temp = np.broadcast_to(np.asarray(ctx.t0, float), (n, 1))[:, 0]
+    v0 = np.broadcast_to(np.asarray(ctx.v0, float), (n, 1))[:, 0]
+    m_ref = (np.broadcast_to(np.asarray(ctx.p0 + prm["chamber.pressure"], float), (n, 1))[:, 0]
+             * v0 / np.broadcast_to(np.asarray(ctx.rt, float), (n, 1))[:, 0])
+    folds = {"x_a_m3": x_a, "x_b_m3": x_b, "m_top_kg": np.where(has, m_top, 1e30 * m_ref),
+             "m_bottom_kg": np.where(has & lands, m_bot, -1e30 * m_ref),
+             "landing_up_m3": np.where(up, x_t, math.nan),
+             "landing_down_m3": np.where(down, x_down, math.nan)}
+    folds = [dict(zip(folds, row)) for row in zip(*(v.tolist() for v in folds.values()))]
+    snap_rows = zip(t_snap.tolist(), x_a.tolist(), x_t.tolist(), p_a.tolist(), p_t.tolist(),
+                    m_top.tolist())
+    final_rows = zip(x1.tolist(), p1.tolist(), m1.tolist(), y1.tolist(), (v0 + x1 + y1).tolist(),
+                     temp.tolist())
+    share = (time.perf_counter() - start) / n
+    results = []
+    for i, (snap, fin, fold) in enumerate(zip(snap_rows, final_rows, folds)):
+        if not fast[i]:
+            results.append(single(i))
+            continue
+        t_s, x_before, x_after, p_before, p_after, m_snap = snap
+        events = [{"t_s": t_s, "kind": "snap", "dv_before_m3": x_before,
+                   "dv_after_m3": x_after, "p_pa": p_before, "p_after_pa": p_after,
+                   "gas_mass_kg": m_snap}] if snapped[i] else []
+        x, p, m, y, vol, tk = fin
+        at_t1 = {"t": np.array([t1]), "p_gauge": np.array([p]), "cap_dv": np.array([x]),
+                 "actuator_dv": np.array([y]), "gas_mass": np.array([m]),
+                 "temperature": np.array([tk]), "volume": np.array([vol])}
+        stats = {"run_s": share, "designs": n, "gauss": SHARED_GAUSS, "rejected_steps": 0,
+                 "compile_s": 0.0}
+        results.append(SimulationResult(
+            scene=scene.name, model="quasistatic", solver="quadrature", t1=t1,
+            series=LazySeries(lambda i=i: single(i).series), events=events, stats=stats,
+            folds=fold, device_names=ctx.names, at_t1=at_t1))
+    return results

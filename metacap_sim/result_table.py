@@ -5,6 +5,7 @@ quadrature level (the ODE levels return a NetworkResult, which presents the same
 columns, CSV, JSON ``final`` and ``to_xarray()``)."""
 
 import csv
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,6 +46,29 @@ class TableResult:
         """The time series as an ``xarray.Dataset`` (the CSV's columns, SI)."""
         return to_xarray(self.columns(), {"scene": self.scene, "model": self.model,
                                           "solver": self.solver, "t1_s": self.t1})
+
+
+class LazySeries(Mapping):
+    """A result's series (a read-only mapping of arrays) built on first use by ``build()``:
+    a sweep's results carry their events and final state, and each builds its series only
+    if it is read."""
+
+    def __init__(self, build):
+        self._build, self._table = build, None
+
+    def _series(self):
+        if self._table is None:
+            self._table = self._build()
+        return self._table
+
+    def __getitem__(self, key):
+        return self._series()[key]
+
+    def __iter__(self):
+        return iter(self._series())
+
+    def __len__(self):
+        return len(self._series())
 
 
 @dataclass

@@ -119,22 +119,24 @@ def sweep(scene, t1, parameter, values, *, model=None, **options):
     (``solver``, ``rtol``, ``atol``, ``max_steps``, ``save_at``) as for :func:`simulate`; the
     level is chosen once, as :func:`simulate` chooses it.
 
-    The level decides how: the quadrature runs each value (NumPy, nothing to compile); the
-    ODE levels solve all values in one ``jax.vmap`` on the network engine, compiled once per
-    network structure and number of values (:func:`metacap_sim.network.solve.sweep_network`)."""
-    from .network import Network
-    from .network.solve import sweep_network
-    from .scene import designs_of
-
+    The level decides how: the quadrature takes all values in one vectorised NumPy pass
+    (:func:`metacap_sim.quasistatic.sweep_quasistatic`: events and final state at once, each
+    series built when it is read); the ODE levels solve all values in one ``jax.vmap`` on
+    the network engine, compiled once per network structure and number of values
+    (:func:`metacap_sim.network.solve.sweep_network`)."""
     unknown = sorted(set(options) - {"solver", "rtol", "atol", "max_steps", "save_at"})
     if unknown:
         raise InputTypeError(f"sweep: unknown option(s) {', '.join(unknown)}; valid options: "
                              "model, solver, rtol, atol, max_steps, save_at")
     ode = any(options.get(k) is not None for k in ("solver", "rtol", "atol", "max_steps"))
     level, reason = choose_model(scene, model, ode)
-    _, designs = designs_of(scene, parameter, values)
     if level == "quasistatic":
-        return [simulate(d, t1, model=level, **options) for d in designs]
+        return _sweep_quadrature(scene, t1, parameter, values, reason, ode, options)
+    from .network import Network
+    from .network.solve import sweep_network
+    from .scene import designs_of
+
+    _, designs = designs_of(scene, parameter, values)
     if not isinstance(scene, Network):
         designs = [Network.from_scene(d) for d in designs]
     t_end = scene.t1 if t1 is None else as_positive(t1, "t1", "s")
@@ -144,6 +146,20 @@ def sweep(scene, t1, parameter, values, *, model=None, **options):
         save_at = as_times(save_at, t_end, limit=limit)
     _check_budget(options.get("max_steps"), level, t_end, limit)
     results = sweep_network(designs, t1, model=level, save_at=save_at, limit=limit, **options)
+    for result in results:
+        result.stats["model_choice"] = reason
+    return results
+
+
+def _sweep_quadrature(scene, t1, parameter, values, reason, ode, options):
+    """:func:`sweep` at the quasistatic level: all values in one pass
+    (:func:`metacap_sim.quasistatic.sweep_quasistatic`); the ODE solver options are refused
+    as :func:`simulate` refuses them."""
+    from .quasistatic import sweep_quasistatic
+
+    if ode:
+        simulate(scene, t1, model="quasistatic", **options)  # raises: no solver options
+    results = sweep_quasistatic(scene, t1, parameter, values, save_at=options.get("save_at"))
     for result in results:
         result.stats["model_choice"] = reason
     return results

@@ -191,8 +191,44 @@ def test_sweep_follows_the_levels_to_the_quadrature():
     for volume, run, t_open in zip(volumes, runs, expected):
         assert run.model == "quasistatic"
         one = simulate(scene.with_parameter("chamber.volume", volume))
-        assert run.snap_times == one.snap_times
-        assert run.snap_times[0] == rel(t_open, rel=1e-6)
+        assert run.snap_times == rel(one.snap_times, rel=1e-12)
+        assert run.snap_times[0] == rel(t_open, rel=1e-12)
+
+
+@pytest.mark.parametrize("parameter, values", [
+    # 400 mL: no snap before t1; 20 mL: below the critical volume, the pump stalls first
+    ("chamber.volume", [20e-6, 60e-6, 90e-6, 400e-6]),
+    # 1e-5 m^3/s: too slow to snap by t1
+    ("pump.free_flow", [1e-5, 5e-5]),
+    # 30 kPa: the pump stalls below the fold pressure, the cap holds at that equilibrium
+    ("pump.stall_pressure", [30e3, 70e3]),
+])
+def test_quadrature_sweep_in_one_pass_equals_simulate(parameter, values):
+    """The quadrature's sweep (one vectorised pass over the designs) gives each value the
+    events, final state, folds and series of ``simulate`` on that value: snap at the
+    stability limit at fixed gas mass, the state at t1 on the branch the cap is on."""
+    scene = load_scene("gripper_90mL")
+    times = [0.5, 2.0, 4.5]
+    runs = sweep(scene, None, parameter, values, save_at=times)
+    snaps = 0
+    for value, run in zip(values, runs):
+        one = simulate(scene.with_parameter(parameter, value), save_at=times)
+        assert [e["kind"] for e in run.events] == [e["kind"] for e in one.events]
+        for ev, ref in zip(run.events, one.events):
+            for key, number in ref.items():
+                if key != "kind":
+                    assert ev[key] == rel(number, rel=1e-10), key
+            # the snap keeps the gas mass: the landing holds the onset's content
+            assert ev["gas_mass_kg"] == rel(run.folds["m_top_kg"], rel=1e-12)
+        snaps += len(run.events)
+        fin, ref = run.final(), one.final()
+        for key in ("t_s", "p_gauge_pa", "cap_dv_m3", "gas_mass_kg", "temperature_k"):
+            assert fin[key] == rel(ref[key], rel=1e-10), key
+        for key, number in one.folds.items():
+            assert run.folds[key] == rel(number, rel=1e-12, nan_ok=True), key
+        for key in ("t", "p_gauge", "cap_dv", "gas_mass"):
+            assert run.series[key] == rel(one.series[key], rel=1e-10), key
+    assert 0 < snaps < len(values)  # snapping and non-snapping designs in each sweep
 
 
 def test_results_of_every_level_share_one_table(tmp_path):
