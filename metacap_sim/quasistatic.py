@@ -62,7 +62,9 @@ SHARED_GAUSS = 4       # the same per law piece on the nodes all designs share (
 TAIL_PANELS = 120      # intervals of the asymptotic stretch (in u)
 TAIL_END = 1e-12       # |x_e - x| / dV_max where the asymptotic stretch ends (then held)
 MAX_LEGS = 20000       # branch pieces before giving up (no cycle found)
-BLOCK = 32768          # most values of one array in a sweep's node evaluation (256 KB)
+BLOCK = 65536          # most values of one array in a sweep's evaluations over designs: large
+                       # temporaries cost more than the work on them (memory traffic, and page
+                       # faults where the allocator hands their memory back: ~9 us each here)
 SERIES_KEYS = ("t", "p_gauge", "cap_dv", "cap_rate", "cap_accel", "actuator_dv", "gas_mass",
                "temperature", "flows", "delivered", "volume")
 _GL: dict = {}
@@ -191,7 +193,8 @@ class _Context:
 
     def _numbers(self, prm):
         """Take the scene's numbers ``prm`` (the design-dependent attributes)."""
-        self.prm = prm
+        self.prm, self._grid_slope = prm, None
+        self.designs = max((np.shape(v)[0] for v in prm.values() if np.ndim(v) == 2), default=1)
         self.v0, self.p0 = prm["chamber.volume"], prm["p0"]
         self.t0 = prm["chamber.temperature"]
         self.rt = self.r * self.t0
@@ -206,6 +209,17 @@ class _Context:
         part = copy.copy(self)
         part._numbers({k: v[designs] if np.ndim(v) == 2 else v for k, v in self.prm.items()})
         return part
+
+    def by_blocks(self, f, size):
+        """f(context) of blocks of designs, each f of at most BLOCK values (``size`` per
+        design), stacked; one call when f does not depend on the design (one row)."""
+        step = max(1, BLOCK // size)
+        out = []
+        for j in range(0, self.designs, step):
+            out.append(f(self.rows(slice(j, j + step))))
+            if np.shape(out[0])[0] == 1:
+                break
+        return np.concatenate(out)
 
     # ---------------------------------------------------------------- law
     def pressure(self, x):
@@ -245,7 +259,14 @@ class _Context:
         return gas_content(self.p0 + p, vol) / self.rt
 
     def slope(self, x, law=None):
-        """m'(x) [kg/m^3] (:mod:`.content`; ``law`` as for :meth:`_gas`)."""
+        """m'(x) [kg/m^3] (:mod:`.content`; ``law`` as for :meth:`_gas`); on the grid, kept
+        (designs, grid) and computed by blocks of designs."""
+        if x is self.grid and law is None:
+            if self._grid_slope is None:
+                self._grid_slope = self.by_blocks(
+                    lambda part: np.atleast_2d(part.slope(self.grid, self.grid_law)),
+                    self.grid.size)
+            return self._grid_slope if self.designs > 1 else self._grid_slope[0]
         p, k, _, dy, vol = self._gas(x, law)
         return content_slope(self.p0 + p, vol, k, 1.0 + dy * k) / self.rt
 
@@ -1016,8 +1037,7 @@ class _Quadrature:
     the device kinks common to every design. ``cum`` [s] holds t at the piece ends (rows:
     designs, or one row when the integrand does not depend on the design), ``bad`` the
     pieces with a node where q <= 0 (an equilibrium, outside the quadrature's reach). The
-    nodes are evaluated for blocks of designs of at most BLOCK values (large temporaries
-    cost more than the work on them: memory traffic and, on some machines, page faults)."""
+    nodes are evaluated by blocks of designs (:meth:`_Context.by_blocks`)."""
 
     def __init__(self, ctx, n, cuts, gauss):
         self.ctx, self.n, self.cuts = ctx, n, cuts
@@ -1026,56 +1046,59 @@ class _Quadrature:
         xn = (cuts[:-1, None] + h[:, None] * self.gx[None, :]).ravel()[None, :]
         wn = (h[:, None] * self.gw[None, :]).ravel()
         law = ctx.law_at(xn)
-        q = ctx.net(ctx.flows(xn, (), law[0]))
-        step = max(1, BLOCK // xn.size)
-        sums, bad = [], []
-        for j in range(0, n, step):
-            part = ctx.rows(slice(j, j + step))
-            q_part = q if q.shape[0] == 1 else part.net(part.flows(xn, (), law[0]))
-            ok = q_part > 0
-            with np.errstate(divide="ignore", invalid="ignore"):
-                rate = np.where(ok, part.slope(xn, law) / np.where(ok, q_part, 1.0), 0.0)
-            sums.append((rate * wn).reshape(-1, h.size, gauss).sum(axis=2))
-            bad.append(~ok.reshape(-1, h.size, gauss).all(axis=2))
-            if rate.shape[0] == 1:  # the same for every design
-                break
-        sums, bad = np.concatenate(sums), np.concatenate(bad)
+
+        def weights(part):  # (Gauss weight / q where q > 0, else 0; q > 0)
+            q = part.net(part.flows(xn, (), law[0]))
+            with np.errstate(divide="ignore"):
+                return np.where(q > 0, wn / q, 0.0), q > 0
+
+        shared = weights(ctx)
+
+        def block(part):  # the sums over each piece, and the pieces with q <= 0 (as 1.0)
+            w, ok = shared if shared[0].shape[0] == 1 else weights(part)
+            sums = (part.slope(xn, law) * w).reshape(-1, h.size, gauss).sum(axis=2)
+            bad = ~ok.reshape(-1, h.size, gauss).all(axis=2)
+            return np.concatenate([sums, np.broadcast_to(bad, sums.shape)], axis=1)
+
+        sums, bad = np.split(ctx.by_blocks(block, xn.size), 2, axis=1)
         self.cum = np.concatenate([np.zeros((sums.shape[0], 1)), np.cumsum(sums, axis=1)],
                                   axis=1)
-        self.bad = np.concatenate([np.zeros((bad.shape[0], 1), int), np.cumsum(bad, axis=1)],
-                                  axis=1)
+        self.bad = np.concatenate([np.zeros((bad.shape[0], 1), int),
+                                   np.cumsum(bad.astype(int), axis=1)], axis=1)
 
     def rate(self, x):
-        """(dt/dx = m'/q [s/m^3], q > 0) at x (designs, ...)."""
+        """dt/dx = m'/q [s/m^3] at x (designs, ...), 0 where q <= 0."""
         ctx = self.ctx
         q = ctx.net(ctx.flows(x, ()))
-        ok = q > 0
         with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(ok, ctx.slope(x) / np.where(ok, q, 1.0), 0.0), ok
+            return np.broadcast_to(np.where(q > 0, ctx.slope(x) / np.where(q > 0, q, 1.0), 0.0),
+                                   np.broadcast_shapes(np.shape(x), (self.n, 1)))
 
     def piece(self, x):
         return np.minimum(np.maximum(np.searchsorted(self.cuts, x, side="right") - 1, 0),
                           self.cuts.size - 2)
 
     def rows(self, table, i):
-        """table[design, i] for each design's index i (n,)."""
-        return table[np.arange(self.n) % table.shape[0], i]
+        """table[design, i] for the index i (designs, m) of each design."""
+        return table[np.arange(self.n)[:, None] % table.shape[0], i]
 
     def t(self, x):
-        """t(x) [s] for one x per design (n,): the sums to x's piece and a Gauss rule on the
-        rest of it."""
+        """(t(x) [s], dt/dx) at the points x (designs, m): the sums to each x's piece and a
+        Gauss rule on the rest of it."""
         i = self.piece(x)
         left = self.cuts[i]
         width = x - left
-        rate, _ = self.rate(left[:, None] + width[:, None] * self.gx[None, :])
-        return self.rows(self.cum, i) + width * (np.broadcast_to(rate, (self.n, self.gx.size))
-                                                 @ self.gw)
+        nodes = (left[..., None] + width[..., None] * self.gx).reshape(self.n, -1)
+        rate = self.rate(np.concatenate([nodes, x], axis=1))
+        m = x.shape[1]
+        part = rate[:, :-m].reshape(self.n, m, self.gx.size) @ self.gw
+        return self.rows(self.cum, i) + width * part, rate[:, -m:]
 
     def clear(self, lo, hi):
         """True where q > 0 on every piece from x = lo to one piece beyond x = hi (n,), so
         that no equilibrium lies in or next to the stretch [lo, hi]."""
         i, j = self.piece(lo), np.minimum(self.piece(hi) + 2, self.cuts.size - 1)
-        return self.rows(self.bad, j) == self.rows(self.bad, i)
+        return self.rows(self.bad, j[:, None])[:, 0] == self.rows(self.bad, i[:, None])[:, 0]
 
     def solve(self, start, stop, target):
         """x in [start, stop] with t(x) = target (n,), t rising there: the first piece from
@@ -1088,13 +1111,13 @@ class _Quadrature:
         i = np.where(reach.any(axis=1), np.argmax(reach, axis=1), i1)
         lo = np.where(i == i0, start, self.cuts[i])
         hi = np.where(i == i1, stop, self.cuts[i + 1])
-        t_lo, t_hi = self.t(lo), self.t(hi)
+        t_lo, t_hi = self.t(np.stack([lo, hi], axis=1))[0].T
         with np.errstate(divide="ignore", invalid="ignore"):
             x = lo + (hi - lo) * np.clip(np.nan_to_num((target - t_lo) / (t_hi - t_lo)), 0, 1)
         for _ in range(12):
-            rate, _ = self.rate(x[:, None])
+            t_x, rate = (v[:, 0] for v in self.t(x[:, None]))
             with np.errstate(divide="ignore", invalid="ignore"):
-                step = np.nan_to_num((target - self.t(x)) / rate[:, 0])
+                step = np.nan_to_num((target - t_x) / rate)
             x_new = np.minimum(np.maximum(x + step, lo), hi)
             done = np.all(np.abs(x_new - x) <= 1e-15 * self.ctx.dv_max)
             x = x_new
@@ -1180,13 +1203,13 @@ def sweep_quasistatic(scene, t1, parameter, values, save_at=None):
     # ---- time along the branches
     cuts, kinks = _shared_cuts(ctx, n)
     quad = _Quadrature(ctx, n, cuts, SHARED_GAUSS)
-    t_x0 = quad.t(x0)
-    t_snap = np.where(has, quad.t(x_a) - t_x0, math.inf)
+    t_x0, t_xa, t_xt, t_end = quad.t(np.stack([x0, x_a, x_t, np.full(n, end)], axis=1))[0].T
+    t_snap = np.where(has, t_xa - t_x0, math.inf)
     snapped = has & (t_snap < t1)
     x_s = np.where(snapped, x_t, x0)
     stop = np.where(has & ~snapped, x_a, end)
-    target = np.where(snapped, quad.t(x_t) - t_snap, t_x0) + t1
-    found = quad.t(stop) >= target
+    target = np.where(snapped, t_xt - t_snap, t_x0) + t1
+    found = np.where(has & ~snapped, t_xa, t_end) >= target
     x1 = quad.solve(x_s, stop, target)
     own_kink = np.zeros(n, bool)
     for k in kinks.T:
