@@ -5,14 +5,20 @@
   warm medians and their ratio (target <= 0.25), compile time separate, and the largest
   difference of the snap times (target 1e-8 relative);
 - dense output: swimmer_channel with 2,001 output times against the run without (target
-  <= 2x), warm medians, compile separate.
+  <= 2x), warm medians, compile separate;
+- quadrature: 256 gripper_90mL designs over ``chamber.volume`` through the public ``sweep``
+  (model auto: the quadrature level, one vectorised pass) against 256 sequential
+  ``simulate`` calls and the quadrature's ``opening_times`` (target < 25 ms warm), warm
+  medians of interleaved repeats with the first calls separate, the largest difference of
+  the snap times and final states against ``simulate``, and the load average.
 
-Run:  python benchmarks/one_engine.py [sweep|dense]   (results/one_engine.json; one case:
-results/one_engine_CASE.json)
+Run:  python benchmarks/one_engine.py [sweep|dense|quadrature]   (results/one_engine.json;
+one case: results/one_engine_CASE.json)
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import sys
 import time
@@ -76,8 +82,49 @@ def dense_case():
             / plain.snap_times[0]}
 
 
+def quadrature_case(repeat=7):
+    from metacap_sim import load_scene, simulate, sweep
+    from metacap_sim.quasistatic import opening_times
+
+    scene = load_scene("gripper_90mL")
+    volumes = np.linspace(30e-6, 200e-6, 256)
+    designs = [scene.with_parameter("chamber.volume", v) for v in volumes]
+    calls = {"sweep": lambda: sweep(scene, None, "chamber.volume", volumes),
+             "simulate_256": lambda: [simulate(d) for d in designs],
+             "opening_times": lambda: opening_times(scene, "chamber.volume", volumes)}
+    load = os.getloadavg()
+    first, runs, out = {}, {name: [] for name in calls}, {}
+    for name, call in calls.items():
+        start = time.perf_counter()
+        out[name] = call()
+        first[name] = time.perf_counter() - start
+    for _ in range(repeat):  # interleaved, so that every call sees the same load
+        for name, call in calls.items():
+            start = time.perf_counter()
+            call()
+            runs[name].append(time.perf_counter() - start)
+    median = {name: statistics.median(r) for name, r in runs.items()}
+    swept, single = out["sweep"], out["simulate_256"]
+    snaps = [(a.snap_times, b.snap_times) for a, b in zip(swept, single)]
+    finals = [abs(a.final()[k] - b.final()[k]) / abs(b.final()[k])
+              for a, b in zip(swept, single) for k in ("p_gauge_pa", "cap_dv_m3", "gas_mass_kg")]
+    return {"designs": volumes.size, "parameter": "chamber.volume 30-200 mL",
+            "load_before": load, "load_after": os.getloadavg(),
+            **{f"{name}_first_s": first[name] for name in calls},
+            **{f"{name}_median_s": median[name] for name in calls},
+            **{f"{name}_runs_s": runs[name] for name in calls},
+            "target_sweep_s": 0.025,
+            "sweep_over_simulate_256": median["sweep"] / median["simulate_256"],
+            "sweep_over_opening_times": median["sweep"] / median["opening_times"],
+            "snapping_designs": sum(bool(a) for a, _ in snaps),
+            "same_snap_count": all(len(a) == len(b) for a, b in snaps),
+            "max_snap_time_rel_diff": max((abs(x - y) / y for a, b in snaps
+                                           for x, y in zip(a, b)), default=0.0),
+            "max_final_rel_diff": max(finals)}
+
+
 def main():
-    cases = {"sweep": sweep_case, "dense": dense_case}
+    cases = {"sweep": sweep_case, "dense": dense_case, "quadrature": quadrature_case}
     chosen = sys.argv[1:] or list(cases)
     out = {name: cases[name]() for name in chosen}
     dump("one_engine.json" if len(chosen) == len(cases) else f"one_engine_{chosen[0]}.json",
