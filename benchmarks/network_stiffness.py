@@ -7,7 +7,8 @@ the dead node behind the wide short tube one of about 15 us per mL of V_d (0.3 u
 0.02 mL), so the stiffness ratio grows as 1/V_d.
 
 For V_d in {2, 0.2, 0.02, 0.002} mL, every solver of the network's table
-(``metacap_sim.network.solve.SOLVERS``) and two tolerances (rtol 1e-5 / atol 1e-7 and the
+(``metacap_sim.network.solve.SOLVERS``) and ``auto`` (the hybrid default: Tsit5 or Kvaerno5
+from the Jacobian's time constants; its row also gives the choice) and two tolerances (rtol 1e-5 / atol 1e-7 and the
 hybrid default rtol 1e-8 / atol 1e-10, the default step budget): accepted and rejected steps,
 the error of the node pressures at 21 output times against a scipy Radau reference (the same
 equations written here in NumPy with the package's ``Tube.edge_flow``: node masses as the
@@ -15,19 +16,24 @@ state, rtol 1e-12, atol 1e-12 of the initial masses, the Jacobian by finite diff
 error = max |P - P_ref| / 50 kPa over the three nodes, and wall time: the first call per
 solver (trace, compile and run: ``first_call_s``) apart from the warm runs (median of up to
 ``WARM`` calls, every V_d and tolerance reusing the one compiled program). Only the public
-API is used: ``Network``, ``Node``, ``Edge``, ``simulate_network``.
+API is used: ``Network``, ``Node``, ``Edge``, ``simulate_network``, ``load_scene``.
 
-Run:  python benchmarks/network_stiffness.py      (about 4-5 minutes on the 2-core machine)
+Then the untethered robot with its body channel as its own 0.5 mL node
+(``untethered_channel``) under ``auto``: steps, rejections, warm time (median of ``WARM``),
+its snap times against a tight run of the same scene (Kvaerno5, rtol 1e-9, atol 1e-11) and
+against the shipped ``untethered`` scene, which lumps the channel into the fin chamber.
+
+Run:  python benchmarks/network_stiffness.py      (about 6-8 minutes on the 2-core machine)
 Writes results/network_stiffness.json and results/network_stiffness.png; ``--plot-only``
 redraws the figure from the JSON. Not run by the tests.
 
 ``--root-finders`` (an experiment on the engine's internals, not the default run; about
 3 compiles): Kvaerno5 at V_d = 0.02 mL with three root finders for its stages, put in place
-of ``network.solve._solver`` for the run: ``chord`` (the engine's choice for the hybrid level,
-diffrax's VeryChord), ``newton`` (``optx.Newton(rtol, atol)``: its default Cauchy test asks
+of ``network.solve._solver`` for the run: ``chord`` (diffrax's VeryChord, the engine's choice
+for the hybrid level before issue 20), ``newton`` (``optx.Newton(rtol, atol)``: its default Cauchy test asks
 |residual| < atol in f-space, below the round-off floor ||J|| eps |y| once a node's time
 constant is under eps |y| / atol ~ 2 us) and ``newton_rate`` (the same Newton stopped by its
-rate of convergence, ``cauchy_termination=False``). Writes
+rate of convergence, ``cauchy_termination=False``: the engine's Kvaerno5 now). Writes
 results/network_stiffness_root_finders.json.
 """
 
@@ -41,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from metacap_sim import load_scene
 from metacap_sim.errors import SolverError
 from metacap_sim.flow import Tube
 from metacap_sim.network import Edge, Network, Node, simulate_network
@@ -56,6 +63,7 @@ DEAD_VOLUMES = [2.0 * ML, 0.2 * ML, 0.02 * ML, 0.002 * ML]
 TOLERANCES = [(1e-5, 1e-7), (1e-8, 1e-10)]
 TIMES = np.linspace(0.0, T1, 21)
 WARM = 3
+RUN_SOLVERS = SOLVERS + ("auto",)
 LONG, SHORT = Tube(0.5, 0.3e-3), Tube(0.04, 2e-3)
 VOLUMES = (100 * ML, None, 5 * ML)  # the dead node's is the swept one
 
@@ -98,7 +106,7 @@ def one_run(net, solver, rtol, atol):
     idx = np.searchsorted(res.t, TIMES)
     return {"ok": True, "p": p[idx], "steps": res.stats["steps"],
             "rejected": res.stats["rejected_steps"], "compile_s": res.stats["compile_s"],
-            "wall_s": time.perf_counter() - start}
+            "wall_s": time.perf_counter() - start, "used": res.solver}
 
 
 def main(log=print):
@@ -109,7 +117,7 @@ def main(log=print):
         log(f"reference V_d = {vd / ML:g} mL: Radau {nfev} evaluations, "
             f"{time.perf_counter() - start:.1f} s")
     rows = []
-    for solver in SOLVERS:
+    for solver in RUN_SOLVERS:
         first = None
         for vd in DEAD_VOLUMES:
             net = network(vd)
@@ -128,7 +136,8 @@ def main(log=print):
                        "first_call_s": first["wall_s"]}
                 if r["ok"]:
                     err = np.max(np.abs(r["p"] - refs[vd])) / P_START
-                    row.update(steps=r["steps"], rejected=r["rejected"], error=float(err))
+                    row.update(steps=r["steps"], rejected=r["rejected"], error=float(err),
+                               used=r["used"])
                 else:
                     row["error_message"] = r["error"].split("(diffrax")[0].strip()
                     reached = re.search(r"failed at t = ([0-9.eE+-]+) s", r["error"])
@@ -143,10 +152,43 @@ def main(log=print):
                       "-> 5 mL, isothermal air, t1 = 20 s",
            "error": "max over 21 output times and the 3 nodes of |P - P_ref| / 50 kPa; "
                     "P_ref: scipy Radau at rtol 1e-12 on the same equations",
-           "rows": rows}
+           "rows": rows, "untethered_channel": untethered_channel(log)}
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "network_stiffness.json").write_text(json.dumps(out, indent=1))
     plot(out)
+
+
+def snap_times(res):
+    return [[e["kind"], e["t_s"]] for e in res.events if e["kind"].startswith("snap")]
+
+
+def untethered_channel(log=print):
+    """The untethered robot with its body channel as its own node under ``auto`` (see the
+    module docstring); the snaps of a tight run and of the lumped scene beside it."""
+    scene = load_scene("untethered_channel")
+    start = time.perf_counter()
+    res = simulate_network(scene)
+    first = time.perf_counter() - start
+    warm = []
+    for _ in range(WARM):
+        start = time.perf_counter()
+        res = simulate_network(scene)
+        warm.append(time.perf_counter() - start)
+    tight = simulate_network(scene, solver="kvaerno5", rtol=1e-9, atol=1e-11)
+    lumped = simulate_network(load_scene("untethered"))
+    ours, ref, lump = snap_times(res), snap_times(tight), snap_times(lumped)
+    row = {"solver": res.solver, "choice": res.stats["solver_choice"],
+           "steps": res.stats["steps"], "rejected": res.stats["rejected_steps"],
+           "first_call_s": first, "warm_s": float(np.median(warm)), "snaps": ours,
+           "tight_snaps": ref, "tight_steps": tight.stats["steps"],
+           "lumped_solver": lumped.solver, "lumped_snaps": lump,
+           "snap_error_s": float(max(abs(a[1] - b[1]) for a, b in zip(ours, ref))),
+           "channel_minus_lumped_s": [a[1] - b[1] for a, b in zip(ours, lump)]}
+    log(f"untethered_channel auto ({res.solver}): {row['steps']} steps ({row['rejected']} "
+        f"rejected), warm {row['warm_s']:.2f} s, first call {first:.1f} s; snaps {ours}; "
+        f"against the tight run {row['snap_error_s']:.1e} s; channel - lumped "
+        f"{row['channel_minus_lumped_s']}")
+    return row
 
 
 def root_finders(log=print):
@@ -168,7 +210,7 @@ def root_finders(log=print):
     rows, engine_solver = [], solve._solver
     try:
         for name, finder in finders.items():
-            def make(solver, rtol, atol, level, finder=finder):
+            def make(solver, rtol, atol, finder=finder):
                 rf = finder(rtol, atol)
                 return dfx.Kvaerno5() if rf is None else dfx.Kvaerno5(root_finder=rf)
 
@@ -196,7 +238,7 @@ def plot(out):
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(1, 4, figsize=(17, 4.2))
-    for k, solver in enumerate(SOLVERS):
+    for k, solver in enumerate(RUN_SOLVERS):
         for rtol, ls in ((1e-5, "--"), (1e-8, "-")):
             rows = [r for r in out["rows"] if r["solver"] == solver and r["rtol"] == rtol]
             vd = np.array([r["dead_volume_ml"] for r in rows])

@@ -36,7 +36,7 @@ SOLVERS = ("tsit5", "dopri5", "dopri8", "kvaerno5")
 AUTO = "auto"  # Tsit5 or Kvaerno5 per segment, from the Jacobian's time constants
 LEVELS = ("hybrid", "inertial")
 DEFAULT_SOLVER = {"hybrid": AUTO, "inertial": "kvaerno5"}
-FOLD_MARGIN = 1e-6  # a fold event fires when the content is this far from the fold [C_ref]
+FOLD_MARGIN = 1e-6  # an implicit solve's fold event fires this far from the fold [C_ref]
 DEFAULT_TOL = {"hybrid": (1e-8, 1e-10), "inertial": (1e-7, 1e-9)}
 _COMPILED: dict = {}
 
@@ -56,14 +56,15 @@ def _solver(name, rtol, atol):
     return {"tsit5": dfx.Tsit5, "dopri5": dfx.Dopri5, "dopri8": dfx.Dopri8}[name]()
 
 
-def _early(value):
-    """The fold event ``value`` (0 at the fold, in units of C_ref) moved FOLD_MARGIN inside
-    the branch: the cap snaps at C = C_fold -+ 1e-6 C_ref, so that no implicit stage reads the
-    branch table at the fold, where x(C) has a square-root singularity (dx/dC infinite).
-    The snap comes earlier by dt = 1e-6 C_ref / (dC/dt), a microsecond on the shipped
-    scenes."""
+def _early(value, margin):
+    """The fold event ``value`` (0 at the fold, in units of C_ref) moved ``margin`` inside
+    the branch. Kvaerno5 takes FOLD_MARGIN: its cap snaps at C = C_fold -+ 1e-6 C_ref, so that
+    no Newton iterate reads the branch table at the fold, where x(C) has a square-root
+    singularity (dx/dC infinite: Newton fails right after the snap). The snap comes earlier
+    by dt = 1e-6 C_ref / (dC/dt): 8.5 us of 2.6 s on gripper_10mL, 3e-6 relative. The
+    explicit solvers take no margin (they read no Jacobian): their snaps are at the fold."""
     def early(t, y, args, **kwargs):
-        return value(t, y, args, **kwargs) - FOLD_MARGIN
+        return value(t, y, args, **kwargs) - margin
 
     return early
 
@@ -82,7 +83,8 @@ class _Compiled:
         term = dfx.ODETerm(mdl.vector_field)
         conds = tuple(mdl.gate_value(g) for g in range(len(mdl.gates)))
         if mdl.level == "hybrid":  # inertial caps pass their folds: no branch events
-            conds += tuple(_early(mdl.fold_value(k)) for k in range(len(mdl.caps)))
+            margin = FOLD_MARGIN if solver == "kvaerno5" else 0.0
+            conds += tuple(_early(mdl.fold_value(k), margin) for k in range(len(mdl.caps)))
         event = (dfx.Event(conds, root_finder=optx.Newton(rtol=1e-12, atol=1e-13))
                  if conds else None)
 
@@ -348,8 +350,9 @@ class _Lane:
             message = dfx.RESULTS._index_to_message[code].split("\n")[0]
             raise SolverError(f"network '{self.net.name}': the solve failed at t = "
                               f"{t_end:.6g} s of {t1:g} s (diffrax: {message}); try "
-                              f"solver='kvaerno5', looser tolerances (rtol {rtol:g}) or a "
-                              f"larger max_steps (now {max_steps})")
+                              + ("" if solver == "kvaerno5" else "solver='kvaerno5', ")
+                              + f"looser tolerances (rtol {rtol:g}) or a larger max_steps "
+                              f"(now {max_steps})")
         self.branch, self.gate, new = _after_event(self.net, mdl, fns, prm, tab, t_end, last,
                                                    mask, self.branch, self.gate)
         self.events += new

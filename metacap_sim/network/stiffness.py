@@ -58,10 +58,13 @@ def jacobian_function(mdl):
 def time_constants(jacobian):
     """(tau_min, tau_max) [s]: the fastest and slowest time constants 1/|lambda| of the
     Jacobian ``jacobian`` [1/s] (NumPy eigenvalues), its zero eigenvalues left out;
-    (inf, inf) for a state with no dynamics."""
-    rates = np.abs(np.linalg.eigvals(np.asarray(jacobian, float)))
-    rates = rates[np.isfinite(rates)]
-    if rates.size == 0 or rates.max() == 0.0:
+    (inf, inf) for a state with no dynamics, (nan, nan) where the Jacobian is not finite (a
+    law with an infinite slope at this state, such as ISO 6358 at zero pressure drop)."""
+    jacobian = np.asarray(jacobian, float)
+    if not np.all(np.isfinite(jacobian)):
+        return np.nan, np.nan
+    rates = np.abs(np.linalg.eigvals(jacobian))
+    if rates.max(initial=0.0) == 0.0:
         return np.inf, np.inf
     rates = rates[rates > ZERO_RATE * rates.max()]
     return 1.0 / rates.max(), 1.0 / rates.min()
@@ -75,6 +78,11 @@ def choose_solver(jacobian, horizon, max_steps):
     and slowest time constants [s], the stiffness ratio horizon / tau_min, N_explicit and a
     one-line reason."""
     tau_min, tau_max = time_constants(jacobian)
+    if np.isnan(tau_min):
+        return "tsit5", {"solver": "tsit5", "reason": "the Jacobian is not finite here (a law "
+                         "with an infinite slope): the explicit solver, which needs none",
+                         "fastest_time_constant_s": None, "slowest_time_constant_s": None,
+                         "stiffness_ratio": None, "explicit_steps": 0.0}
     ratio = horizon / tau_min
     steps = ratio / REAL_AXIS_STABILITY
     stiff = steps > max_steps
@@ -84,6 +92,11 @@ def choose_solver(jacobian, horizon, max_steps):
               f"stability, {'more' if stiff else 'not more'} than its budget of "
               f"{max_steps} steps")
     return solver, {"solver": solver, "reason": reason,
-                    "fastest_time_constant_s": float(tau_min),
-                    "slowest_time_constant_s": float(tau_max),
+                    "fastest_time_constant_s": _finite(tau_min),
+                    "slowest_time_constant_s": _finite(tau_max),
                     "stiffness_ratio": float(ratio), "explicit_steps": float(steps)}
+
+
+def _finite(value):
+    """``value`` as a float, None where it is infinite (JSON has no infinity)."""
+    return float(value) if np.isfinite(value) else None

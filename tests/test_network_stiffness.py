@@ -1,0 +1,125 @@
+"""Stiff networks run with no solver option (issue 20): the time constants of the Jacobian,
+the solver ``auto`` picks from them, a dead node's chain against scipy Radau, and the
+untethered robot with its body channel as its own node."""
+
+import numpy as np
+import pytest
+
+from metacap_sim import load_scene
+from metacap_sim._jax import jax_module
+from metacap_sim.flow import Tube
+from metacap_sim.network import Edge, Network, Node, simulate_network
+from metacap_sim.network.model import NetworkModel
+from metacap_sim.network.stiffness import choose_solver, jacobian_function, time_constants
+from metacap_sim.species import air
+from metacap_sim.units import P_ATM
+
+ML = 1e-6
+GAS = air()
+RT = GAS.gas_constant * GAS.temperature
+# two equal rigid nodes behind a friction-law tube: Poiseuille exactly below Re 2300
+PAIR_TUBE = Tube(0.1, 0.5e-3, balance="friction")
+
+
+def pair(volume, dp=1e3, t1=2.0):
+    nodes = (Node("a", 10 * ML, pressure=dp), Node("b", volume))
+    return Network(nodes=nodes, edges=(Edge("tube", "a", "b", PAIR_TUBE),), name="pair", t1=t1)
+
+
+def pair_time_constant(va, vb, p_a, p_b):
+    """1 / |lambda| [s] of dp/dt = -+ k R T (p_a^2 - p_b^2) / V, q = k (p_a^2 - p_b^2),
+    k = pi D^4 / (256 mu L R T): the Jacobian's one non-zero eigenvalue is
+    -2 k R T (p_a / V_a + p_b / V_b)."""
+    k = np.pi * PAIR_TUBE.diameter ** 4 / (256 * GAS.viscosity * PAIR_TUBE.length * RT)
+    return 1.0 / (2 * k * RT * (p_a / va + p_b / vb))
+
+
+def start_jacobian(net):
+    jax = jax_module()
+    mdl = NetworkModel(net)
+    prm = net.parameters()
+    tab = jax.jit(mdl.setup)(prm)
+    y0 = mdl.initial_state(prm, tab)
+    return jax.jit(jacobian_function(mdl))(prm, tab, 0.0, y0, np.zeros(0, np.int64),
+                                           np.zeros(0))
+
+
+def test_jacobian_time_constant_is_the_analytic_one_and_sets_the_choice():
+    p_a = P_ATM + 1e3
+    for vb in (10 * ML, 1e-3 * ML):  # the second node: equal, then a 1000x smaller dead node
+        jac = start_jacobian(pair(vb))
+        tau_min, _ = time_constants(jac)
+        assert tau_min == pytest.approx(pair_time_constant(10 * ML, vb, p_a, P_ATM), rel=1e-9)
+        solver, choice = choose_solver(jac, 2.0, 4096)
+        # an explicit solver needs t1 / (3.3 tau) steps: 36 for 10 mL, 6e4 for 1 uL
+        assert solver == ("tsit5" if vb == 10 * ML else "kvaerno5")
+        assert choice["explicit_steps"] == pytest.approx(2.0 / (3.3 * tau_min), rel=1e-12)
+
+
+def test_a_non_stiff_pair_keeps_tsit5_and_decays_as_the_closed_form():
+    # equal volumes: p_a + p_b stays, so d(p_a - p_b)/dt = -(p_a - p_b) / tau, exactly
+    res = simulate_network(pair(10 * ML, dp=1e3), save_at=np.linspace(0, 2.0, 17))
+    choice = res.stats["solver_choice"]
+    assert res.solver == "tsit5" and choice["solver"] == "tsit5" and choice["changes"] == []
+    tau = pair_time_constant(10 * ML, 10 * ML, P_ATM + 500.0, P_ATM + 500.0)
+    assert choice["fastest_time_constant_s"] == pytest.approx(tau, rel=1e-9)
+    drop = res.nodes["a"]["p_gauge"] - res.nodes["b"]["p_gauge"]
+    # to the solve's tolerance (rtol 1e-8 of the absolute pressures: 1e-3 Pa)
+    assert np.max(np.abs(drop - 1e3 * np.exp(-res.t / tau))) < 1e-2
+
+
+# the chain of issue 20: 100 mL at 50 kPa -> 0.5 m x 0.3 mm -> 0.02 mL -> 40 mm x 2 mm -> 5 mL
+LONG, SHORT = Tube(0.5, 0.3e-3), Tube(0.04, 2e-3)
+CHAIN_VOLUMES = np.array([100 * ML, 0.02 * ML, 5 * ML])
+CHAIN_TIMES = np.linspace(0.0, 20.0, 11)
+
+
+def chain_reference():
+    """Gauge pressures [Pa] at CHAIN_TIMES by scipy Radau on the node masses (the tube law
+    in NumPy, the Jacobian by finite differences): an independent stiff solve."""
+    from scipy.integrate import solve_ivp
+
+    m0 = (P_ATM + np.array([50e3, 0.0, 0.0])) * CHAIN_VOLUMES / RT
+
+    def rhs(t, m):
+        p = m * m0 / CHAIN_VOLUMES * RT
+        q1 = LONG.edge_flow(p[0], p[1], GAS, GAS)
+        q2 = SHORT.edge_flow(p[1], p[2], GAS, GAS)
+        return np.array([-q1, q1 - q2, q2]) / m0
+
+    sol = solve_ivp(rhs, (0.0, 20.0), np.ones(3), method="Radau", t_eval=CHAIN_TIMES,
+                    rtol=1e-12, atol=1e-12)
+    assert sol.success
+    return sol.y.T * m0 / CHAIN_VOLUMES * RT - P_ATM
+
+
+def test_the_dead_node_chain_runs_with_no_solver_option_and_matches_radau():
+    nodes = (Node("supply", 100 * ML, pressure=50e3), Node("dead", 0.02 * ML),
+             Node("end", 5 * ML))
+    edges = (Edge("long", "supply", "dead", LONG), Edge("short", "dead", "end", SHORT))
+    res = simulate_network(Network(nodes=nodes, edges=edges, name="chain", t1=20.0),
+                           save_at=CHAIN_TIMES)
+    choice = res.stats["solver_choice"]
+    assert res.solver == "kvaerno5" and choice["fastest_time_constant_s"] < 1e-6
+    assert choice["explicit_steps"] > 4096
+    idx = np.searchsorted(res.t, CHAIN_TIMES)
+    p = np.stack([res.nodes[n]["p_gauge"][idx] for n in ("supply", "dead", "end")], axis=1)
+    assert np.max(np.abs(p - chain_reference())) < 1e-5 * 50e3
+    mass = sum(res.nodes[n]["mass"].sum(axis=1) for n in ("supply", "dead", "end"))
+    assert np.max(np.abs(mass / mass[0] - 1)) < 1e-12
+
+
+def test_untethered_with_its_body_channel_runs_under_auto():
+    scene = load_scene("untethered_channel")
+    res = simulate_network(scene)
+    assert res.t[-1] == scene.t1 == 4.0
+    assert res.stats["solver_choice"]["solver"] == "kvaerno5"
+    tight = simulate_network(scene, solver="kvaerno5", rtol=1e-9, atol=1e-11)  # no compile
+
+    def snaps(r):
+        return [(e["kind"], e["t_s"]) for e in r.events if e["kind"].startswith("snap")]
+
+    assert [k for k, _ in snaps(res)] == [k for k, _ in snaps(tight)] == [
+        "snap", "snap_back", "snap"]
+    for (_, a), (_, b) in zip(snaps(res), snaps(tight)):
+        assert a == pytest.approx(b, abs=1e-5)
