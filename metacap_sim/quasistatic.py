@@ -48,7 +48,8 @@ import time
 import numpy as np
 
 from . import ppoly
-from .content import ActuatorTable, content_slope, gas_content, landing, unstable_interval
+from .content import (ActuatorTable, branch_volume, content_slope, gas_content, landing,
+                      unstable_interval)
 from .errors import SceneError, SolverError
 from .flow import CO2Canister, Orifice, Pump
 from .inputs import MAX_POINTS, as_array, as_count, as_positive, as_times
@@ -194,7 +195,8 @@ class _Context:
     def _numbers(self, prm):
         """Take the scene's numbers ``prm`` (the design-dependent attributes)."""
         self.prm, self._grid_slope = prm, None
-        self.designs = max((np.shape(v)[0] for v in prm.values() if np.ndim(v) == 2), default=1)
+        # rows of the numbers of a sweep's designs (shape (n, 1)); 0 for one scene's
+        self.designs = max((np.shape(v)[0] for v in prm.values() if np.ndim(v) == 2), default=0)
         self.v0, self.p0 = prm["chamber.volume"], prm["p0"]
         self.t0 = prm["chamber.temperature"]
         self.rt = self.r * self.t0
@@ -215,7 +217,7 @@ class _Context:
         design), stacked; one call when f does not depend on the design (one row)."""
         step = max(1, BLOCK // size)
         out = []
-        for j in range(0, self.designs, step):
+        for j in range(0, max(self.designs, 1), step):
             out.append(f(self.rows(slice(j, j + step))))
             if np.shape(out[0])[0] == 1:
                 break
@@ -266,7 +268,7 @@ class _Context:
                 self._grid_slope = self.by_blocks(
                     lambda part: np.atleast_2d(part.slope(self.grid, self.grid_law)),
                     self.grid.size)
-            return self._grid_slope if self.designs > 1 else self._grid_slope[0]
+            return self._grid_slope if self.designs else self._grid_slope[0]
         p, k, _, dy, vol = self._gas(x, law)
         return content_slope(self.p0 + p, vol, k, 1.0 + dy * k) / self.rt
 
@@ -1132,6 +1134,8 @@ def _shared_cuts(ctx, n):
     between designs (NaN where a design has fewer), which the shared nodes cannot resolve."""
     law = ctx.law
     shared, own = [law.breaks], [[] for _ in range(n)]
+    if ctx.act is not None:  # y(P(x)) has a kink where P(x) meets a break of the actuator law
+        shared.append(_law_volumes(law, ctx.act.law.pressure(ctx.act.law.breaks)))
     for level in ctx.kink_pressures():
         levels = np.broadcast_to(np.ravel(level), (n,))
         if np.all(levels == levels[0]):
@@ -1143,6 +1147,16 @@ def _shared_cuts(ctx, n):
     for j, k in enumerate(own):
         kinks[j, :len(k)] = k
     return np.unique(np.concatenate(shared)), kinks
+
+
+def _law_volumes(law, pressures):
+    """Every x [m^3] in the table of ``law`` where P(x) equals one of ``pressures`` [Pa]: the
+    roots on each monotone piece of the law (:func:`metacap_sim.content.branch_volume`,
+    vectorised over the pressures)."""
+    ends = np.concatenate(([0.0], ppoly.turns(law.breaks, law.coeffs)[0], [law.dv_max]))
+    out = [branch_volume(law, pressures, lo, hi) for lo, hi in zip(ends[:-1], ends[1:])]
+    xs = np.concatenate(out)
+    return xs[np.isfinite(xs) & (xs >= 0)]
 
 
 def sweep_quasistatic(scene, t1, parameter, values, save_at=None):
