@@ -195,20 +195,23 @@ def test_sweep_follows_the_levels_to_the_quadrature():
         assert run.snap_times[0] == rel(t_open, rel=1e-12)
 
 
-@pytest.mark.parametrize("parameter, values", [
+@pytest.mark.parametrize("name, parameter, values", [
     # 400 mL: no snap before t1; 20 mL: below the critical volume, the pump stalls first
-    ("chamber.volume", [20e-6, 60e-6, 90e-6, 400e-6]),
+    ("gripper_90mL", "chamber.volume", [20e-6, 60e-6, 90e-6, 400e-6]),
     # 1e-5 m^3/s: too slow to snap by t1
-    ("pump.free_flow", [1e-5, 5e-5]),
+    ("gripper_90mL", "pump.free_flow", [1e-5, 5e-5]),
     # 30 kPa: the pump stalls below the fold pressure, the cap holds at that equilibrium
-    ("pump.stall_pressure", [30e3, 70e3]),
+    ("gripper_90mL", "pump.stall_pressure", [30e3, 70e3]),
+    # an actuator on the chamber (its law's breaks are kinks of the content); 300 mL: no
+    # snap before t1
+    ("swimmer", "chamber.volume", [20e-6, 300e-6]),
 ])
-def test_quadrature_sweep_in_one_pass_equals_simulate(parameter, values):
+def test_quadrature_sweep_in_one_pass_equals_simulate(name, parameter, values):
     """The quadrature's sweep (one vectorised pass over the designs) gives each value the
     events, final state, folds and series of ``simulate`` on that value: snap at the
     stability limit at fixed gas mass, the state at t1 on the branch the cap is on."""
-    scene = load_scene("gripper_90mL")
-    times = [0.5, 2.0, 4.5]
+    scene = load_scene(name)
+    times = np.array([0.1, 0.4, 0.9]) * scene.t1
     runs = sweep(scene, None, parameter, values, save_at=times)
     snaps = 0
     for value, run in zip(values, runs):
@@ -222,7 +225,8 @@ def test_quadrature_sweep_in_one_pass_equals_simulate(parameter, values):
             assert ev["gas_mass_kg"] == rel(run.folds["m_top_kg"], rel=1e-12)
         snaps += len(run.events)
         fin, ref = run.final(), one.final()
-        for key in ("t_s", "p_gauge_pa", "cap_dv_m3", "gas_mass_kg", "temperature_k"):
+        for key in ("t_s", "p_gauge_pa", "cap_dv_m3", "actuator_dv_m3", "gas_mass_kg",
+                    "temperature_k"):
             assert fin[key] == rel(ref[key], rel=1e-10), key
         for key, number in one.folds.items():
             assert run.folds[key] == rel(number, rel=1e-12, nan_ok=True), key
