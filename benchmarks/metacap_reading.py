@@ -4,8 +4,12 @@ The paper gives the metacap's dimensions (R = 30 mm, phi = 57.85 deg, t/R = 0.07
 phi_o = 5 deg, phi_c = 8 deg, t_c/R = 0.133, N = 8 radial ribs, phi_r = 47.85 deg,
 theta_r = 35 deg, t_r/R = 0.267) but not what some of them mean. Each reading below is one
 choice of four, traced with the 3-D level (metacap_sim.cap_3d: half a rib pitch, discrete
-ribs, Q2/P1-disc, volume control with arc length; incompressible neo-Hookean,
-mu = 0.36 MPa, kappa/mu = 1000; no constant tuned):
+ribs, Q2/P1-disc, volume control with arc length, the tangent's negative eigenvalues in the four
+parity classes at every point; incompressible neo-Hookean, mu = 0.36 MPa, kappa/mu = 1000; no
+constant tuned). Where the half pitch meets a rib-alternating bifurcation (class SA: fields
+symmetric about the rib's middle, AS: about the gap's), the reading is traced again on a full
+pitch between the middles of two ribs (SA) or two gaps (AS), where that mode is in the traced
+class, with branch switching (part ``full``); its class then counts for the statements:
 
 - ``width``: theta_r is each rib's azimuthal width (35 deg of the 45 deg pitch) or the gap
   between two ribs (``gap``: ribs 10 deg wide);
@@ -21,7 +25,7 @@ checked at t_c/R = 0.25 and t_r/R = 0.05 on every reading that makes the metacap
 Plain caps do not depend on the reading. The part ``convergence`` gives the plain thin cap's
 first peak on three meshes (n_phi = 12, 24, 48) and its observed order, and kappa/mu = 1e4.
 
-Run:  python benchmarks/metacap_reading.py [--parts readings,variants,plain,convergence]
+Run:  python benchmarks/metacap_reading.py [--parts readings,full,variants,plain,convergence]
       [--n-phi 12 --n-theta 3]  (results/metacap_reading.json; resumable: cases already in
       the JSON at the same mesh are kept)
 """
@@ -82,7 +86,13 @@ def summarise(path):
             "drop_after_peak": drop, "steps": path.steps, "stop_reason": path.stop_reason,
             "solve_s": round(path.solve_s, 1), "mesh": path.metadata["mesh"],
             "dv_m3": [float(v) for v in path.dv], "p_pa": [float(p) for p in path.p],
-            "energy_j": [float(e) for e in path.energy]}
+            "energy_j": [float(e) for e in path.energy],
+            "negative_eigenvalues": {c: [int(n) for n in v] for c, v in path.negative.items()},
+            "bifurcations": path.bifurcations, "sector_deg": float(path.metadata["sector_deg"]),
+            "start": path.metadata["sector_start"]}
+
+
+FULL_START = {"SA": "rib", "AS": "gap"}  # the full pitch whose class SS holds the mode
 
 
 def run(geometry, rib_span, mesh, **options):
@@ -125,6 +135,9 @@ def statements(res):
     thick_ok = bool(thick) and not thick.get("volume_folds") and thick.get("class") is not None
     out = {}
     for name, case in res.get("readings", {}).items():
+        full = res.get("readings_full_pitch", {}).get(name, {})
+        if full.get("class") is not None:
+            case = full  # the larger sector admits the rib-alternating branch
         valley = case["valleys"][0]["p_pa"] if case.get("valleys") else None
         var = res.get("variants", {}).get(name, {})
         out[name] = {
@@ -145,7 +158,7 @@ def statements(res):
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("--parts", default="plain,readings,variants,convergence")
+    ap.add_argument("--parts", default="plain,readings,full,variants,convergence")
     ap.add_argument("--n-phi", type=int, default=12)
     ap.add_argument("--n-theta", type=int, default=3)
     ap.add_argument("--only", default=None, help="comma-separated reading names")
@@ -178,7 +191,8 @@ def main(argv=None):
         readings = res.setdefault("readings", {})
         for name in names:
             done = readings.get(name, {})
-            if done.get("mesh_options") == mesh and "error" not in done:
+            if (done.get("mesh_options") == mesh and "error" not in done
+                    and "negative_eigenvalues" in done):
                 continue
             g, span = reading_geometry(*name.split("/"))
             t0 = time.perf_counter()
@@ -188,6 +202,25 @@ def main(argv=None):
             c = readings[name]
             print(name, c["class"], c.get("peaks", [])[:1], c.get("valleys", [])[:1],
                   c.get("wall_s"), flush=True)
+    if "full" in parts:
+        full = res.setdefault("readings_full_pitch", {})
+        for name in names:
+            half = res.get("readings", {}).get(name, {})
+            kinds = [b["class"] for b in half.get("bifurcations", [])
+                     if b["class"] in FULL_START and b["change"] > 0]
+            if not kinds or ("error" not in full.get(name, {"error": 1})
+                             and full[name].get("mesh_options") == mesh):
+                continue
+            g, span = reading_geometry(*name.split("/"))
+            start = FULL_START[kinds[0]]  # the first rib-alternating mode to go unstable
+            t0 = time.perf_counter()
+            full[name] = dict(run(g, span, mesh, sector=2 * math.pi / g.ribs, start=start),
+                              mesh_options=mesh,
+                              wall_s=round(time.perf_counter() - t0, 1))
+            save(res)
+            c = full[name]
+            print(name, "full pitch from a", start, c["class"], c.get("peaks", [])[:1],
+                  c.get("valleys", [])[:1], c.get("wall_s"), flush=True)
     if "variants" in parts:
         variants = res.setdefault("variants", {})
         for name in names:

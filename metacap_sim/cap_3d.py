@@ -1,17 +1,30 @@
 """The 3-D level of the cap model: discrete radial ribs, no smearing.
 
-One sector of the cap (:mod:`metacap_sim.cap_sector`: half a rib pitch, theta in [0, pi/N],
-from the middle of a rib to the middle of the gap) is meshed with 27-node hexahedra (Q2) and
-loaded under volume control like the axisymmetric levels; :func:`solve_cap_3d` returns the
-same :class:`metacap_sim.shell.CapPath` (P-V path, peaks, valleys, volume folds, energies).
+One sector of the cap (:mod:`metacap_sim.cap_sector`: by default half a rib pitch, theta in
+[0, pi/N], from the middle of a rib to the middle of the gap; or a full pitch between the
+middles of two ribs or of two gaps) is meshed with 27-node hexahedra (Q2) and loaded under
+volume control like the axisymmetric levels; :func:`solve_cap_3d` returns the same
+:class:`metacap_sim.shell.CapPath` (P-V path, peaks, valleys, volume folds, energies), with
+the tangent's negative eigenvalues at every point and the bifurcations (:class:`Cap3DPath`).
 
 Model
 -----
 Unknowns: the displacement of every node, in the directions its boundary allows. The planes
-theta = 0 and theta = alpha are mirror planes (the normal displacement is zero there: the
-sector admits the axisymmetric mode and the modes cos(k N theta) of the rib pattern, not the
-modes of lower order, nor those that alternate from rib to rib); the axis moves along itself;
-every node of the clamped edge phi = Phi is fixed.
+theta = 0 and theta = alpha are mirror planes (the normal displacement is zero there: on half
+a pitch the path admits the axisymmetric mode and the modes cos(k N theta) of the rib pattern;
+on a full pitch also the modes that alternate from rib to rib, cos((k + 1/2) N theta) about
+a rib's or a gap's middle); the axis moves along itself; every node of the clamped edge
+phi = Phi is fixed.
+
+Stability: the tangent stiffness K = d^2 U - P d^2 V at a state of the path (symmetric about
+both planes) is block diagonal in the fields' parities about the two planes
+(:data:`PARITY_CLASSES`), each block the same element Hessians under other boundary
+directions. The number of negative eigenvalues of each block (class SS at fixed volume) is
+the inertia of its sparse LDL^T factors (:func:`negative_eigenvalues`); a change of a count
+without a volume fold is a bifurcation. In class SS the path can switch onto the new branch
+(null vector of the bordered stiffness as the predictor); the other classes break the
+sector's symmetry and are reported: a full pitch starting at the right plane turns the
+rib-alternating ones into class SS.
 
 Material: an isochoric strain energy W~ (the material's :meth:`solid_energy` with no
 volumetric part: for the neo-Hookean, W~ = mu/2 (J^(-2/3) I1 - 3)), made nearly incompressible
@@ -48,10 +61,10 @@ shell level, which is 8 % stiff at this thickness); kappa/mu = 1e4 moves it by +
 metacap at 10 x 2 elements (885 nodes, about 2 500 unknowns): 150-200 steps, 2-4 min of
 one core.
 
-Limits: the sector admits only the modes of the rib pattern, cos(k N theta); where the path
-meets a bifurcation (the tangent stiffness singular with a null vector that changes neither
-dV nor P) the continuation crawls and may turn back or reverse: there is no branch switching
-and no check of the tangent's negative eigenvalues.
+Limits: the classes of the half and the full pitch admit the modes n = k N / 2 and n = k N / 4
+only (N = 8: n = 2, 4, 6, 8, ... on a full pitch); the others (n odd for N = 8) need a quarter
+of the cap or more, and are not checked. Branches that break the mirror symmetry of the
+traced sector are not followed.
 """
 
 from __future__ import annotations
@@ -59,10 +72,11 @@ from __future__ import annotations
 import logging
 import math
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import splu
+from scipy.sparse.linalg import eigsh, splu
 
 from ._jax import jax_module, jax_numpy
 from .cap_sector import HEX_NODES, sector_mesh
@@ -125,7 +139,7 @@ class Cap3DModel:
     newton_iterations = 3
 
     def __init__(self, geometry, material, *, n_phi=24, n_theta=4, shell_layers=1,
-                 rib_span=None, bulk_ratio=1000.0, sector=None):
+                 rib_span=None, bulk_ratio=1000.0, sector=None, start="rib"):
         if material.poisson < 0.5:
             raise MetacapError("the 3-D cap level takes an incompressible material "
                                "(NeoHookean, MooneyRivlin, Gent), not a compressible one")
@@ -134,11 +148,14 @@ class Cap3DModel:
         self.g, self.mat, self.bulk_ratio = geometry, material, float(bulk_ratio)
         self.mesh_data = m = sector_mesh(geometry, n_phi=n_phi, n_theta=n_theta,
                                          shell_layers=shell_layers, rib_span=rib_span,
-                                         sector=sector)
+                                         sector=sector, start=start)
         self.mesh, self.elements, self.rib_model = m.description, n_phi, "discrete (3-D)"
-        self.description = (f"3-D nearly incompressible solid, half a rib pitch with mirror "
-                            f"planes, Q2/P1-disc, kappa/mu = {self.bulk_ratio:g}")
-        self.T = self._constraints(m)
+        self.description = (f"3-D nearly incompressible solid, a sector of "
+                            f"{math.degrees(m.alpha):.4g} deg between mirror planes, "
+                            f"Q2/P1-disc, kappa/mu = {self.bulk_ratio:g}")
+        self.T = self._constraints(m, "SS")
+        self.T_classes = {c: self.T if c == "SS" else self._constraints(m, c)
+                          for c in PARITY_CLASSES}
         self.q0 = np.zeros(self.T.shape[1])
         self.free = np.arange(self.q0.size)
         self._compile(m)
@@ -146,22 +163,31 @@ class Cap3DModel:
 
     # ------------------------------------------------------------------ constraints
     @staticmethod
-    def _constraints(m):
-        """T (3 n x dofs): each node's allowed displacement directions (clamped: none; axis:
-        e_z; theta = 0: e_x, e_z; theta = alpha: (cos alpha, sin alpha, 0), e_z)."""
+    def _constraints(m, parity):
+        """T (3 n x dofs): each node's allowed displacement directions for the fields of
+        ``parity`` (:data:`PARITY_CLASSES`: symmetric or antisymmetric about the planes
+        theta = 0 and theta = alpha). Clamped: none; on a plane of symmetry the in-plane
+        directions (theta = 0: e_x, e_z; theta = alpha: (cos alpha, sin alpha, 0), e_z), on a
+        plane of antisymmetry its normal (e_y; (-sin alpha, cos alpha, 0)); the axis: e_z in
+        the class SS, else none (a field antisymmetric about a plane through the axis has no
+        axial or in-plane part there, and one symmetric about one plane and antisymmetric about
+        the other none at all)."""
         ex, ey, ez = np.eye(3)
         e1 = np.array([math.cos(m.alpha), math.sin(m.alpha), 0.0])
+        n1 = np.array([-math.sin(m.alpha), math.cos(m.alpha), 0.0])
+        on0 = [ex, ez] if parity[0] == "S" else [ey]
+        on1 = [e1, ez] if parity[1] == "S" else [n1]
         rows, cols, col = [], [], 0
         vals = []
         for i in range(m.X.shape[0]):
             if m.clamped[i]:
                 dirs = []
             elif m.axis[i]:
-                dirs = [ez]
+                dirs = [ez] if parity == "SS" else []
             elif m.plane0[i]:
-                dirs = [ex, ez]
+                dirs = on0
             elif m.plane1[i]:
-                dirs = [e1, ez]
+                dirs = on1
             else:
                 dirs = [ex, ey, ez]
             for d in dirs:
@@ -236,7 +262,8 @@ class Cap3DModel:
         """Current node positions / R, (n, 3)."""
         return self.mesh_data.X + (self.T @ q).reshape(-1, 3)
 
-    def _assemble(self, value, g, h, dofs):
+    def _assemble(self, value, g, h, dofs, full=False):
+        """Value, gradient and sparse Hessian in q (``full``: in the 3 n node coordinates)."""
         d, rows, cols = dofs
         n = self.T.shape[0]
         g, h = np.asarray(g).reshape(d.shape), np.asarray(h).ravel()
@@ -245,12 +272,14 @@ class Cap3DModel:
             raise FloatingPointError("non-finite energy")
         grad = np.bincount(d.ravel(), g.ravel(), minlength=n)
         H = sp.csr_matrix((h, (rows, cols)), shape=(n, n))
+        if full:
+            return float(value), grad, H
         T = self.T
         return float(value), T.T @ grad, (T.T @ H @ T).tocsr()
 
-    def energy(self, q, derivatives=True):
+    def energy(self, q, derivatives=True, full=False):
         """Strain energy U(q) [mu R^3] (whole cap: the sector's times 2 pi/alpha) and,
-        optionally, its gradient and sparse Hessian in q."""
+        optionally, its gradient and sparse Hessian in q (``full``: in node coordinates)."""
         xe = self.positions(q)[self.mesh_data.hexes]
         f = 2 * math.pi / self.mesh_data.alpha
         if not derivatives:
@@ -259,22 +288,92 @@ class Cap3DModel:
                 raise FloatingPointError("non-finite energy")
             return U, None, None
         U, g, h = self._parts(xe, *self._args)
-        U, g, H = self._assemble(U, g, h, self._hex_dofs)
+        U, g, H = self._assemble(U, g, h, self._hex_dofs, full)
         return f * U, f * g, f * H
 
-    def volume(self, q, derivatives=False):
+    def volume(self, q, derivatives=False, full=False):
         """Chamber-side volume -V_dome [R^3] (so dV = V - V0) and, optionally, its gradient
-        and sparse Hessian in q."""
+        and sparse Hessian in q (``full``: in node coordinates)."""
         xf = self.positions(q)[self.mesh_data.faces]
         v, g, h = self._vparts(xf)
         if not derivatives:
             return float(v), None, None
-        return self._assemble(v, g, h, self._face_dofs)
+        return self._assemble(v, g, h, self._face_dofs, full)
+
+    def stiffness_classes(self, q, P):
+        """The tangent stiffness K = H_U - P H_V at (q, P) restricted to the fields of each
+        parity class (:data:`PARITY_CLASSES`): {class: sparse K_c}, and the volume gradient in
+        q (class SS; the other classes change the volume only at second order)."""
+        _, _, HU = self.energy(q, full=True)
+        _, gV, HV = self.volume(q, derivatives=True, full=True)
+        H = (HU - P * HV).tocsr()
+        return {c: (T.T @ H @ T).tocsc() for c, T in self.T_classes.items()}, self.T.T @ gV
 
     def meridian(self, q):
         """The base shell's mid-surface (r, z) at theta = 0 (through a rib), pole to edge."""
         x = self.positions(q)[self.mesh_data.meridian]
         return np.hypot(x[:, 0], x[:, 1]), x[:, 2] + math.cos(self.g.angle)
+
+
+PARITY_CLASSES = ("SS", "AA", "SA", "AS")
+"""Fields on the sector theta in [0, alpha] by their parity about its planes theta = 0 and
+theta = alpha (S symmetric, A antisymmetric; mirrored onto the whole cap). The Fourier modes
+each admits: SS cos(n theta) and AA sin(n theta) with n alpha / pi whole, SA cos(n theta) and
+AS sin(n theta) with n alpha / pi + 1/2 whole. Half a pitch of N ribs (alpha = pi/N): SS and
+AA n = 0, N, 2 N, ...; SA and AS n = N/2, 3 N/2, ... (the rib-alternating modes). A full pitch
+(alpha = 2 pi/N): SS and AA also n = N/2, 3 N/2, ...; SA and AS n = N/4, 3 N/4, ... At a state
+of the path (class SS) the cap's tangent stiffness is block diagonal in these classes."""
+
+
+@dataclass
+class Cap3DPath(CapPath):
+    """A :class:`metacap_sim.shell.CapPath` of the 3-D level with its stability: ``negative``
+    {class: (points,) int}, the number of negative eigenvalues of the tangent stiffness in
+    each parity class (:data:`PARITY_CLASSES`; class SS at fixed volume, i.e. on the
+    constraint's tangent space) at every point, and ``bifurcations``, one dict per change of a
+    count that is not a volume fold: ``class``, ``step`` (the first point past it), ``dv_m3``,
+    ``p_pa`` (the point before it), ``change`` and ``switched`` (the path went on along the
+    new branch)."""
+
+    negative: dict = field(default_factory=dict)
+    bifurcations: list = field(default_factory=list)
+
+
+def _negative_pivots(K):
+    """The number of negative eigenvalues of the symmetric sparse matrix K and its factors:
+    by Sylvester's law of inertia, the negative pivots d_i of P K P^T = L D L^T (SuperLU with a
+    symmetric fill-reducing ordering, diagonal pivots only: U = D L^T)."""
+    lu = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+              options={"SymmetricMode": True})
+    if np.any(lu.perm_r != lu.perm_c):
+        raise SolverError("3-D cap inertia: the factorisation left the diagonal (a zero pivot)")
+    return int(np.count_nonzero(lu.U.diagonal() < 0)), lu
+
+
+def negative_eigenvalues(fe, q, P):
+    """{class: number of negative eigenvalues} of the tangent stiffness K = H_U - P H_V of
+    the model ``fe`` (:class:`Cap3DModel`) at (q, P) in each parity class. In class SS the
+    count is at fixed volume, the inertia of Z^T K Z (Z a basis of the fields with
+    grad V . dq = 0): with the bordered matrix B = [[K, g], [g^T, 0]],
+    inertia(B) = inertia(Z^T K Z) + (1, 1) = inertia(K) + inertia(-g^T K^-1 g), so
+    neg(Z^T K Z) = neg(K) + [g^T K^-1 g > 0] - 1."""
+    Ks, gv = fe.stiffness_classes(q, P)
+    out = {}
+    for c, K in Ks.items():
+        n, lu = _negative_pivots(K)
+        out[c] = n + (int(gv @ lu.solve(gv) > 0) - 1 if c == "SS" else 0)
+    return out
+
+
+def null_vector(fe, q, P):
+    """The eigenpair (lambda, phi) nearest zero of the bordered stiffness [[K, g], [g^T, 0]]
+    of class SS at (q, P) (shift-invert Lanczos about 0); at a bifurcation of the
+    volume-controlled path lambda = 0 and phi (in q) satisfies K phi = -mu g, g . phi = 0."""
+    Ks, gv = fe.stiffness_classes(q, P)
+    g = sp.csc_matrix(gv[:, None])
+    B = sp.bmat([[Ks["SS"], g], [g.T, None]], format="csc")
+    lam, vec = eigsh(B, k=1, sigma=0.0, which="LM")
+    return float(lam[0]), vec[:-1, 0]
 
 
 def _bordered_solve(K, gv, w, F, c):
@@ -290,6 +389,22 @@ def _bordered_solve(K, gv, w, F, c):
     den = w[:-1] @ b + w[-1]
     dP = (-c - w[:-1] @ a) / den
     return np.concatenate([a + dP * b, [dP]]), np.concatenate([b, [1.0]]) / den
+
+
+def _newton(system, y_pred, w, scale, tol, ds):
+    """Newton's method on grad U = P grad V bordered by w . (y - y_pred) = 0 from y_pred:
+    (y, path tangent at y, iterations); FloatingPointError if it does not converge."""
+    yk, nf = y_pred.copy(), y_pred.size - 1
+    for it in range(10):
+        U, V, F, K, gv = system(yk)
+        d, tau = _bordered_solve(K, gv, w, F, w @ (yk - y_pred))
+        if not (np.all(np.isfinite(d)) and np.all(np.isfinite(tau))):
+            raise FloatingPointError("nan")
+        yk = yk + d
+        if np.max(np.abs(d * scale)) * math.sqrt(nf) < tol * max(1.0, ds):
+            tau /= np.linalg.norm(tau * scale)
+            return yk, (tau if tau @ w >= 0 else -tau), it
+    raise FloatingPointError("no convergence")
 
 
 def _extremum(s, f, dfds, i):
@@ -315,7 +430,9 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
                  bulk_ratio: float = 1000.0, dv_max: float | None = None,
                  stop_after_first_peak: bool = False, max_steps: int = 400,
                  step: float = 0.05, max_step: float = 0.5, min_step: float = 1e-6,
-                 points: int = 40, tol: float = 1e-7, sector=None) -> CapPath:
+                 points: int = 40, tol: float = 1e-7, sector=None, start: str = "rib",
+                 stability: bool = True,
+                 branch_switching: bool = True, max_switches: int = 3) -> Cap3DPath:
     """Trace the volume-controlled equilibrium path of a clamped (ribbed) cap with the 3-D
     sector model (:class:`Cap3DModel`; mesh options of :func:`metacap_sim.cap_sector.
     sector_mesh`). The path runs from the undeformed state until dV reaches ``dv_max``
@@ -324,15 +441,28 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
     quarter of that range (onto another branch, or the first volume fold of a cap that
     ends there). ``step``/``max_step``: initial and largest
     arclength step in the scaled (x, P) metric; ``points``: at least this many steps over
-    [0, dv_max]. Returns a :class:`metacap_sim.shell.CapPath` (dV [m^3], P [Pa], strain
-    energy [J]; peaks, valleys and volume folds by cubic Hermite interpolation). Raises
+    [0, dv_max].
+
+    ``stability``: count the tangent's negative eigenvalues in every parity class at every
+    point (:func:`negative_eigenvalues`; four sparse LDL^T factorisations a point) and report
+    a bifurcation wherever a count changes without a volume fold between the two points.
+    ``branch_switching``: at a simple bifurcation of class SS (its count up by one: the
+    path the sector can follow), locate the point (secant on the eigenvalue of
+    :func:`null_vector` nearest zero, corrected onto the path), take its null vector phi as
+    the predictor, y_b + ds (phi, 0), correct with the arclength condition phi . (y - y_pred)
+    = 0, on both sides of the branch, keep the side of larger dV (of lower strain energy
+    at equal dV), and go on along it; at most ``max_switches`` times. Bifurcations of the
+    other classes break the sector's symmetry: they are reported, not followed.
+
+    Returns a :class:`Cap3DPath` (dV [m^3], P [Pa], strain energy [J]; peaks, valleys and
+    volume folds by cubic Hermite interpolation; the counts and the bifurcations). Raises
     SolverError if the continuation stalls."""
     geometry = geometry or CapGeometry()
     material = material or NeoHookean()
     t_start = time.perf_counter()
     fe = Cap3DModel(geometry, material, n_phi=n_phi, n_theta=n_theta,
                     shell_layers=shell_layers, rib_span=rib_span, bulk_ratio=bulk_ratio,
-                    sector=sector)
+                    sector=sector, start=start)
     R, Ms = geometry.radius, material.scale
     nf = fe.q0.size
     dv_target = (2.4 * geometry.cap_volume if dv_max is None else dv_max) / R ** 3
@@ -346,12 +476,54 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
         V, gV, HV = fe.volume(q, derivatives=True)
         return U, V, gU - P * gV, (HU - P * HV).tocsc(), gV
 
+    def counts(y):
+        return negative_eigenvalues(fe, y[:-1], y[-1]) if stability else {}
+
+    def where(y):
+        return (f"dV = {(fe.volume(y[:-1])[0] - fe.V0) * R ** 3:.4g} m^3, "
+                f"P = {y[-1] * Ms:.4g} Pa")
+
     y = np.zeros(nf + 1)
     U, V, F, K, gv = system(y)
     tau = np.concatenate([splu(K).solve(gv), [1.0]])
     tau /= np.linalg.norm(tau * scale)
-    Ys, Ts, Us, Vs, dVds = [y.copy()], [tau.copy()], [U], [V], [gv @ tau[:-1]]
+    Ys, Ts, Us, Vs, dVds, Ns = [y.copy()], [tau.copy()], [U], [V], [gv @ tau[:-1]], [counts(y)]
+    bifurcations, switches = [], 0
     ds, stop, n_steps, peak_at = step, "dv_max", 0, None
+
+    def record(yy, tt):
+        V, g = fe.volume(yy[:-1], derivatives=True)[:2]
+        Ys.append(yy.copy())
+        Ts.append(tt.copy())
+        Us.append(fe.energy(yy[:-1], False)[0])
+        Vs.append(V)
+        dVds.append(g @ tt[:-1])
+        Ns.append(counts(yy))
+
+    def switch(y0, tau0, ds0):
+        """Locate the bifurcation between y0 and y0 + ds0 tau0 and step onto the branch
+        there: (y_b, tau_b, y_new, tau_new) or None."""
+        lam0 = null_vector(fe, y0[:-1], y0[-1])[0]
+        lam1 = null_vector(fe, Ys[-1][:-1], Ys[-1][-1])[0]  # (Ys[-1]: the point past it)
+        u = float(np.clip(lam0 / (lam0 - lam1), 0.05, 0.95)) if lam0 != lam1 else 0.5
+        yb, taub, _ = _newton(system, y0 + u * ds0 * tau0, tau0 * scale ** 2, scale, tol, ds0)
+        phi = np.concatenate([null_vector(fe, yb[:-1], yb[-1])[1], [0.0]])
+        phi /= np.linalg.norm(phi * scale)
+        best = None
+        for h in (ds0, 0.35 * ds0, 0.1 * ds0):
+            for sgn in (1.0, -1.0):
+                d = sgn * phi
+                try:
+                    yn, taun, _ = _newton(system, yb + h * d, d * scale ** 2, scale, tol, h)
+                except (FloatingPointError, RuntimeError, ValueError):
+                    continue
+                key = (fe.volume(yn[:-1])[0], -fe.energy(yn[:-1], False)[0])
+                if best is None or key > best[0]:
+                    best = (key, yn, taun)
+            if best is not None:
+                return yb, taub, best[1], best[2]
+        return None
+
     while True:
         if n_steps >= max_steps:
             stop = "max_steps"
@@ -363,42 +535,52 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
         if abs(tau[-1]) > 0:
             ds_use = min(ds_use, 0.1 * pmax / abs(tau[-1]))
         while True:
-            y_pred = y + ds_use * tau
-            yk, w = y_pred.copy(), tau * scale ** 2
             try:
-                for it in range(10):
-                    U, V, F, K, gv = system(yk)
-                    d, tau_new = _bordered_solve(K, gv, w, F, w @ (yk - y_pred))
-                    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(tau_new))):
-                        raise FloatingPointError("nan")
-                    yk = yk + d
-                    if np.max(np.abs(d * scale)) * math.sqrt(nf) < tol * max(1.0, ds_use):
-                        break
-                else:
-                    raise FloatingPointError("no convergence")
-                tau_new /= np.linalg.norm(tau_new * scale)
-                if tau_new @ w < 0:
-                    tau_new = -tau_new
-                if tau_new @ w < 0.5 and ds_use > 10 * min_step:
+                yk, tau_new, it = _newton(system, y + ds_use * tau, tau * scale ** 2, scale,
+                                          tol, ds_use)
+                if tau_new @ (tau * scale ** 2) < 0.5 and ds_use > 10 * min_step:
                     raise FloatingPointError("sharp turn")
                 break
             except (FloatingPointError, RuntimeError, ValueError):
                 ds_use *= 0.35
                 if ds_use < min_step:
-                    raise SolverError(f"3-D cap continuation stalled at dV = "
-                                      f"{(Vs[-1] - fe.V0) * R ** 3:.4g} m^3, P = "
-                                      f"{y[-1] * Ms:.4g} Pa after {n_steps} steps") from None
+                    raise SolverError(f"3-D cap continuation stalled at {where(y)} after "
+                                      f"{n_steps} steps") from None
         n_steps += 1
         ds = ds_use * (1.6 if it <= fe.newton_iterations else (1.0 if it <= 5 else 0.6))
+        y_prev, tau_prev = y, tau
         y, tau = yk, tau_new
-        V, gv = fe.volume(y[:-1], derivatives=True)[:2]
-        Ys.append(y.copy())
-        Ts.append(tau.copy())
-        Us.append(fe.energy(y[:-1], False)[0])
-        Vs.append(V)
-        dVds.append(gv @ tau[:-1])
-        log.debug("step %d: dV = %.4g m^3, P = %.4g Pa, %d Newton iterations", n_steps,
-                  (V - fe.V0) * R ** 3, y[-1] * Ms, it + 1)
+        record(y, tau)
+        log.debug("step %d: %s, %d Newton iterations, negative eigenvalues %s", n_steps,
+                  where(y), it + 1, Ns[-1])
+        fold = dVds[-2] * dVds[-1] < 0
+        for c in Ns[-1]:
+            change = Ns[-1][c] - Ns[-2][c]
+            if change == 0 or (c == "SS" and fold):
+                continue
+            V0b = (Vs[-2] - fe.V0) * R ** 3
+            event = {"class": c, "step": len(Ys) - 1, "dv_m3": float(V0b),
+                     "p_pa": float(y_prev[-1] * Ms), "change": int(change), "switched": False}
+            bifurcations.append(event)
+            log.info("bifurcation of class %s near %s (count %+d)", c, where(y_prev), change)
+            if (c == "SS" and change == 1 and branch_switching and switches < max_switches):
+                try:
+                    out = switch(y_prev, tau_prev, ds_use)
+                except (FloatingPointError, RuntimeError, ValueError, SolverError):
+                    out = None
+                if out is not None:
+                    for lst in (Ys, Ts, Us, Vs, dVds, Ns):
+                        lst.pop()  # the point past the bifurcation on the old branch
+                    yb, taub, y, tau = out
+                    record(yb, taub)
+                    record(y, tau)
+                    event.update(switched=True, step=len(Ys) - 2,
+                                 dv_m3=float((Vs[-2] - fe.V0) * R ** 3),
+                                 p_pa=float(yb[-1] * Ms))
+                    switches += 1
+                    log.info("switched onto the branch at %s: now %s", where(yb), where(y))
+                break
+        V = Vs[-1]
         if peak_at is None and Ts[-2][-1] > 0 >= tau[-1]:
             peak_at = n_steps
         if stop_after_first_peak and peak_at is not None and n_steps >= peak_at + 3:
@@ -436,9 +618,13 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
                  "solve_s": f"{solve_s:.3g}"})
     folds = locate("dv", +1)
     meta["volume_folds"] = str(len(folds))
-    return CapPath(geometry=geometry, material=material, elements=n_phi,
+    meta.update(bifurcations=str(len(bifurcations)), sector_start=start,
+                sector_deg=f"{math.degrees(fe.mesh_data.alpha):.6g}")
+    return Cap3DPath(geometry=geometry, material=material, elements=n_phi,
                    dv=dv * R ** 3, p=p * Ms, energy=np.array(Us) * Ms * R ** 3,
                    r=np.array([a for a, _ in shapes]) * R,
                    z=np.array([b for _, b in shapes]) * R,
                    peaks=locate("p", +1), valleys=locate("p", -1), volume_folds=folds,
-                   solve_s=solve_s, steps=n_steps, stop_reason=stop, metadata=meta)
+                   solve_s=solve_s, steps=n_steps, stop_reason=stop, metadata=meta,
+                   negative={c: np.array([n[c] for n in Ns]) for c in Ns[0]},
+                   bifurcations=bifurcations)

@@ -1,7 +1,11 @@
 """A mesh of one sector of a ribbed spherical cap, for the 3-D level (:mod:`metacap_sim.cap_3d`).
 
-The sector spans the azimuth theta in [0, alpha] (alpha = pi/N for N radial ribs: half a rib
-pitch, from the middle of a rib to the middle of the gap beside it). It is meshed with
+The sector spans the azimuth theta in [0, alpha]: by default alpha = pi/N for N radial ribs
+(half a rib pitch, from the middle of a rib to the middle of the gap beside it), or any whole
+number of half pitches (alpha = 2 pi/N: a full pitch from the middle of one rib to the middle of
+the next, so that a field symmetric about both planes may alternate from rib to rib). The ribs
+are centred at theta = 2 pi k/N (``start`` = "rib": the plane theta = 0 through the middle of a
+rib) or at theta = (2 k + 1) pi/N (``start`` = "gap": through the middle of a gap). It is meshed with
 27-node Lagrange hexahedra (Q2) on a structured grid in (phi, theta, y): phi the polar angle
 from the pole, y the height above the base shell's mid-surface, toward the ribs' side, so a
 reference point sits at
@@ -46,8 +50,8 @@ class SectorMesh:
     (y = 0), in (phi, theta) order, so that dX/dphi x dX/dtheta points outward (away from the
     centre of curvature); ``alpha`` the sector angle [rad]; ``clamped``, ``axis``,
     ``plane0``, ``plane1`` boolean masks of the nodes on the clamped edge, on the axis, and on
-    the planes theta = 0 and theta = alpha; ``meridian`` the mid-surface nodes at theta = 0,
-    pole to edge; ``kinds`` per element: 0 shell, 1 ring, 2 rib."""
+    the planes theta = 0 and theta = alpha; ``meridian`` the mid-surface nodes at theta = 0
+    (through a rib, or a gap if the sector starts there), pole to edge; ``kinds`` per element: 0 shell, 1 ring, 2 rib."""
 
     X: np.ndarray
     hexes: np.ndarray
@@ -79,13 +83,15 @@ def _with_mid(edges):
 
 
 def sector_mesh(geometry, *, n_phi=24, n_theta=4, shell_layers=1, rib_span=None,
-                sector=None) -> SectorMesh:
-    """Mesh the sector theta in [0, ``sector``] (default pi/N, or pi/8 for a plain cap) of
-    ``geometry`` (a :class:`metacap_sim.shell_geometry.CapGeometry`) with Q2 hexahedra:
-    about ``n_phi`` elements from pole to edge, ``n_theta`` across the sector (at least one
-    on the rib and one on the gap), ``shell_layers`` through the base shell and elements of
+                sector=None, start="rib") -> SectorMesh:
+    """Mesh the sector theta in [0, ``sector``] (default pi/N, or pi/8 for a plain cap; for
+    a ribbed cap a whole number of half pitches pi/N) of ``geometry`` (a
+    :class:`metacap_sim.shell_geometry.CapGeometry`) with Q2 hexahedra: about ``n_phi``
+    elements from pole to edge, ``n_theta`` across each half pitch (at least one on the rib
+    and one on the gap), ``shell_layers`` through the base shell and elements of
     about the shell's thickness up the ribs. ``rib_span`` = (phi_from, phi_to) [rad] of the
-    radial ribs (default (Phi - phi_r, Phi))."""
+    radial ribs (default (Phi - phi_r, Phi)). ``start``: the plane theta = 0 through the
+    middle of a rib ("rib") or of a gap ("gap")."""
     g = geometry
     R, Phi = g.radius, g.angle
     t = g.thickness / R
@@ -93,15 +99,24 @@ def sector_mesh(geometry, *, n_phi=24, n_theta=4, shell_layers=1, rib_span=None,
         raise SectorMeshError(f"sector mesh: n_phi = {n_phi} (>= 4), n_theta = {n_theta} "
                               f"(>= 1), shell_layers = {shell_layers} (>= 1)")
     ribs = g.has_ribs
-    alpha = sector if sector is not None else (math.pi / g.ribs if g.ribs else math.pi / 8)
+    half_pitch = math.pi / g.ribs if g.ribs else math.pi / 8
+    alpha = sector if sector is not None else half_pitch
     if not 0 < alpha <= math.pi / 2 + 1e-12:
         raise SectorMeshError(f"sector mesh: sector = {math.degrees(alpha):.6g} deg: must be "
                               "in (0, 90] deg")
     half = 0.5 * g.rib_width if ribs else 0.0
-    if ribs and half >= alpha - 1e-12:
+    if ribs and half >= half_pitch - 1e-12:
         raise SectorMeshError(f"sector mesh: the rib's half width "
-                              f"{math.degrees(half):.6g} deg fills the sector "
-                              f"{math.degrees(alpha):.6g} deg (no gap between ribs)")
+                              f"{math.degrees(half):.6g} deg fills half the rib pitch "
+                              f"{math.degrees(half_pitch):.6g} deg (no gap between ribs)")
+    if start not in ("rib", "gap"):
+        raise SectorMeshError(f"sector mesh: start = {start!r}: must be 'rib' or 'gap'")
+    copies = alpha / half_pitch
+    odd = start == "gap"  # the half pitches that run from a gap's middle to a rib's
+    if ribs and abs(copies - round(copies)) > 1e-9:
+        raise SectorMeshError(f"sector mesh: sector = {math.degrees(alpha):.6g} deg: must be "
+                              f"a whole number of half rib pitches "
+                              f"({math.degrees(half_pitch):.6g} deg)")
     span = rib_span if rib_span is not None else (Phi - g.rib_angle, Phi)
     ring = (g.ring_start, g.ring_start + g.ring_angle) if g.has_ring else None
     tc = g.ring_thickness / R if ring else 0.0
@@ -109,10 +124,14 @@ def sector_mesh(geometry, *, n_phi=24, n_theta=4, shell_layers=1, rib_span=None,
     # element edges in phi, theta, y
     breaks = list(span if ribs else []) + list(ring or [])
     phi_e = _edges(np.array(breaks), n_phi, 0.0, Phi)
-    if ribs:
-        n_rib = max(1, round(n_theta * half / alpha))
-        th_e = np.concatenate([np.linspace(0, half, n_rib + 1)[:-1],
-                               np.linspace(half, alpha, max(1, n_theta - n_rib) + 1)])
+    if ribs:  # n_theta elements per half pitch, mirrored into the next half pitch
+        n_rib = max(1, round(n_theta * half / half_pitch))
+        h_e = np.concatenate([np.linspace(0, half, n_rib + 1)[:-1],
+                              np.linspace(half, half_pitch, max(1, n_theta - n_rib) + 1)])
+        th_e = np.unique(np.concatenate([
+            k * half_pitch + (h_e if (k + odd) % 2 == 0 else half_pitch - h_e)
+            for k in range(round(copies))]))
+        th_e = th_e[np.concatenate([[True], np.diff(th_e) > 1e-12])]
     else:
         th_e = np.linspace(0, alpha, n_theta + 1)
     y_e = list(np.linspace(-t / 2, t / 2, shell_layers + 1))
@@ -127,7 +146,9 @@ def sector_mesh(geometry, *, n_phi=24, n_theta=4, shell_layers=1, rib_span=None,
     tc_ = 0.5 * (th_e[:-1] + th_e[1:])
     in_ring = (pc > ring[0]) & (pc < ring[1]) if ring else np.zeros(pc.size, bool)
     in_span = ribs & (pc > span[0]) & (pc < span[1])
-    on_rib = ribs & (tc_ < half)
+    pitch = 2 * half_pitch
+    phase = (tc_ + odd * half_pitch) % pitch  # azimuth from the middle of a rib
+    on_rib = ribs & (np.minimum(phase, pitch - phase) < half)
     top = y_e[1:] - t / 2  # height of each element row's top above the shell
     s = 1.0 if g.ribs_outside else -1.0
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from metacap_sim.cap_3d import Cap3DModel, solve_cap_3d
+from metacap_sim.cap_3d import Cap3DModel, negative_eigenvalues, solve_cap_3d
 from metacap_sim.cap_sector import SectorMeshError, sector_mesh
 from metacap_sim.errors import MetacapError
 from metacap_sim.shell import solve_cap
@@ -75,7 +75,9 @@ def test_refusals_are_one_line():
     with pytest.raises(MetacapError, match="incompressible"):
         Cap3DModel(CapGeometry.plain(), CompressibleNeoHookean(), n_phi=8, n_theta=1)
     with pytest.raises(SectorMeshError, match="rib's half width"):
-        sector_mesh(CapGeometry.metacap(rib_width=math.radians(44.9)), sector=math.pi / 9)
+        sector_mesh(CapGeometry.metacap(rib_width=math.radians(45.0)))
+    with pytest.raises(SectorMeshError, match="half rib pitches"):
+        sector_mesh(CapGeometry.metacap(), sector=math.pi / 9)
     with pytest.raises(SectorMeshError, match="n_phi"):
         sector_mesh(CapGeometry.plain(), n_phi=2)
 
@@ -91,3 +93,89 @@ def test_cli_refuses_smeared_rib_models_and_compressible_materials_in_one_line(c
             main(argv)
         err = capsys.readouterr().err
         assert exit_.value.code == 2 and text in err and len(err.strip().splitlines()) == 1
+
+
+# ---------------------------------------------------------------- stability and branches
+def _dense_counts(fe, q, P):
+    """Negative eigenvalues per parity class by dense eigenvalues (class SS on the null
+    space of the volume gradient)."""
+    from scipy.linalg import null_space
+
+    Ks, gv = fe.stiffness_classes(q, P)
+    out = {}
+    for c, K in Ks.items():
+        Kd = K.toarray()
+        if c == "SS":
+            Z = null_space(gv[None, :])
+            Kd = Z.T @ Kd @ Z
+        out[c] = int(np.count_nonzero(np.linalg.eigvalsh(Kd) < 0))
+    return out
+
+
+def test_negative_pivots_count_the_negative_eigenvalues():
+    """Sylvester's law: the LDL^T pivot count (with the bordering correction at fixed
+    volume) equals the dense eigenvalue count, at the undeformed state and a deformed one,
+    over pressures that make the classes lose stability one after another."""
+    fe = Cap3DModel(CapGeometry.metacap(), NeoHookean(), n_phi=6, n_theta=1)
+    from scipy.sparse.linalg import spsolve
+
+    Ks, gv = fe.stiffness_classes(fe.q0, 0.0)
+    q1 = spsolve(Ks["SS"], gv)  # the linear inflation, to a deflection of 0.02 R
+    q1 *= 0.02 / np.abs(q1).max()
+    seen = set()
+    for q in (fe.q0, q1):
+        for P in (-0.2, 0.0, 0.4, 0.8, 1.6, 3.2):
+            counts = negative_eigenvalues(fe, q, P)
+            assert counts == _dense_counts(fe, q, P)
+            seen.update(c for c, n in counts.items() if n)
+    assert seen  # some class has lost stability somewhere in the range
+
+
+@pytest.mark.parametrize("start", ["rib", "gap"])
+def test_full_pitch_holds_the_half_pitch_classes(start):
+    """A full pitch [0, 2 alpha] between two mirror planes through rib middles (gap middles)
+    holds the fields of the half pitch [0, alpha] symmetric about theta = 0 and either
+    symmetric (SS) or antisymmetric (SA) about theta = alpha: the counts add up, class by
+    class (Sylvester's law on the block-diagonal stiffness)."""
+    g = CapGeometry.metacap()
+    half = Cap3DModel(g, NeoHookean(), n_phi=6, n_theta=1, start=start)
+    full = Cap3DModel(g, NeoHookean(), n_phi=6, n_theta=1, start=start,
+                      sector=2 * math.pi / g.ribs)
+    seen = 0
+    for P in (0.4, 0.8, 1.6, 3.2):
+        h = negative_eigenvalues(half, half.q0, P)
+        f = negative_eigenvalues(full, full.q0, P)
+        assert f["SS"] == h["SS"] + h["SA"]
+        assert f["AA"] == h["AA"] + h["AS"]
+        seen += f["SS"] + f["AA"]
+    assert seen  # the pressures reach unstable states
+
+
+def test_no_negative_eigenvalue_before_the_first_peak(thin_paths):
+    """Under volume control the plain cap's axisymmetric path is stable up to its first
+    pressure maximum: no negative eigenvalue at fixed volume in the traced class."""
+    cube, _ = thin_paths
+    before = cube.dv < cube.peaks[0][0]
+    assert before.sum() > 5
+    assert np.all(cube.negative["SS"][before] == 0)
+
+
+def test_count_changes_where_the_bordered_stiffness_is_singular():
+    """Bisect the pressure (at the undeformed state) to where the fixed-volume count in
+    class SS first changes: there the eigenvalue of the bordered stiffness nearest zero
+    vanishes (relative to the stiffness' scale) and its null vector keeps the volume,
+    g . phi = 0, the branch-switching predictor."""
+    from metacap_sim.cap_3d import null_vector
+
+    fe = Cap3DModel(CapGeometry.metacap(), NeoHookean(), n_phi=6, n_theta=1)
+    lo, hi = 0.4, 0.8
+    assert negative_eigenvalues(fe, fe.q0, lo)["SS"] == 0 < negative_eigenvalues(
+        fe, fe.q0, hi)["SS"]
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if negative_eigenvalues(fe, fe.q0, mid)["SS"] == 0 else (lo, mid)
+    lam_far = abs(null_vector(fe, fe.q0, 0.0)[0])
+    lam, phi = null_vector(fe, fe.q0, hi)
+    _, gv = fe.stiffness_classes(fe.q0, hi)
+    assert abs(lam) < 1e-6 * lam_far
+    assert abs(gv @ phi) < 1e-6 * np.linalg.norm(gv) * np.linalg.norm(phi)
