@@ -1195,76 +1195,80 @@ def sweep_quasistatic(scene, t1, parameter, values, save_at=None):
     prm = dict(scene.parameters())
     prm[parameter] = vals[:, None]
     ctx = _Context(scene, prm)
+    out = _sweep_pass(ctx, n, t1)
+    share = (time.perf_counter() - start) / n
+    stats = {"run_s": share, "designs": n, "gauss": SHARED_GAUSS, "rejected_steps": 0,
+             "compile_s": 0.0}
+    columns = {key: value.tolist() for key, value in out.items()}
+    results = []
+    for i in range(n):
+        if not columns["fast"][i]:
+            results.append(single(i))
+            continue
+        row = {key: value[i] for key, value in columns.items()}
+        events = [{"t_s": row["t_snap"], "kind": "snap", "dv_before_m3": row["x_a_m3"],
+                   "dv_after_m3": row["x_t"], "p_pa": row["p_a"], "p_after_pa": row["p_t"],
+                   "gas_mass_kg": row["m_top"]}] if row["snapped"] else []
+        at_t1 = {key: np.array([row[name]]) for key, name in (
+            ("t", "t1"), ("p_gauge", "p1"), ("cap_dv", "x1"), ("actuator_dv", "y1"),
+            ("gas_mass", "m1"), ("temperature", "temperature"), ("volume", "volume"))}
+        results.append(SimulationResult(
+            scene=scene.name, model="quasistatic", solver="quadrature", t1=t1,
+            series=LazySeries(lambda i=i: single(i).series), events=events, stats=dict(stats),
+            folds={key: row[key] for key in FOLD_KEYS}, device_names=ctx.names, at_t1=at_t1))
+    return results
+
+
+FOLD_KEYS = ("x_a_m3", "x_b_m3", "m_top_kg", "m_bottom_kg", "landing_up_m3", "landing_down_m3")
+
+
+def _sweep_pass(ctx, n, t1):
+    """The vectorised pass of :func:`sweep_quasistatic` over the ``n`` designs of ``ctx``:
+    arrays (n,) of the stability limits and landings (``folds`` keys), the snap (t_snap,
+    x_t, p_a, p_t, m_top, snapped), the state at t1 (x1, p1, y1, m1, volume, temperature)
+    and ``fast``: the pass answers the design exactly (else it runs one by one)."""
     end = ctx.dv_max
-    x0 = _starts(ctx, n)[:, 0]
-    # ---- stability limits and landings, shape (n,)
-    slope_grid = np.atleast_2d(ctx.slope(ctx.grid))
-    falling = slope_grid < 0
-    runs = np.count_nonzero(falling[:, 1:] & ~falling[:, :-1], axis=1) + falling[:, 0]
-    # one row when the content does not depend on the design
-    x_a, x_b, has, lands = (np.broadcast_to(np.ravel(v), (n,))
-                            for v in unstable_interval(ctx.slope, ctx.grid, end))
+
+    def per_design(value):  # a number or an array of the designs (n, 1) as (n,)
+        return np.broadcast_to(np.ravel(value), (n,))
 
     def content(x):
-        return np.broadcast_to(ctx.content(x[:, None]), (n, 1))[:, 0]
+        return per_design(ctx.content(x[:, None]))
 
-    m_top, m_bot, m_end = content(x_a), content(x_b), content(np.full(n, end))
-    up = has & lands & (m_end >= m_top)
+    x0 = _starts(ctx, n)[:, 0]
+    falling = np.atleast_2d(ctx.slope(ctx.grid)) < 0
+    runs = np.count_nonzero(falling[:, 1:] & ~falling[:, :-1], axis=1) + falling[:, 0]
+    x_a, x_b, has, lands = (per_design(v) for v in unstable_interval(ctx.slope, ctx.grid, end))
+    m_top, m_bot = content(x_a), content(x_b)
+    up = has & lands & (content(np.full(n, end)) >= m_top)
     x_t = landing(content, m_top, x_b, np.full(n, end))
     lo = np.full(n, -0.5 * end)
     down = has & lands & (content(lo) <= m_bot)
     x_down = landing(content, m_bot, lo, x_a)
-    # ---- time along the branches
+    # ---- time along the branches: to the fold, then from the landing to t1
     cuts, kinks = _shared_cuts(ctx, n)
     quad = _Quadrature(ctx, n, cuts, SHARED_GAUSS)
     t_x0, t_xa, t_xt, t_end = quad.t(np.stack([x0, x_a, x_t, np.full(n, end)], axis=1))[0].T
     t_snap = np.where(has, t_xa - t_x0, math.inf)
     snapped = has & (t_snap < t1)
-    x_s = np.where(snapped, x_t, x0)
     stop = np.where(has & ~snapped, x_a, end)
     target = np.where(snapped, t_xt - t_snap, t_x0) + t1
-    found = np.where(has & ~snapped, t_xa, t_end) >= target
-    x1 = quad.solve(x_s, stop, target)
+    x1 = quad.solve(np.where(snapped, x_t, x0), stop, target)
     own_kink = np.zeros(n, bool)
     for k in kinks.T:
         own_kink |= (k >= x0) & (k <= np.where(snapped, x_a, x1))
         own_kink |= snapped & (k >= x_t) & (k <= x1)
-    fast = (runs <= 1) & found & ~own_kink & ~(has & (x0 >= x_a)) & (up | ~snapped) \
-        & quad.clear(x0, np.where(has, x_a, x1)) & (quad.clear(x_t, x1) | ~snapped)
-    # ---- the results
-    p1, m1, _, y1 = (np.broadcast_to(v, (n, 1))[:, 0] for v in ctx.state(x1[:, None]))
-    p_a, p_t = (np.broadcast_to(ctx.pressure(x[:, None])[0], (n, 1))[:, 0] for x in (x_a, x_t))
-    temp = np.broadcast_to(np.asarray(ctx.t0, float), (n, 1))[:, 0]
-    v0 = np.broadcast_to(np.asarray(ctx.v0, float), (n, 1))[:, 0]
-    m_ref = (np.broadcast_to(np.asarray(ctx.p0 + prm["chamber.pressure"], float), (n, 1))[:, 0]
-             * v0 / np.broadcast_to(np.asarray(ctx.rt, float), (n, 1))[:, 0])
-    folds = {"x_a_m3": x_a, "x_b_m3": x_b, "m_top_kg": np.where(has, m_top, 1e30 * m_ref),
-             "m_bottom_kg": np.where(has & lands, m_bot, -1e30 * m_ref),
-             "landing_up_m3": np.where(up, x_t, math.nan),
-             "landing_down_m3": np.where(down, x_down, math.nan)}
-    folds = [dict(zip(folds, row)) for row in zip(*(v.tolist() for v in folds.values()))]
-    snap_rows = zip(t_snap.tolist(), x_a.tolist(), x_t.tolist(), p_a.tolist(), p_t.tolist(),
-                    m_top.tolist())
-    final_rows = zip(x1.tolist(), p1.tolist(), m1.tolist(), y1.tolist(), (v0 + x1 + y1).tolist(),
-                     temp.tolist())
-    share = (time.perf_counter() - start) / n
-    results = []
-    for i, (snap, fin, fold) in enumerate(zip(snap_rows, final_rows, folds)):
-        if not fast[i]:
-            results.append(single(i))
-            continue
-        t_s, x_before, x_after, p_before, p_after, m_snap = snap
-        events = [{"t_s": t_s, "kind": "snap", "dv_before_m3": x_before,
-                   "dv_after_m3": x_after, "p_pa": p_before, "p_after_pa": p_after,
-                   "gas_mass_kg": m_snap}] if snapped[i] else []
-        x, p, m, y, vol, tk = fin
-        at_t1 = {"t": np.array([t1]), "p_gauge": np.array([p]), "cap_dv": np.array([x]),
-                 "actuator_dv": np.array([y]), "gas_mass": np.array([m]),
-                 "temperature": np.array([tk]), "volume": np.array([vol])}
-        stats = {"run_s": share, "designs": n, "gauss": SHARED_GAUSS, "rejected_steps": 0,
-                 "compile_s": 0.0}
-        results.append(SimulationResult(
-            scene=scene.name, model="quasistatic", solver="quadrature", t1=t1,
-            series=LazySeries(lambda i=i: single(i).series), events=events, stats=stats,
-            folds=fold, device_names=ctx.names, at_t1=at_t1))
-    return results
+    fast = ((runs <= 1) & (np.where(has & ~snapped, t_xa, t_end) >= target) & ~own_kink
+            & ~(has & (x0 >= x_a)) & (up | ~snapped)
+            & quad.clear(x0, np.where(has, x_a, x1)) & (quad.clear(x_t, x1) | ~snapped))
+    p1, m1, _, y1 = (per_design(v) for v in ctx.state(x1[:, None]))
+    m_ref = per_design((ctx.p0 + ctx.prm["chamber.pressure"]) * ctx.v0 / ctx.rt)
+    return {"fast": fast, "snapped": snapped, "t_snap": t_snap, "x_t": x_t, "m_top": m_top,
+            "p_a": per_design(ctx.pressure(x_a[:, None])[0]),
+            "p_t": per_design(ctx.pressure(x_t[:, None])[0]),
+            "t1": np.full(n, t1), "x1": x1, "p1": p1, "y1": y1, "m1": m1,
+            "volume": per_design(ctx.v0) + x1 + y1, "temperature": per_design(ctx.t0),
+            "x_a_m3": x_a, "x_b_m3": x_b, "m_top_kg": np.where(has, m_top, 1e30 * m_ref),
+            "m_bottom_kg": np.where(has & lands, m_bot, -1e30 * m_ref),
+            "landing_up_m3": np.where(up, x_t, math.nan),
+            "landing_down_m3": np.where(down, x_down, math.nan)}
