@@ -1105,7 +1105,8 @@ class _Quadrature:
     def solve(self, start, stop, target):
         """x in [start, stop] with t(x) = target (n,), t rising there: the first piece from
         start's on whose end t reaches target (stop's piece if none before it does), then
-        Newton steps on the piece's Gauss rule."""
+        Newton steps on the piece's Gauss rule, to a step below 1e-10 dV_max (Newton's
+        error after it is of the order of its square)."""
         k = np.arange(self.cuts.size - 1)
         i0, i1 = self.piece(start), self.piece(stop)
         cum = np.broadcast_to(self.cum, (self.n, self.cum.shape[1]))[:, 1:]
@@ -1121,7 +1122,7 @@ class _Quadrature:
             with np.errstate(divide="ignore", invalid="ignore"):
                 step = np.nan_to_num((target - t_x) / rate)
             x_new = np.minimum(np.maximum(x + step, lo), hi)
-            done = np.all(np.abs(x_new - x) <= 1e-15 * self.ctx.dv_max)
+            done = np.all(np.abs(x_new - x) <= 1e-10 * self.ctx.dv_max)
             x = x_new
             if done:
                 break
