@@ -949,8 +949,10 @@ def opening_times(scene, parameter=None, values=None, *, gauss=SHARED_GAUSS):
     h = np.diff(b)
     xn = (b[:-1, None] + h[:, None] * gx[None, :]).ravel()[None, :]
     wn = (h[:, None] * gw[None, :]).ravel()
-    mp_n = ctx.slope(xn)
-    pn, _ = ctx.pressure(xn)
+    law_n = ctx.law_at(xn)
+    pn = law_n[0]
+    mp_n = ctx.by_blocks(lambda part: np.atleast_2d(part.slope(xn, law_n)), xn.size)
+    mp_n = mp_n.reshape(-1, h.size, gx.size)
     th = [np.broadcast_to(np.asarray(t, float), (n, 1)) for t in ctx.thresholds]
     cuts = np.sort(np.concatenate([x0] + [np.clip(t, x0, x_a) for t in th] + [x_a], axis=1),
                    axis=1)
@@ -971,8 +973,11 @@ def opening_times(scene, parameter=None, values=None, *, gauss=SHARED_GAUSS):
             inside = (xn >= c_lo) & (xn <= c_hi)
             stuck |= np.any(inside & (q_n <= 0), axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
-            g = np.where(q_n > 0, wn / q_n, 0.0)
-        f = (mp_n * g).reshape(n, h.size, gx.size).sum(axis=2)
+            g = np.where(q_n > 0, wn / q_n, 0.0).reshape(-1, h.size, gx.size)
+        f = np.einsum("dpk,dpk->dp", mp_n, g) if g.shape[0] == mp_n.shape[0] else \
+            np.einsum("dpk,pk->dp", mp_n, g[0]) if g.shape[0] == 1 else \
+            np.einsum("pk,dpk->dp", mp_n[0], g)
+        f = np.broadcast_to(f, (n, h.size))
         cum = np.concatenate([np.zeros((n, 1)), np.cumsum(f, axis=1)], axis=1)
 
         def T(x, gate=gate, cum=cum):
