@@ -91,10 +91,6 @@ class Node:
         if self.heat_transfer > 0 and self.gas != "energy":
             raise SceneError(f"{where} heat_transfer = {self.heat_transfer} W/K needs gas = "
                              f"'energy' (gas is '{self.gas}')")
-        if len(self.caps) > 1:
-            raise SceneError(f"{where}: {len(self.caps)} caps on one chamber; a chamber holds "
-                             "at most one cap (put the others in chambers of their own, joined "
-                             "by a channel)")
         if self.pressure < 0:
             raise SceneError(f"{where} pressure = {self.pressure}: the initial gauge pressure "
                              "must be >= 0 Pa")
@@ -137,7 +133,7 @@ class Node:
 
     @property
     def cap(self):
-        """The (name, Cap) on this node, or None."""
+        """The first (name, Cap) on this node, or None."""
         return self.caps[0] if self.caps else None
 
 

@@ -49,7 +49,8 @@ from ..errors import SceneError
 from ..numerics import jax_root, law_grid
 from ..units import T_REF
 from .description import SYRINGE_STROKE, with_numbers
-from .tables import HermiteTable, actuator_inverse, hermite, hermite_uniform, on_uniform_knots
+from .tables import (HermiteTable, actuator_inverse, hermite, hermite_uniform, node_curve,
+                     on_uniform_knots)
 
 BRANCH_POINTS = 4096  # knots of each branch table (uniform in x)
 
@@ -74,12 +75,33 @@ class NetworkModel:
                 self.caps.append((j, name, cap.law))
             for name, act in node.actuators:
                 self.act_tables[name] = actuator_inverse(act.law)
-        self.cap_of_node = {j: k for k, (j, _, _) in enumerate(self.caps)}
+        on_node = {}
+        for k, (j, _, _) in enumerate(self.caps):
+            on_node.setdefault(j, []).append(k)
+        self.cap_of_node = {j: ks[0] for j, ks in on_node.items() if len(ks) == 1}
+        # nodes with several caps: their equilibrium curve (structure) and the caps in the
+        # order of their falling legs along it (those the curve never tips last)
+        self.curves, self.curve_caps = {}, {}
+        for j, ks in on_node.items():
+            if len(ks) > 1:
+                if level == "inertial":
+                    raise SceneError(f"[components.{self.names[j]}]: {len(ks)} caps on one "
+                                     "chamber run at the hybrid level only (model = 'hybrid')")
+                curve = _node_curve(tuple(self.caps[k][2] for k in ks))
+                self.curves[j] = curve
+                legs = curve.falling
+                self.curve_caps[j] = sorted(ks, key=lambda k: (
+                    legs[ks.index(k)] is None, legs[ks.index(k)] or (0.0,)))
         self.grids = [law_grid(law, 0.0, law.dv_max, minimum=BRANCH_POINTS)
                       for _, _, law in self.caps]
         self.edges = [(e, net.index(e.a), net.index(e.b)) for e in net.edges]
         self.gates = [(i, [n for _, n, _ in self.caps].index(e.gate[0]))
                       for i, e in enumerate(net.edges) if e.gate is not None]
+        for e, k in self.gates:
+            if self.caps[k][0] in self.curves:
+                raise SceneError(f"[components.{net.edges[e].name}] gate: cap "
+                                 f"'{self.caps[k][1]}' shares its chamber with other caps; a "
+                                 "gate takes a cap alone on its chamber")
         self.feeds = [(f, net.index(f.node), SPECIES.index(getattr(f.device, "species", "air")))
                       for f in net.sources]
 
@@ -162,9 +184,13 @@ class NetworkModel:
         limits, branch tables and the contents at the folds and gates; per actuator node its
         C -> P table; the initial state and references. Root finding happens here only."""
         jax, jnp = jax_module(), jax_numpy()
-        tab = {"caps": [], "nodes": [], "gates": []}
+        tab = {"caps": [None] * len(self.caps), "nodes": [], "gates": [],
+               "curves": [{} for _ in self.net.nodes]}
         for k, (j, name, law) in enumerate(self.caps):
-            tab["caps"].append(self._cap_tables(k, j, prm, jax, jnp))
+            if j not in self.curves:
+                tab["caps"][k] = self._cap_tables(k, j, prm, jax, jnp)
+        for j in self.curves:
+            tab["curves"][j] = self._curve_tables(j, prm, tab["caps"])
         for j, node in enumerate(self.net.nodes):
             tab["nodes"].append(self._node_reference(j, node, prm, tab, jnp))
         if self.level == "inertial":
@@ -191,33 +217,8 @@ class NetworkModel:
         curvature = jax.grad(slope_fn)
 
         def branch(lo, hi, fold_end, sign):
-            # sign = -1: w measured down from the top (branch 0); +1: up from the bottom
-            x = lo + (hi - lo) * jnp.linspace(0.0, 1.0, BRANCH_POINTS)
-            c = jax.vmap(content)(x)
-            cp = jax.vmap(slope_fn)(x)
-            c_fold = content(fold_end)
-            w = jnp.sqrt(jnp.maximum(sign * (c - c_fold), 0.0) / c_ref)
-            limit = sign * jnp.sqrt(2.0 / jnp.maximum(jnp.abs(curvature(fold_end)) / c_ref,
-                                                      1e-300))
-            def slopes(w, cp):  # dx/dw = sign 2 w C_ref / C'(x); the fold's limit
-                regular = jnp.abs(cp) * law.dv_max > 1e-9 * c_ref
-                return jnp.where(regular, sign * 2.0 * w * c_ref / jnp.where(regular, cp, 1.0),
-                                 limit)
-
-            m = slopes(w, cp)
-            if sign < 0:
-                x, w, m = x[::-1], w[::-1], m[::-1]
-
-            def polish(w, x):  # Newton on C(x) = C_fold + sign w^2 C_ref, steps below a knot
-                target, width = c_fold + sign * w**2 * c_ref, (hi - lo) / BRANCH_POINTS
-                for _ in range(2):
-                    cp = jax.vmap(slope_fn)(x)
-                    step = (jax.vmap(content)(x) - target) / jnp.where(cp != 0, cp, 1.0)
-                    x = jnp.clip(jnp.where(jnp.abs(step) < width, x - step, x), lo, hi)
-                return x, slopes(w, jax.vmap(slope_fn)(x))
-
-            # equal steps in w: the vector field reads x(w) without a search
-            return on_uniform_knots(HermiteTable(w, x, m), polish, jnp), c_fold
+            return self._w_table(content, slope_fn, curvature, lo, hi, fold_end, sign, c_ref,
+                                 law.dv_max)
 
         top = jnp.where(has_fold, x_a, end)
         t0, c_top = branch(grid[0], top, top, -1.0)
@@ -228,6 +229,42 @@ class NetworkModel:
         return {"x_a": x_a, "x_b": x_b, "fold": has_fold, "lands": lands, "c_top": c_top,
                 "c_bottom": c_bottom, "c_ref": c_ref, "tables": (t0, t1), "x0": x0,
                 "c_end": content(end + 0.0 * c_ref)}
+
+    def _w_table(self, content, slope_fn, curvature, lo, hi, fold_end, sign, c_ref, span):
+        """(table, C_fold) of one stable stretch [lo, hi] of a node's equilibrium curve in its
+        coordinate u (a cap's volume x, or the travel s of a node with several caps), read
+        from the content C through w = sqrt(|C_fold - C| / C_ref) (module docstring):
+        ``sign`` = -1: the fold at ``hi`` (w measured down from the top), +1: at ``lo`` (up
+        from the bottom); ``content``, ``slope_fn`` = dC/du and ``curvature`` = d2C/du2 are
+        JAX scalar functions, ``span`` [u] the coordinate's scale."""
+        jax, jnp = jax_module(), jax_numpy()
+        x = lo + (hi - lo) * jnp.linspace(0.0, 1.0, BRANCH_POINTS)
+        c = jax.vmap(content)(x)
+        cp = jax.vmap(slope_fn)(x)
+        c_fold = content(fold_end)
+        w = jnp.sqrt(jnp.maximum(sign * (c - c_fold), 0.0) / c_ref)
+        limit = sign * jnp.sqrt(2.0 / jnp.maximum(jnp.abs(curvature(fold_end)) / c_ref,
+                                                  1e-300))
+
+        def slopes(w, cp):  # dx/dw = sign 2 w C_ref / C'(x); the fold's limit
+            regular = jnp.abs(cp) * span > 1e-9 * c_ref
+            return jnp.where(regular, sign * 2.0 * w * c_ref / jnp.where(regular, cp, 1.0),
+                             limit)
+
+        m = slopes(w, cp)
+        if sign < 0:
+            x, w, m = x[::-1], w[::-1], m[::-1]
+
+        def polish(w, x):  # Newton on C(x) = C_fold + sign w^2 C_ref, steps below a knot
+            target, width = c_fold + sign * w**2 * c_ref, (hi - lo) / BRANCH_POINTS
+            for _ in range(2):
+                cp = jax.vmap(slope_fn)(x)
+                step = (jax.vmap(content)(x) - target) / jnp.where(cp != 0, cp, 1.0)
+                x = jnp.clip(jnp.where(jnp.abs(step) < width, x - step, x), lo, hi)
+            return x, slopes(w, jax.vmap(slope_fn)(x))
+
+        # equal steps in w: the vector field reads x(w) without a search
+        return on_uniform_knots(HermiteTable(w, x, m), polish, jnp), c_fold
 
     def _cap_dynamics(self, k, j, name, law, prm, tab, jnp):
         """Inertance M [Pa s^2/m^3], damping c [Pa s/m^3] and the linear frequency omega
@@ -250,6 +287,7 @@ class NetworkModel:
         ct = tab["caps"][k]
         return {"inertance": inertance, "damping": damping,
                 "omega": jnp.sqrt(stiffness / inertance),
+                "w_ref": float(np.max(np.abs(law.p))) * law.dv_max,  # scale of the works
                 "landing_up": self.branch_volume(ct, ct["c_top"], 1),
                 "landing_down": self.branch_volume(ct, ct["c_bottom"], 0)}
 
@@ -262,6 +300,8 @@ class NetworkModel:
         out = {}
         if j in self.cap_of_node:
             p, volume, c0 = self.cap_state(j, prm, tab["caps"][self.cap_of_node[j]]["x0"], jnp)
+        elif j in self.curves:
+            p, _, volume, c0 = self.curve_state(j, prm, tab["curves"][j]["s0"], jnp)
         else:
             volume, c0 = self.pressure_curve(j, prm, p_init, jnp)
             p = prm["p0"] + p_init
@@ -306,6 +346,7 @@ class NetworkModel:
             y["x"] = jnp.stack([c["x0"] / law.dv_max
                                 for c, (_, _, law) in zip(tab["caps"], self.caps)])
             y["v"] = jnp.zeros(len(self.caps)) + 0.0 * prm["p0"]
+            y["w"] = jnp.zeros((len(self.caps), 2)) + 0.0 * prm["p0"]  # see cap_motion
         return y
 
     def branch_volume(self, ct, c, branch):
@@ -320,6 +361,142 @@ class NetworkModel:
         top, bottom = ct["tables"]
         return jnp.where(branch == 0, hermite_uniform(top, w, jnp),
                          hermite_uniform(bottom, w, jnp))
+
+    # ---------------------------------------------------------------- several caps on a node
+    def curve_state(self, j, prm, s, xp):
+        """(p [Pa abs], cap volumes [m^3], V [m^3], C) of node j (several caps) at the travel
+        s [m^3] of its equilibrium curve (:func:`~metacap_sim.network.tables.node_curve`):
+        every cap at the node's gauge pressure P(s) on its piece, the actuators at P,
+
+            C(s) = (P0 + P(s)) (V0 + sum_i x_i(s) + sum_k y_k(P(s)))^n."""
+        table = HermiteTable(*(xp.asarray(a) for a in self.curves[j].table))
+        row = hermite_uniform(table, s, xp)
+        p_gauge, xs = row[0], row[1:]
+        volume = (prm[f"{self.names[j]}.volume"] + xp.sum(xs)
+                  + self.actuator_volume(j, p_gauge, xp))
+        p = prm["p0"] + p_gauge
+        return p, xs, volume, gas_content(p, volume, self.exponent(j, prm))
+
+    def _curve_tables(self, j, prm, caps):
+        """Setup of node j with several caps (JAX). Along its curve C(s) rises except inside
+        falling legs (where every element stiffens, dC/dP = V^(n-1) (V + n p sum 1/P_i') > 0),
+        so each fold is a first maximum of C in one cap's falling leg, where
+
+            dC/ds = 0  <=>  g_N = P_k' (V + n p sum_{j != k} 1/P_j') + n p = 0
+
+        (:func:`~metacap_sim.content.node_stability`), and it is that cap k that snaps: at
+        fixed content to the first s beyond where C returns to C_fold rising
+        (:func:`~metacap_sim.content.node_landing` on the curve), i.e. onto the stable stretch
+        after the minimum of C in k's leg. A leg whose C keeps rising (a stiff gas) is passed
+        without a snap. Fills ``caps`` (per cap: fold, lands, c_top, c_bottom, c_ref, x0) and
+        returns the node's stretch tables: ``start`` (s from 0 to the first fold) and per cap
+        its stretch after the landing, split at its middle into a table from the minimum
+        (w up from C_bottom) and one to the next fold or the curve's end (w down from it)."""
+        jax, jnp = jax_module(), jax_numpy()
+        curve, ks = self.curves[j], [k for k, c in enumerate(self.caps) if c[0] == j]
+
+        def content(s):
+            return self.curve_state(j, prm, s, jnp)[3]
+
+        slope_fn = jax.grad(content)
+        curvature = jax.grad(slope_fn)
+        s_end = float(curve.table.u[-1])
+        c_ref = content(jnp.asarray(0.0) + 0.0 * prm["p0"])
+
+        def table(lo, hi, fold_end, sign):
+            return self._w_table(content, slope_fn, curvature, lo, hi, fold_end, sign, c_ref,
+                                 s_end)
+
+        folds = {}
+        for i, k in enumerate(ks):
+            leg = curve.falling[i]
+            if leg is None:
+                folds[k] = (s_end + 0.0 * c_ref, s_end + 0.0 * c_ref, jnp.asarray(False))
+                continue
+            grid = jnp.asarray(np.linspace(leg[0], leg[1], 1024))
+            s_a, s_b, has, _ = unstable_interval(slope_fn, grid, leg[1], jnp)
+            folds[k] = (s_a, s_b, has)
+        top_s, top_c = s_end + 0.0 * c_ref, content(s_end + 0.0 * c_ref)
+        knots, held = jnp.asarray(curve.table.u), jnp.asarray(curve.held)
+        c_knots = jax.vmap(content)(knots)
+        out = {"after": {}, "c_ref": c_ref}
+        for k in reversed(self.curve_caps[j]):  # each stretch's top: the next fold, or the end
+            s_a, s_b, has = folds[k]
+            c_fold, c_bottom = content(s_a), content(s_b)
+            mid = 0.5 * (s_b + top_s)
+            out["after"][str(k)] = {"lower": table(s_b, mid, s_b, 1.0),
+                                    "upper": table(mid, top_s, top_s, -1.0),
+                                    "c_mid": content(mid)}
+            # the landing: the first knot beyond the minimum back at C_fold, before the next
+            # fold, and an equilibrium (no element held off its piece: else a cascade)
+            back = (knots > s_b) & (knots <= top_s) & (c_knots >= c_fold)
+            lands = jnp.any(back) & ~held[jnp.argmax(back)]
+            caps[k] = {"fold": has, "lands": lands, "c_top": c_fold,
+                       "c_bottom": c_bottom, "c_end": top_c, "c_ref": c_ref}
+            top_s, top_c = jnp.where(has, s_a, top_s), jnp.where(has, c_fold, top_c)
+        out["start"] = table(0.0 * c_ref, top_s, top_s, -1.0)
+        # the start: every cap rising, at the initial gauge pressure
+        p_init = prm[f"{self.names[j]}.pressure"]
+        out["s0"] = jax_root(lambda s: self.curve_state(j, prm, s, jnp)[0] - prm["p0"] - p_init,
+                             0.0 * c_ref, curve.s_rise + 0.0 * c_ref)
+        xs0 = self.curve_state(j, prm, out["s0"], jnp)[1]
+        for i, k in enumerate(ks):
+            caps[k]["x0"] = xs0[i]
+        return out
+
+    def curve_position(self, j, ct, c, branch):
+        """The travel s [m^3] of node j (several caps) holding the content ``c``, on the
+        stretch after the last cap (in the curve's order) whose branch is 1 (snapped), or on
+        the start stretch: read from the stretch's w tables (one look-up per table, one value
+        kept)."""
+        jnp = jax_numpy()
+
+        def read(pair, sign):  # the table's coordinate at w = sqrt(|C_fold - c| / C_ref)
+            table, c_fold = pair
+            return hermite_uniform(table, jnp.sqrt(jnp.maximum(sign * (c - c_fold), 0.0)
+                                                   / ct["c_ref"]), jnp)
+
+        s = read(ct["start"], -1.0)
+        for k in self.curve_caps[j]:
+            part = ct["after"][str(k)]
+            here = jnp.where(c < part["c_mid"], read(part["lower"], 1.0),
+                             read(part["upper"], -1.0))
+            s = jnp.where(branch[k] == 1, here, s)
+        return s
+
+    def _curve_fold_value(self, j, k):
+        """Event of cap k on node j (several caps): with branch 0, active while the node's
+        stretch ends at k's fold: (C_fold,k - C) / C_ref (or, for the last cap in the curve's
+        order, the curve's end when no fold is left: its cap then has no fold, and the run
+        stops there); with branch 1, active while k is the last snapped cap: (C - C_bottom,k)
+        / C_ref (the snap back); 1 otherwise. The order along the curve is static, the folds'
+        existence traced."""
+        jnp = jax_numpy()
+        order = self.curve_caps[j]
+        pos = order.index(k)
+
+        def value(t, y, args, **kwargs):
+            _, tab, branch, _ = args
+            ct = tab["caps"][k]
+            c = y["c"][j] * tab["nodes"][j]["c0"]
+            snapped = [branch[i] == 1 for i in order]
+            later = jnp.asarray(True)  # no cap after k in the order has snapped
+            for i in range(pos + 1, len(order)):
+                later = later & ~snapped[i]
+            clear, blocked = jnp.asarray(True), jnp.asarray(False)
+            for i in reversed(range(pos)):  # no fold between the last snapped cap and k
+                blocked = blocked | snapped[i]
+                clear = clear & (blocked | ~tab["caps"][order[i]]["fold"])
+            first = later & clear
+            rising = (ct["c_top"] - c) / ct["c_ref"]
+            if pos == len(order) - 1:
+                rising = jnp.where(ct["fold"], rising, (ct["c_end"] - c) / ct["c_ref"])
+            active_up = first & (ct["fold"] | (pos == len(order) - 1)) & ~snapped[pos]
+            active_down = snapped[pos] & later
+            return jnp.where(active_up, rising,
+                             jnp.where(active_down, (c - ct["c_bottom"]) / ct["c_ref"], 1.0))
+
+        return value
 
     def gates_at(self, prm, tab, xs):
         """Open (1) / shut (0) state of each gated edge for cap volumes ``xs``."""
@@ -346,6 +523,10 @@ class NetworkModel:
                 xk = y["x"][k] * self.caps[k][2].dv_max
                 pj, vj = self.inertial_state(j, prm, c, xk, jnp)
                 x.append(xk)
+            elif j in self.curves:
+                s = self.curve_position(j, tab["curves"][j], c, branch)
+                pj, xs, vj, _ = self.curve_state(j, prm, s, jnp)
+                x.extend(xs[i] for i in range(xs.shape[0]))
             elif j in self.cap_of_node:
                 xk = self.branch_volume(tab["caps"][self.cap_of_node[j]], c,
                                         branch[self.cap_of_node[j]])
@@ -513,14 +694,22 @@ class NetworkModel:
         return (cap_rate + comp * a / vn) / (1.0 + comp * (n * p * volume ** (n - 1.0) - b) / vn)
 
     def cap_motion(self, y, ob, prm, tab):
-        """Scaled d(x, v)/dt of the inertial caps: M dv/dt + c v = (p - P0) - P_c(x)."""
+        """Scaled d(x, v, w)/dt of the inertial caps: M dv/dt + c v = (p - P0) - P_c(x), and
+        the two works [J] done on each cap, by the gas and against its damping,
+
+            dW_gas/dt = (p - P0) v,   dW_diss/dt = c v^2,
+
+        so that W_gas = E_c(x) + M v^2 / 2 + W_diss along the run (E_c = int P_c dx)."""
         jnp = jax_numpy()
-        dx, dv = [], []
-        for k, (_, _, law) in enumerate(self.caps):
-            x_ref, omega = law.dv_max, tab["caps"][k]["omega"]
-            dx.append(ob["v"][k] / x_ref)
+        dx, dv, dw = [], [], []
+        for k, (j, _, law) in enumerate(self.caps):
+            ct = tab["caps"][k]
+            x_ref, omega, v = law.dv_max, ct["omega"], ob["v"][k]
+            dx.append(v / x_ref)
             dv.append(ob["a"][k] / (x_ref * omega))
-        return {"x": jnp.stack(dx), "v": jnp.stack(dv)}
+            dw.append(jnp.stack([(ob["p"][j] - prm["p0"]) * v, ct["damping"] * v * v])
+                      / ct["w_ref"])
+        return {"x": jnp.stack(dx), "v": jnp.stack(dv), "w": jnp.stack(dw)}
 
     def equilibrium_rates(self, t, y, prm, tab, branch, gate):
         """(caps, 2) rates dx_eq/dt [m^3/s] of the inertial caps' quasi-static equilibria on
@@ -541,6 +730,8 @@ class NetworkModel:
         or the end of the table)."""
         j = self.caps[k][0]
         jnp = jax_numpy()
+        if j in self.curves:
+            return self._curve_fold_value(j, k)
 
         def value(t, y, args, **kwargs):
             _, tab, branch, _ = args
@@ -587,3 +778,15 @@ def _one_peak(law):
         raise SceneError(f"law '{law.name}' has {len(peaks)} pressure peaks; a cap of the "
                          "network engine (hybrid or inertial) takes a law with at most one "
                          "(one unstable interval)")
+
+
+_CURVES: dict = {}
+
+
+def _node_curve(laws):
+    """:func:`~metacap_sim.network.tables.node_curve` of the cap laws ``laws``, kept per
+    set of laws (a model is built per run; the curve is NumPy work of about a second)."""
+    key = tuple((law.name, law.coeffs.tobytes(), law.breaks.tobytes()) for law in laws)
+    if key not in _CURVES:
+        _CURVES[key] = node_curve(list(laws))
+    return _CURVES[key]

@@ -2,7 +2,8 @@
 
 The same TOML as a one-chamber scene (:mod:`metacap_sim.scene`), with these additions::
 
-    [components.body]            # any number of chambers; a chamber may hold no cap
+    [components.body]            # any number of chambers; a chamber may hold no cap, or
+                                 # several (each a [[connections]] from a cap to it)
     type = "chamber"
     volume = "5 mL"
     gas = "isothermal"           # or "adiabatic", "energy"
@@ -65,8 +66,8 @@ NETWORK_KEYS = {"chamber": ("species",), "orifice": ("gate",),
 
 def needs_network(data):
     """True when the parsed scene file ``data`` uses a network feature: several chambers
-    or one without a cap, a tube or check valve, an edge between chambers or from ambient, a
-    chamber gas or species only nodes have, a gate key, a source waveform or a syringe pump."""
+    or one with no cap or several, a tube or check valve, an edge between chambers or from
+    ambient, a chamber gas or species only nodes have, a gate key, a source waveform or a syringe pump."""
     comps = data.get("components")
     if not isinstance(comps, dict):
         return False
@@ -84,15 +85,16 @@ def needs_network(data):
         if table.get("type") == "chamber" and table.get("gas") == "adiabatic":
             return True
     connections = data.get("connections", [])
-    caps_attached = 0
+    caps_on = {c: 0 for c in chambers}
     for conn in connections if isinstance(connections, list) else []:
         if not isinstance(conn, dict):
             continue
         src, dst = conn.get("from"), conn.get("to")
         if src == AMBIENT or (types.get(src) == "chamber" and types.get(dst) == "chamber"):
             return True
-        caps_attached += types.get(src) == "cap" and dst in chambers
-    return bool(chambers) and caps_attached == 0
+        if types.get(src) == "cap" and dst in caps_on:
+            caps_on[dst] += 1
+    return bool(chambers) and (sum(caps_on.values()) == 0 or max(caps_on.values()) > 1)
 
 
 def network_from_dict(data, name, folder, p0, t1, model):
