@@ -1,0 +1,110 @@
+"""Several caps on one network node (hybrid level) against the quasi-static quadrature of the
+same physics (metacap_sim.shared_gas.fill_node): the snaps' order, times and landings, the
+mass balance, the curve's equilibrium and stability law; and the ideal pressure source."""
+
+import numpy as np
+import pytest
+
+from metacap_sim.content import node_stability
+from metacap_sim.errors import SceneError
+from metacap_sim.flow import ConstantMassFlow
+from metacap_sim.library import get_law
+from metacap_sim.network import Network, Node, Feed, simulate_network
+from metacap_sim.network.tables import node_curve
+from metacap_sim.scene import Cap
+from metacap_sim.shared_gas import fill_node
+from metacap_sim.units import P_ATM, R_AIR, T_REF
+
+Q = 1e-5  # the feed [kg/s]
+TIGHT = dict(rtol=1e-10, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def laws():
+    return get_law("thin_cap"), get_law("metacap_fig1")
+
+
+def two_caps(laws, v0, t1):
+    thin, fig1 = laws
+    return Network(nodes=(Node("ch", v0, caps=(("thin", Cap(thin)), ("fig1", Cap(fig1)))),),
+                   sources=(Feed("feed", "ch", ConstantMassFlow(Q)),), t1=t1)
+
+
+def snaps(result):
+    return [e for e in result.events if e["kind"] == "snap"]
+
+
+@pytest.fixture(scope="module")
+def large(laws):
+    """50 mL: the lower peak (thin_cap, 23.4 kPa) snaps first, then metacap_fig1."""
+    return simulate_network(two_caps(laws, 50e-6, 7.0), **TIGHT)
+
+
+@pytest.fixture(scope="module")
+def small(laws):
+    """2 mL: the stiff gas carries thin_cap over its falling branch without a snap, and the
+    higher peak (metacap_fig1) snaps first."""
+    return simulate_network(two_caps(laws, 2e-6, 4.0), **TIGHT)
+
+
+@pytest.mark.parametrize("case, v0, t1", [("large", 50e-6, 7.0), ("small", 2e-6, 4.0)])
+def test_snaps_in_order_at_the_quadrature_times(request, laws, case, v0, t1):
+    result = request.getfixturevalue(case)
+    ref = fill_node(list(laws), v0, Q, t1)
+    names = ("thin", "fig1")
+    got = snaps(result)
+    assert [e["element"] for e in got] == [names[s.element] for s in ref.snaps]
+    for e, s in zip(got, ref.snaps):
+        assert e["t_s"] == pytest.approx(s.t_s, rel=1e-6)
+        # the landing at fixed content, the jumping cap's volume
+        assert e["dv_after_m3"] == pytest.approx(s.dv_after[s.element],
+                                                 abs=1e-6 * laws[s.element].dv_max)
+    if case == "small":
+        assert [e["element"] for e in got][0] == "fig1"  # the higher peak first
+
+
+def test_one_cap_matches_the_quadrature(laws):
+    thin = laws[0]
+    net = Network(nodes=(Node("ch", 50e-6, caps=(("thin", Cap(thin)),)),),
+                  sources=(Feed("feed", "ch", ConstantMassFlow(Q)),), t1=4.0)
+    got = snaps(simulate_network(net, **TIGHT))
+    ref = fill_node([thin], 50e-6, Q, 4.0).snaps
+    assert len(got) == len(ref) == 1
+    assert got[0]["t_s"] == pytest.approx(ref[0].t_s, rel=1e-6)
+    assert got[0]["dv_after_m3"] == pytest.approx(ref[0].dv_after[0], abs=1e-6 * thin.dv_max)
+
+
+def test_mass_balance(large):
+    """The node holds its start mass plus the feed's, through both snaps."""
+    mass = large.nodes["ch"]["mass"].sum(axis=1)
+    m0 = P_ATM * 50e-6 / (R_AIR * T_REF)
+    assert np.allclose(mass, m0 + Q * large.t, rtol=1e-10, atol=0)
+    assert np.allclose(large.flows["feed"]["delivered"], Q * large.t, rtol=1e-10, atol=1e-18)
+
+
+def test_curve_is_the_equilibrium_and_its_fold_is_g_N_zero(laws):
+    """The curve's knots hold every element at the node's pressure (off the held stretches);
+    on a 50 mL node the maximum of C(s) in thin_cap's falling leg is where the node's
+    stability law g_N (content.node_stability) vanishes."""
+    curve = node_curve(list(laws))
+    s, row = curve.table.u, curve.table.v
+    assert np.all(np.diff(s) > 0)
+    free = ~curve.held
+    for i, law in enumerate(laws):
+        assert np.max(np.abs(law.pressure(np.clip(row[free, 1 + i], 0, None))
+                             - row[free, 0])[row[free, 1 + i] >= 0]) < 1e-6 * 4e4
+    lo, hi = curve.falling[0]
+    on = (s > lo) & (s < hi)
+    content = (P_ATM + row[on, 0]) * (50e-6 + row[on, 1:].sum(axis=1))
+    i = int(np.argmax(content))
+    x = row[on][i - 1:i + 2, 1:]
+    p = row[on][i - 1:i + 2, 0]
+    g = node_stability(np.stack([law.stiffness(x[:, n]) for n, law in enumerate(laws)], -1),
+                       50e-6 + x.sum(axis=1), P_ATM + p)
+    assert g[0] > 0 > g[2]  # g_N changes sign across the knots around the maximum
+
+
+def test_several_caps_refusals(laws):
+    net = two_caps(laws, 50e-6, 1.0)
+    with pytest.raises(SceneError, match="hybrid level only"):
+        simulate_network(net, model="inertial")
