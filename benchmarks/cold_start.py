@@ -3,15 +3,20 @@ side by side in one run (medians of repeats, with the machine's load recorded).
 
 Each command runs once first, so the persistent caches (JAX's compilation cache and the kept
 traced programs) are warm, then ``REPEATS`` times; a compile that does happen is in the wall
-time. The quasi-static commands import no JAX, which is also recorded.
+time. The CPU time of each run is recorded beside its wall time (on a loaded machine the
+wall time is mostly waiting). The quasi-static commands import no JAX, which is also
+recorded.
 
-Run:  python benchmarks/cold_start.py   (results/cold_start.json; about 2-5 minutes)
+Run:  python benchmarks/cold_start.py [WORD ...]   (results/cold_start.json; about 2-5
+minutes; with words, only the commands whose name holds one of them, into
+results/cold_start_WORD.json)
 """
 
 from __future__ import annotations
 
 import os
 import platform
+import resource
 import statistics
 import subprocess
 import sys
@@ -70,33 +75,42 @@ def landscape_commands(folder):
 
 
 def wall(args):
-    """Seconds of one fresh process running ``args`` (it must exit 0)."""
+    """(wall seconds, CPU seconds) of one fresh process running ``args`` (it must exit 0);
+    the CPU time (user + system, of the process and its children) tells the work from the
+    wait on a loaded machine."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     proc = subprocess.run(args, capture_output=True, text=True)
     elapsed = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode:
         raise RuntimeError(f"{' '.join(args[:3])}: exit {proc.returncode}: {proc.stderr[-300:]}")
-    return elapsed
+    return elapsed, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def main(log=print):
+def main(words=(), log=print):
     out = {"conditions": {"cpus": os.cpu_count(), "load_before": os.getloadavg(),
                           "python": platform.python_version(), "repeats": REPEATS},
            "commands": {}}
     import tempfile
 
     folder = Path(tempfile.mkdtemp())
-    for name, args in {**COMMANDS, **landscape_commands(folder)}.items():
-        first = wall(args)  # fills the caches for this command
-        runs = [wall(args) for _ in range(REPEATS)]
+    commands = {**COMMANDS, **landscape_commands(folder)}
+    for name, args in commands.items():
+        if words and not any(word in name for word in words):
+            continue
+        first, _ = wall(args)  # fills the caches for this command
+        runs, cpu = zip(*(wall(args) for _ in range(REPEATS)))
         out["commands"][name] = {"first_s": first, "median_s": statistics.median(runs),
-                                 "min_s": min(runs), "max_s": max(runs)}
+                                 "min_s": min(runs), "max_s": max(runs),
+                                 "cpu_median_s": statistics.median(cpu)}
         log(f"{name}: median {statistics.median(runs):.3f} s "
-            f"({min(runs):.3f}-{max(runs):.3f}), first {first:.2f} s")
+            f"({min(runs):.3f}-{max(runs):.3f}), CPU {statistics.median(cpu):.3f} s, "
+            f"first {first:.2f} s")
     out["conditions"]["load_after"] = os.getloadavg()
-    dump("cold_start.json", out)
+    dump(f"cold_start_{'_'.join(words)}.json" if words else "cold_start.json", out)
     return out
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])
