@@ -7,7 +7,7 @@ import pytest
 
 from metacap_sim.content import node_stability
 from metacap_sim.errors import SceneError
-from metacap_sim.flow import ConstantMassFlow
+from metacap_sim.flow import ConstantMassFlow, Pump
 from metacap_sim.library import get_law
 from metacap_sim.network import Network, Node, Feed, simulate_network
 from metacap_sim.network.tables import node_curve
@@ -61,6 +61,21 @@ def test_snaps_in_order_at_the_quadrature_times(request, laws, case, v0, t1):
                                                  abs=1e-6 * laws[s.element].dv_max)
     if case == "small":
         assert [e["element"] for e in got][0] == "fig1"  # the higher peak first
+
+
+def test_pump_fed_snaps_at_the_quadrature_times(laws):
+    """Fed by a pump's curve q(p): the times are a quadrature along the path (the pressure
+    read from the node's tables enters the flow)."""
+    pump = Pump(free_flow=1e-5 / 1.185, stall_pressure=80e3)
+    thin, fig1 = laws
+    net = Network(nodes=(Node("ch", 50e-6, caps=(("thin", Cap(thin)), ("fig1", Cap(fig1)))),),
+                  sources=(Feed("pump", "ch", pump),), t1=12.0)
+    got = snaps(simulate_network(net, **TIGHT))
+    ref = fill_node(list(laws), 50e-6, lambda p: pump.mass_flow(p, T_REF, 0.0), 12.0).snaps
+    assert [e["element"] for e in got] == [("thin", "fig1")[s.element] for s in ref] \
+        == ["thin", "fig1"]
+    for e, s in zip(got, ref):
+        assert e["t_s"] == pytest.approx(s.t_s, rel=1e-6)
 
 
 def test_one_cap_matches_the_quadrature(laws):
