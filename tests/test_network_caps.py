@@ -123,3 +123,34 @@ def test_several_caps_refusals(laws):
     net = two_caps(laws, 50e-6, 1.0)
     with pytest.raises(SceneError, match="hybrid level only"):
         simulate_network(net, model="inertial")
+
+
+# ---------------------------------------------------------------- the ideal pressure source
+def test_held_source_fills_a_chamber_with_the_closed_forms():
+    """A chamber behind an orifice from a source held at 300 kPa: while the orifice chokes
+    (p2 <= b p1) the flow is q = C p1 rho0 (ISO 6358), so the isothermal chamber rises as
+    p2 = P0 + q R T t / V; then it equalises to the source's pressure; the source's pressure
+    stays, its mass falls by what the chamber gained."""
+    from metacap_sim.flow import Orifice
+    from metacap_sim.network import Edge
+
+    p_s, c, v = 300e3, 1e-9, 50e-6
+    net = Network(nodes=(Node("supply", 1e-6, pressure=p_s, held=True), Node("ch", v)),
+                  edges=(Edge("inlet", "supply", "ch", Orifice(conductance=c)),), t1=3.0)
+    r = simulate_network(net, save_at=np.linspace(0.0, 3.0, 301), **TIGHT)
+    t, p2 = r.t, r.nodes["ch"]["p_gauge"] + P_ATM
+    q = c * (P_ATM + p_s) * 1.185
+    choked = p2 < 0.5 * (P_ATM + p_s) - 1.0
+    assert choked.sum() > 5
+    assert np.allclose(p2[choked], P_ATM + q * R_AIR * T_REF * t[choked] / v, rtol=1e-9)
+    assert np.allclose(r.nodes["supply"]["p_gauge"], p_s, rtol=1e-14)
+    assert r.final()["nodes"]["ch"]["p_gauge_pa"] == pytest.approx(p_s, rel=1e-6)
+    total = r.nodes["supply"]["mass"].sum(axis=1) + r.nodes["ch"]["mass"].sum(axis=1)
+    assert np.allclose(total, total[0], rtol=1e-12)
+
+
+def test_held_source_refusals():
+    with pytest.raises(SceneError, match="pressure source"):
+        Node("s", 1e-6, pressure=1e4, held=True, gas="adiabatic")
+    with pytest.raises(SceneError, match="pressure source"):
+        Node("s", 1e-6, held=True, caps=(("c", Cap(get_law("thin_cap"))),))

@@ -44,6 +44,13 @@ class Node:
     ``pressure`` [Pa], ``temperature`` [K] and ``species`` (``air`` or ``co2``); ``caps`` and
     ``actuators``: tuples of (name, Cap) and (name, Actuator) on its gas.
 
+    An ideal pressure source is a node ``held`` at its gauge ``pressure``: p = P0 + P stays
+    imposed whatever flows, and its gas mass is what flows in and out,
+
+        p(t) = P0 + P,      dm/dt = sum of the flows into it      [Pa, kg/s]
+
+    (isothermal, rigid: no cap, actuator or plunger); its mass shows the gas it supplied.
+
     A syringe pump is a node with a ``rate``: its plunger displaces Q = ``rate`` [m^3/s] of
     the gas it holds (``volume`` at t = 0) until it has travelled ``stroke`` [m^3] (None: the
     whole volume less 1 %, following ``volume``), so that
@@ -66,6 +73,7 @@ class Node:
     rate: float | None = None
     stroke: float | None = None
     n: float | None = None
+    held: bool = False
 
     def __post_init__(self):
         where = f"[components.{self.name}]"
@@ -101,6 +109,12 @@ class Node:
                 raise SceneError(f"{where} pressure = {self.pressure / 1e3:.6g} kPa: must lie "
                                  f"below the cap's first peak ({limit / 1e3:.6g} kPa)")
         self._check_syringe(where)
+        if not isinstance(self.held, bool):
+            raise SceneError(f"{where} held = {self.held!r}: must be true or false")
+        if self.held and (self.gas != "isothermal" or self.caps or self.actuators
+                          or self.rate is not None):
+            raise SceneError(f"{where} held: a pressure source is a rigid isothermal chamber "
+                             "(gas = 'isothermal', no cap, actuator or rate)")
 
     def _check_syringe(self, where):
         """A syringe's rate Q >= 0 [m^3/s] and stroke in (0, V0) [m^3], no cap or actuator."""
@@ -306,7 +320,7 @@ class Network:
 
         return (tuple((n.name, n.gas, n.species, tuple(law_key(c.law) for _, c in n.caps),
                        tuple(law_key(a.law) for _, a in n.actuators), n.rate is None,
-                       n.stroke is None) for n in self.nodes),
+                       n.stroke is None, n.held) for n in self.nodes),
                 tuple((e.name, e.a, e.b, type(e.device).__name__, e.gate is not None,
                        _static(e.device)) for e in self.edges),
                 tuple((s.name, s.node, type(s.device).__name__, _static(s.device))

@@ -518,7 +518,10 @@ class NetworkModel:
             ref = tab["nodes"][j]
             c = y["c"][j] * ref["c0"]
             n = self.exponent(j, prm)
-            if j in self.cap_of_node and self.level == "inertial":
+            if node.held:  # an ideal pressure source: p imposed, rigid
+                pj = prm["p0"] + prm[f"{node.name}.pressure"] + 0.0 * c
+                vj = prm[f"{node.name}.volume"] + 0.0 * c
+            elif j in self.cap_of_node and self.level == "inertial":
                 k = self.cap_of_node[j]
                 xk = y["x"][k] * self.caps[k][2].dv_max
                 pj, vj = self.inertial_state(j, prm, c, xk, jnp)
@@ -627,7 +630,9 @@ class NetworkModel:
         dc = []
         for j, node in enumerate(self.net.nodes):
             ref = tab["nodes"][j]
-            if node.gas == "isothermal":
+            if node.held:  # its content stays: the pressure is imposed
+                rate = 0.0 * ref["c0"]
+            elif node.gas == "isothermal":
                 rate = ob["temperature"][j] * (dm[j] @ r)
             elif node.gas == "polytropic":  # a closed mass: p V^n stays
                 rate = 0.0 * ref["c0"]
