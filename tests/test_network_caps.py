@@ -154,3 +154,37 @@ def test_held_source_refusals():
         Node("s", 1e-6, pressure=1e4, held=True, gas="adiabatic")
     with pytest.raises(SceneError, match="pressure source"):
         Node("s", 1e-6, held=True, caps=(("c", Cap(get_law("thin_cap"))),))
+
+
+def test_scene_file_with_two_caps_on_one_chamber_is_a_network(tmp_path):
+    from metacap_sim.network.scene_file import load_scene
+
+    path = tmp_path / "two_caps.toml"
+    path.write_text("""
+name = "two_caps"
+t1 = "1 s"
+[components.chamber]
+type = "chamber"
+volume = "50 mL"
+[components.low]
+type = "cap"
+law = "thin_cap"
+[components.high]
+type = "cap"
+law = "metacap_fig1"
+[components.feed]
+type = "mass_flow"
+rate = "1e-5 kg/s"
+[[connections]]
+from = "low"
+to = "chamber"
+[[connections]]
+from = "high"
+to = "chamber"
+[[connections]]
+from = "feed"
+to = "chamber"
+""")
+    net = load_scene(path)
+    assert isinstance(net, Network)
+    assert [name for name, _ in net.node("chamber").caps] == ["low", "high"]

@@ -20,7 +20,24 @@ read from C by a table of the branch in the variable
 in which x(w) is smooth through the fold (x_a - x ~ w): a Hermite table with the exact slopes
 dx/dw = -+2 w C_ref / C'(x) and, at the fold, -+sqrt(2 C_ref / |C''(x_fold)|). A node without
 a cap has p from C directly (rigid: p = C / V0^n; a syringe: p = C / V(t)^n with its
-plunger's V(t)) or from a monotone table of C(P) (actuators).
+plunger's V(t)) or from a monotone table of C(P) (actuators); a node ``held`` (an ideal
+pressure source) has its pressure imposed and keeps its content, its masses following the
+flows.
+
+A node with **several caps** (hybrid level) moves along its equilibrium curve {P_i(x_i) = P},
+which does not depend on V0 or the gas and is tabulated once per structure in its travel s
+(:func:`~metacap_sim.network.tables.node_curve`); along it
+
+    C(s) = (P0 + P(s)) (V0 + sum_i x_i(s) + sum_k y_k(P(s)))^n
+
+with the parameters traced. C rises wherever every element stiffens, so the node's folds
+(dC/ds = 0, i.e. g_N = 0 of :func:`~metacap_sim.content.node_stability`) lie in the caps'
+falling legs, one per cap at most, and the cap whose leg holds the fold is the one that
+snaps, at fixed content, to where C(s) returns to C_fold rising (the landing of
+:func:`~metacap_sim.content.node_landing`, on the same curve). Each cap keeps its branch
+index (1 once it has snapped); the node's stretch is the one after its last snapped cap,
+read from C by the w tables above with s in place of x (:meth:`NetworkModel.curve_position`).
+A leg without a fold (a stiff gas: a small V0) is passed without a snap.
 
 Rates (q > 0 into the node, species fluxes F = q y_up with the mass fractions y_up of the
 side the gas leaves; ambient is air at P0 and 293.15 K):
