@@ -3,6 +3,8 @@
 - A mixture's internal energy is that of its species, U = sum_i m_i cv_i T.
 - ``final`` is the state at t1, also when the output times stop short of it.
 - A one-chamber scene fed CO2 counts its CO2 as CO2.
+- ``sweep`` follows the levels: the quadrature's sweep is one vectorised pass whose results
+  are those of ``simulate`` value by value.
 """
 
 import numpy as np
