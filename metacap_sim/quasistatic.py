@@ -1182,7 +1182,7 @@ def sweep_quasistatic(scene, t1, parameter, values, save_at=None):
     own inside it, a snap that leaves the table or starts at t = 0, more than one unstable
     interval) and every design of a scene with gated vents run :func:`simulate_quasistatic`
     instead. Values are validated as scenes (:func:`_design_values`)."""
-    from .result_table import LazySeries, SimulationResult
+    from .result_table import LazyMapping, SimulationResult
 
     start = time.perf_counter()
     _require(scene)
@@ -1215,17 +1215,32 @@ def sweep_quasistatic(scene, t1, parameter, values, save_at=None):
         events = [{"t_s": row["t_snap"], "kind": "snap", "dv_before_m3": row["x_a_m3"],
                    "dv_after_m3": row["x_t"], "p_pa": row["p_a"], "p_after_pa": row["p_t"],
                    "gas_mass_kg": row["m_top"]}] if row["snapped"] else []
-        at_t1 = {key: np.array([row[name]]) for key, name in (
+        at_t1 = {key: (row[name],) for key, name in (
             ("t", "t1"), ("p_gauge", "p1"), ("cap_dv", "x1"), ("actuator_dv", "y1"),
             ("gas_mass", "m1"), ("temperature", "temperature"), ("volume", "volume"))}
+        folds = LazyMapping(lambda i=i, row=row: {
+            **{key: row[key] for key in FOLD_KEYS},
+            "landing_down_m3": _landing_down(ctx.rows(slice(i, i + 1)), row)})
         results.append(SimulationResult(
             scene=scene.name, model="quasistatic", solver="quadrature", t1=t1,
-            series=LazySeries(lambda i=i: single(i).series), events=events, stats=dict(stats),
-            folds={key: row[key] for key in FOLD_KEYS}, device_names=ctx.names, at_t1=at_t1))
+            series=LazyMapping(lambda i=i: single(i).series), events=events, stats=dict(stats),
+            folds=folds, device_names=ctx.names, at_t1=at_t1))
     return results
 
 
-FOLD_KEYS = ("x_a_m3", "x_b_m3", "m_top_kg", "m_bottom_kg", "landing_up_m3", "landing_down_m3")
+FOLD_KEYS = ("x_a_m3", "x_b_m3", "m_top_kg", "m_bottom_kg", "landing_up_m3")
+
+
+def _landing_down(ctx, row):
+    """The landing of the snap back [m^3] of the one design of ``ctx``: where the content
+    returns to its minimum m_bot on the rising branch, in [-dV_max/2, x_a] (NaN where there
+    is none), as :func:`_folds` finds it."""
+    lo = np.array([-0.5 * ctx.dv_max])
+    if not row["has_fold"] or row["x_b_m3"] >= ctx.dv_max or \
+            float(ctx.content(lo[:, None])[0, 0]) > row["m_bot"]:
+        return math.nan
+    return float(landing(lambda x: ctx.content(x[:, None])[:, 0], np.array([row["m_bot"]]), lo,
+                         np.array([row["x_a_m3"]]))[0])
 
 
 def _sweep_pass(ctx, n, t1):
@@ -1248,9 +1263,6 @@ def _sweep_pass(ctx, n, t1):
     m_top, m_bot = content(x_a), content(x_b)
     up = has & lands & (content(np.full(n, end)) >= m_top)
     x_t = landing(content, m_top, x_b, np.full(n, end))
-    lo = np.full(n, -0.5 * end)
-    down = has & lands & (content(lo) <= m_bot)
-    x_down = landing(content, m_bot, lo, x_a)
     # ---- time along the branches: to the fold, then from the landing to t1
     cuts, kinks = _shared_cuts(ctx, n)
     quad = _Quadrature(ctx, n, cuts, SHARED_GAUSS)
@@ -1276,5 +1288,4 @@ def _sweep_pass(ctx, n, t1):
             "volume": per_design(ctx.v0) + x1 + y1, "temperature": per_design(ctx.t0),
             "x_a_m3": x_a, "x_b_m3": x_b, "m_top_kg": np.where(has, m_top, 1e30 * m_ref),
             "m_bottom_kg": np.where(has & lands, m_bot, -1e30 * m_ref),
-            "landing_up_m3": np.where(up, x_t, math.nan),
-            "landing_down_m3": np.where(down, x_down, math.nan)}
+            "landing_up_m3": np.where(up, x_t, math.nan), "has_fold": has, "m_bot": m_bot}

@@ -48,10 +48,10 @@ class TableResult:
                                           "solver": self.solver, "t1_s": self.t1})
 
 
-class LazySeries(Mapping):
-    """A result's series (a read-only mapping of arrays) built on first use by ``build()``:
-    a sweep's results carry their events and final state, and each builds its series only
-    if it is read."""
+class LazyMapping(Mapping):
+    """A read-only mapping built on first use by ``build()`` (a dict): a sweep's results
+    carry their events and final state, and build their series (and the rarely read parts
+    of ``folds``) only if they are read."""
 
     def __init__(self, build):
         self._build, self._table = build, None
