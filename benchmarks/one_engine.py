@@ -9,8 +9,9 @@
 - quadrature: 256 gripper_90mL designs over ``chamber.volume`` through the public ``sweep``
   (model auto: the quadrature level, one vectorised pass) against 256 sequential
   ``simulate`` calls and the quadrature's ``opening_times`` (target < 25 ms warm), warm
-  medians of interleaved repeats with the first calls separate, the largest difference of
-  the snap times and final states against ``simulate``, and the load average.
+  medians of interleaved repeats (wall and CPU time: on a loaded machine the wall time is
+  mostly waiting) with the first calls separate, the largest difference of the snap times
+  and final states against ``simulate``, and the load average.
 
 Run:  python benchmarks/one_engine.py [sweep|dense|quadrature]   (results/one_engine.json;
 one case: results/one_engine_CASE.json)
@@ -93,17 +94,19 @@ def quadrature_case(repeat=7):
              "simulate_256": lambda: [simulate(d) for d in designs],
              "opening_times": lambda: opening_times(scene, "chamber.volume", volumes)}
     load = os.getloadavg()
-    first, runs, out = {}, {name: [] for name in calls}, {}
+    first, runs, cpu, out = {}, {name: [] for name in calls}, {name: [] for name in calls}, {}
     for name, call in calls.items():
         start = time.perf_counter()
         out[name] = call()
         first[name] = time.perf_counter() - start
     for _ in range(repeat):  # interleaved, so that every call sees the same load
         for name, call in calls.items():
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             call()
             runs[name].append(time.perf_counter() - start)
+            cpu[name].append(time.process_time() - start_cpu)
     median = {name: statistics.median(r) for name, r in runs.items()}
+    cpu = {name: statistics.median(r) for name, r in cpu.items()}
     swept, single = out["sweep"], out["simulate_256"]
     snaps = [(a.snap_times, b.snap_times) for a, b in zip(swept, single)]
     finals = [abs(a.final()[k] - b.final()[k]) / abs(b.final()[k])
@@ -113,6 +116,7 @@ def quadrature_case(repeat=7):
             **{f"{name}_first_s": first[name] for name in calls},
             **{f"{name}_median_s": median[name] for name in calls},
             **{f"{name}_runs_s": runs[name] for name in calls},
+            **{f"{name}_cpu_median_s": cpu[name] for name in calls},
             "target_sweep_s": 0.025,
             "sweep_over_simulate_256": median["sweep"] / median["simulate_256"],
             "sweep_over_opening_times": median["sweep"] / median["opening_times"],
