@@ -36,7 +36,7 @@ SOLVERS = ("tsit5", "dopri5", "dopri8", "kvaerno5")
 AUTO = "auto"  # Tsit5 or Kvaerno5 per segment, from the Jacobian's time constants
 LEVELS = ("hybrid", "inertial")
 DEFAULT_SOLVER = {"hybrid": AUTO, "inertial": "kvaerno5"}
-FOLD_MARGIN = 1e-6  # an implicit solve's fold event fires this far from the fold [C_ref]
+FOLD_MARGIN = 1e-10  # an implicit solve's fold event fires this far from the fold [C_ref]
 DEFAULT_TOL = {"hybrid": (1e-8, 1e-10), "inertial": (1e-7, 1e-9)}
 _COMPILED: dict = {}
 
@@ -58,11 +58,14 @@ def _solver(name, rtol, atol):
 
 def _early(value, margin):
     """The fold event ``value`` (0 at the fold, in units of C_ref) moved ``margin`` inside
-    the branch. Kvaerno5 takes FOLD_MARGIN: its cap snaps at C = C_fold -+ 1e-6 C_ref, so that
-    no Newton iterate reads the branch table at the fold, where x(C) has a square-root
-    singularity (dx/dC infinite: Newton fails right after the snap). The snap comes earlier
-    by dt = 1e-6 C_ref / (dC/dt): 8.5 us of 2.6 s on gripper_10mL, 3e-6 relative. The
-    explicit solvers take no margin (they read no Jacobian): their snaps are at the fold."""
+    the branch. Kvaerno5 takes FOLD_MARGIN: its cap snaps at C = C_fold -+ 1e-10 C_ref, so
+    that the step which ends at the event has its Newton iterates short of the fold, where
+    x(C) has a square-root singularity (dx/dC infinite: Newton fails right after the snap).
+    The snap comes earlier by dt = 1e-10 C_ref / (dC/dt) (about a nanosecond) at a cap volume
+    short of the fold's by x_a - x = sqrt(2 C_ref 1e-10 / |C''(x_a)|) (3e-6 of it on
+    gripper_10mL; 3e-4 with a margin of 1e-6, 3e-7 with 1e-12 at 5 % more rejected steps).
+    The explicit solvers take no margin (they read no Jacobian): their snaps are at the
+    fold."""
     def early(t, y, args, **kwargs):
         return value(t, y, args, **kwargs) - margin
 
