@@ -974,10 +974,7 @@ def opening_times(scene, parameter=None, values=None, *, gauss=SHARED_GAUSS):
             stuck |= np.any(inside & (q_n <= 0), axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
             g = np.where(q_n > 0, wn / q_n, 0.0).reshape(-1, h.size, gx.size)
-        f = np.einsum("dpk,dpk->dp", mp_n, g) if g.shape[0] == mp_n.shape[0] else \
-            np.einsum("dpk,pk->dp", mp_n, g[0]) if g.shape[0] == 1 else \
-            np.einsum("pk,dpk->dp", mp_n[0], g)
-        f = np.broadcast_to(f, (n, h.size))
+        f = np.broadcast_to(_piece_sums(mp_n, g), (n, h.size))
         cum = np.concatenate([np.zeros((n, 1)), np.cumsum(f, axis=1)], axis=1)
 
         def T(x, gate=gate, cum=cum):
@@ -998,6 +995,15 @@ def opening_times(scene, parameter=None, values=None, *, gauss=SHARED_GAUSS):
         stuck |= (bad_hi | bad_lo) & (c_hi[:, 0] > c_lo[:, 0])
     out = np.where(has & ~stuck, total, math.inf)
     return np.where(has & (x0[:, 0] >= x_a[:, 0]), 0.0, out)
+
+
+def _piece_sums(a, b):
+    """sum_k a[d, p, k] b[d, p, k] (designs d, pieces p, Gauss points k), either factor with
+    one row for every design, without the product as a temporary."""
+    if a.shape[0] == b.shape[0]:
+        return np.einsum("dpk,dpk->dp", a, b)
+    return np.einsum("dpk,pk->dp", a, b[0]) if b.shape[0] == 1 else \
+        np.einsum("pk,dpk->dp", a[0], b)
 
 
 def _design_values(scene, parameter, vals, caller):
@@ -1053,21 +1059,12 @@ class _Quadrature:
         xn = (cuts[:-1, None] + h[:, None] * self.gx[None, :]).ravel()[None, :]
         wn = (h[:, None] * self.gw[None, :]).ravel()
         law = ctx.law_at(xn)
-
-        def weights(part):  # (Gauss weight / q where q > 0, else 0; q > 0)
-            q = part.net(part.flows(xn, (), law[0]))
-            with np.errstate(divide="ignore"):
-                return np.where(q > 0, wn / q, 0.0), q > 0
-
-        shared = weights(ctx)
-
-        def block(part):  # the sums over each piece, and the pieces with q <= 0 (as 1.0)
-            w, ok = shared if shared[0].shape[0] == 1 else weights(part)
-            sums = (part.slope(xn, law) * w).reshape(-1, h.size, gauss).sum(axis=2)
-            bad = ~ok.reshape(-1, h.size, gauss).all(axis=2)
-            return np.concatenate([sums, np.broadcast_to(bad, sums.shape)], axis=1)
-
-        sums, bad = np.split(ctx.by_blocks(block, xn.size), 2, axis=1)
+        slope = ctx.by_blocks(lambda part: np.atleast_2d(part.slope(xn, law)), xn.size)
+        q = np.atleast_2d(ctx.net(ctx.flows(xn, (), law[0])))
+        with np.errstate(divide="ignore"):
+            w = np.where(q > 0, wn / q, 0.0)
+        sums = _piece_sums(slope.reshape(-1, h.size, gauss), w.reshape(-1, h.size, gauss))
+        bad = ~(q > 0).reshape(-1, h.size, gauss).all(axis=2)
         self.cum = np.concatenate([np.zeros((sums.shape[0], 1)), np.cumsum(sums, axis=1)],
                                   axis=1)
         self.bad = np.concatenate([np.zeros((bad.shape[0], 1), int),
