@@ -188,3 +188,28 @@ to = "chamber"
     net = load_scene(path)
     assert isinstance(net, Network)
     assert [name for name, _ in net.node("chamber").caps] == ["low", "high"]
+
+
+def test_sweep_over_the_volume_flips_the_order_in_one_batch(laws, large, small):
+    """The node's curve is built once per structure: one vmapped batch over V0 holds both
+    orders, each lane as its own run gives it."""
+    from metacap_sim.network.solve import sweep_network
+
+    base = two_caps(laws, 50e-6, 4.0)
+    runs = sweep_network([base, base.with_parameter("ch.volume", 2e-6)], **TIGHT)
+    for run, alone in zip(runs, (large, small)):
+        first = [e for e in snaps(alone) if e["t_s"] <= 4.0]
+        got = snaps(run)
+        assert [e["element"] for e in got] == [e["element"] for e in first]
+        assert [e["t_s"] for e in got] == pytest.approx([e["t_s"] for e in first], rel=1e-9)
+
+
+def test_gate_on_a_shared_chamber_is_refused(laws):
+    from metacap_sim.flow import Orifice
+    from metacap_sim.network import Edge
+
+    net = two_caps(laws, 50e-6, 1.0)
+    net = Network(nodes=net.nodes, sources=net.sources, edges=(
+        Edge("vent", "ch", "ambient", Orifice(conductance=1e-9), gate=("thin", 8e-6)),), t1=1.0)
+    with pytest.raises(SceneError, match="shares its chamber"):
+        simulate_network(net)

@@ -109,8 +109,8 @@ class NetworkModel:
                 legs = curve.falling
                 self.curve_caps[j] = sorted(ks, key=lambda k: (
                     legs[ks.index(k)] is None, legs[ks.index(k)] or (0.0,)))
-        self.grids = [law_grid(law, 0.0, law.dv_max, minimum=BRANCH_POINTS)
-                      for _, _, law in self.caps]
+        self.grids = {k: law_grid(law, 0.0, law.dv_max, minimum=BRANCH_POINTS)
+                      for k, (j, _, law) in enumerate(self.caps) if j in self.cap_of_node}
         self.edges = [(e, net.index(e.a), net.index(e.b)) for e in net.edges]
         self.gates = [(i, [n for _, n, _ in self.caps].index(e.gate[0]))
                       for i, e in enumerate(net.edges) if e.gate is not None]
