@@ -454,7 +454,11 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
     """Simulate the network ``net`` (:class:`~metacap_sim.network.Network`) from 0 to ``t1``
     [s]. ``model``: ``hybrid`` (caps quasi-static on their laws, snapping at their stability
     limits) or ``inertial`` (each cap with its inertance and damping, for snap durations and
-    overshoot; see :class:`~metacap_sim.scene.Cap`); ``save_at``: output times [s] (dense
+    overshoot; see :class:`~metacap_sim.scene.Cap`); ``solver``: one of :data:`SOLVERS` or
+    ``auto`` (the hybrid level's default; the inertial level's is Kvaerno5): per segment
+    Tsit5, or Kvaerno5 where an explicit solver would need more than ``max_steps`` steps for
+    stability alone (:mod:`~metacap_sim.network.stiffness`), the choice and its reason in
+    ``stats["solver_choice"]``; ``save_at``: output times [s] (dense
     output; the event points are always added); ``params``: overrides by path
     (``{"chamber.volume": 50e-6}``); ``limit``: the most output times
     (:data:`~metacap_sim.inputs.MAX_POINTS` for a one-chamber scene through
