@@ -213,3 +213,33 @@ def test_gate_on_a_shared_chamber_is_refused(laws):
         Edge("vent", "ch", "ambient", Orifice(conductance=1e-9), gate=("thin", 8e-6)),), t1=1.0)
     with pytest.raises(SceneError, match="shares its chamber"):
         simulate_network(net)
+
+
+def test_held_source_follows_its_waveform_against_scipy():
+    """A source ramped from 0 to 300 kPa over 0.2 s: its pressure is the waveform's, and the
+    chamber behind the orifice follows the isothermal fill dm/dt = q_ISO6358(p_s(t), p) of a
+    scipy integration."""
+    from scipy.integrate import solve_ivp
+
+    from metacap_sim.flow import Orifice
+    from metacap_sim.network import Edge
+    from metacap_sim.waveform import Waveform
+
+    ramp = Waveform("ramp", period=0.2)
+    orifice, v = Orifice(conductance=1e-9), 50e-6
+    net = Network(nodes=(Node("supply", 1e-6, pressure=300e3, held=True, waveform=ramp),
+                         Node("ch", v)),
+                  edges=(Edge("inlet", "supply", "ch", orifice),), t1=1.0)
+    times = np.linspace(0.0, 1.0, 101)
+    r = simulate_network(net, save_at=times, **TIGHT)
+    on = np.isin(r.t, times)
+    assert np.allclose(r.nodes["supply"]["p_gauge"][on], 300e3 * ramp.value(r.t[on]),
+                       rtol=1e-13, atol=1e-9)
+    rt = R_AIR * T_REF
+
+    def rate(t, m):
+        return [orifice.mass_flow(P_ATM + 300e3 * ramp.value(t), m[0] * rt / v)]
+
+    ref = solve_ivp(rate, (0.0, 1.0), [P_ATM * v / rt], method="LSODA", t_eval=r.t[on],
+                    rtol=1e-12, atol=1e-18)
+    assert np.allclose(r.nodes["ch"]["p_gauge"][on] + P_ATM, ref.y[0] * rt / v, rtol=1e-7)

@@ -47,9 +47,11 @@ class Node:
     An ideal pressure source is a node ``held`` at its gauge ``pressure``: p = P0 + P stays
     imposed whatever flows, and its gas mass is what flows in and out,
 
-        p(t) = P0 + P,      dm/dt = sum of the flows into it      [Pa, kg/s]
+        p(t) = P0 + P w(t),      dm/dt = sum of the flows into it      [Pa, kg/s]
 
     (isothermal, rigid: no cap, actuator or plunger); its mass shows the gas it supplied.
+    ``waveform`` (held nodes only): a :class:`~metacap_sim.waveform.Waveform` or a factor
+    table w(t) (1 without), or a ``pressure`` table, whose values are P(t) [Pa gauge].
 
     A syringe pump is a node with a ``rate``: its plunger displaces Q = ``rate`` [m^3/s] of
     the gas it holds (``volume`` at t = 0) until it has travelled ``stroke`` [m^3] (None: the
@@ -74,6 +76,7 @@ class Node:
     stroke: float | None = None
     n: float | None = None
     held: bool = False
+    waveform: object = None
 
     def __post_init__(self):
         where = f"[components.{self.name}]"
@@ -115,6 +118,10 @@ class Node:
                           or self.rate is not None):
             raise SceneError(f"{where} held: a pressure source is a rigid isothermal chamber "
                              "(gas = 'isothermal', no cap, actuator or rate)")
+        if self.waveform is not None and (not self.held or getattr(
+                self.waveform, "kind", None) not in ("factor", "pressure")):
+            raise SceneError(f"{where} waveform: only a held chamber (a pressure source) takes "
+                             "one, a Waveform or a table of kind 'factor' or 'pressure'")
 
     def _check_syringe(self, where):
         """A syringe's rate Q >= 0 [m^3/s] and stroke in (0, V0) [m^3], no cap or actuator."""
@@ -139,6 +146,15 @@ class Node:
             held = (self.caps + self.actuators)[0][0]
             raise SceneError(f"{where}: a syringe pump holds no cap or actuator ('{held}' is "
                              "on it); put it on a chamber joined to the syringe by an edge")
+
+    def held_pressure(self, pressure, t):
+        """The imposed gauge pressure [Pa] of a held node at time ``t`` [s] (``pressure``:
+        its number, a float or traced): P w(t), or the ``pressure`` table's P(t)."""
+        if self.waveform is None:
+            return pressure + 0.0 * t
+        if self.waveform.kind == "pressure":
+            return self.waveform.value(t) + 0.0 * pressure
+        return pressure * self.waveform.value(t)
 
     @property
     def syringe_stroke(self):
@@ -320,7 +336,8 @@ class Network:
 
         return (tuple((n.name, n.gas, n.species, tuple(law_key(c.law) for _, c in n.caps),
                        tuple(law_key(a.law) for _, a in n.actuators), n.rate is None,
-                       n.stroke is None, n.held) for n in self.nodes),
+                       n.stroke is None, n.held,
+                       None if n.waveform is None else repr(n.waveform)) for n in self.nodes),
                 tuple((e.name, e.a, e.b, type(e.device).__name__, e.gate is not None,
                        _static(e.device)) for e in self.edges),
                 tuple((s.name, s.node, type(s.device).__name__, _static(s.device))

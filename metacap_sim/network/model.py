@@ -536,7 +536,7 @@ class NetworkModel:
             c = y["c"][j] * ref["c0"]
             n = self.exponent(j, prm)
             if node.held:  # an ideal pressure source: p imposed, rigid
-                pj = prm["p0"] + prm[f"{node.name}.pressure"] + 0.0 * c
+                pj = prm["p0"] + node.held_pressure(prm[f"{node.name}.pressure"], t) + 0.0 * c
                 vj = prm[f"{node.name}.volume"] + 0.0 * c
             elif j in self.cap_of_node and self.level == "inertial":
                 k = self.cap_of_node[j]
