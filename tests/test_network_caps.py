@@ -243,3 +243,21 @@ def test_held_source_follows_its_waveform_against_scipy():
     ref = solve_ivp(rate, (0.0, 1.0), [P_ATM * v / rt], method="LSODA", t_eval=r.t[on],
                     rtol=1e-12, atol=1e-18)
     assert np.allclose(r.nodes["ch"]["p_gauge"][on] + P_ATM, ref.y[0] * rt / v, rtol=1e-7)
+
+
+def test_two_caps_and_an_actuator_on_one_node(laws):
+    """An actuator on the same gas is a third element of the node's path (fill_node takes
+    its law beside the caps'): the snaps' order and times agree."""
+    from metacap_sim.scene import Actuator
+
+    act = get_law("bending_actuator")
+    thin, fig1 = laws
+    net = Network(nodes=(Node("ch", 50e-6, caps=(("thin", Cap(thin)), ("fig1", Cap(fig1))),
+                              actuators=(("fin", Actuator(act)),)),),
+                  sources=(Feed("feed", "ch", ConstantMassFlow(Q)),), t1=12.0)
+    got = snaps(simulate_network(net, **TIGHT))
+    ref = fill_node([thin, fig1, act], 50e-6, Q, 12.0).snaps
+    assert [e["element"] for e in got] == [("thin", "fig1", "fin")[s.element] for s in ref]
+    assert len(got) == 2
+    for e, s in zip(got, ref):
+        assert e["t_s"] == pytest.approx(s.t_s, rel=1e-6)
