@@ -23,6 +23,10 @@ Then the untethered robot with its body channel as its own 0.5 mL node
 its snap times against a tight run of the same scene (Kvaerno5, rtol 1e-9, atol 1e-11) and
 against the shipped ``untethered`` scene, which lumps the channel into the fin chamber.
 
+Last, the cost of ``auto`` on non-stiff shipped scenes (``OVERHEAD_SCENES``): each run with
+``solver="tsit5"`` first (its compile) and then ``auto`` (whose first call compiles only the
+Jacobian), then warm runs alternated, medians side by side.
+
 Run:  python benchmarks/network_stiffness.py      (about 6-8 minutes on the 2-core machine)
 Writes results/network_stiffness.json and results/network_stiffness.png; ``--plot-only``
 redraws the figure from the JSON. Not run by the tests.
@@ -64,6 +68,7 @@ TOLERANCES = [(1e-5, 1e-7), (1e-8, 1e-10)]
 TIMES = np.linspace(0.0, T1, 21)
 WARM = 3
 RUN_SOLVERS = SOLVERS + ("auto",)
+OVERHEAD_SCENES = ("valve", "swimmer_channel", "untethered")
 LONG, SHORT = Tube(0.5, 0.3e-3), Tube(0.04, 2e-3)
 VOLUMES = (100 * ML, None, 5 * ML)  # the dead node's is the swept one
 
@@ -152,7 +157,8 @@ def main(log=print):
                       "-> 5 mL, isothermal air, t1 = 20 s",
            "error": "max over 21 output times and the 3 nodes of |P - P_ref| / 50 kPa; "
                     "P_ref: scipy Radau at rtol 1e-12 on the same equations",
-           "rows": rows, "untethered_channel": untethered_channel(log)}
+           "rows": rows, "untethered_channel": untethered_channel(log),
+           "auto_overhead": auto_overhead(log)}
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "network_stiffness.json").write_text(json.dumps(out, indent=1))
     plot(out)
@@ -189,6 +195,35 @@ def untethered_channel(log=print):
         f"against the tight run {row['snap_error_s']:.1e} s; channel - lumped "
         f"{row['channel_minus_lumped_s']}")
     return row
+
+
+def auto_overhead(log=print):
+    """Warm medians of ``auto`` and ``tsit5`` side by side on the non-stiff OVERHEAD_SCENES,
+    and the first call of ``auto`` after Tsit5's (the Jacobian's trace and compile)."""
+    from metacap_sim.network import Network
+
+    rows = []
+    for name in OVERHEAD_SCENES:
+        scene = load_scene(name)
+        net = scene if isinstance(scene, Network) else Network.from_scene(scene)
+        first = {s: simulate_network(net, solver=s).stats["compile_s"] for s in ("tsit5", "auto")}
+        warm = {"tsit5": [], "auto": []}
+        for _ in range(2 * WARM):
+            for solver in warm:
+                start = time.perf_counter()
+                res = simulate_network(net, solver=solver)
+                warm[solver].append(time.perf_counter() - start)
+                if solver == "auto":
+                    used, events = res.solver, len(res.events)
+        row = {"scene": name, "auto_solver": used, "events": events,
+               "tsit5_compile_s": first["tsit5"], "jacobian_compile_s": first["auto"],
+               "tsit5_warm_s": float(np.median(warm["tsit5"])),
+               "auto_warm_s": float(np.median(warm["auto"]))}
+        rows.append(row)
+        log(f"{name}: auto -> {used} ({events} events), warm {row['auto_warm_s'] * 1e3:.1f} ms "
+            f"against tsit5 {row['tsit5_warm_s'] * 1e3:.1f} ms; Jacobian compile "
+            f"{row['jacobian_compile_s']:.2f} s (tsit5's {row['tsit5_compile_s']:.1f} s)")
+    return rows
 
 
 def root_finders(log=print):
