@@ -36,6 +36,7 @@ SOLVERS = ("tsit5", "dopri5", "dopri8", "kvaerno5")
 AUTO = "auto"  # Tsit5 or Kvaerno5 per segment, from the Jacobian's time constants
 LEVELS = ("hybrid", "inertial")
 DEFAULT_SOLVER = {"hybrid": AUTO, "inertial": "kvaerno5"}
+CLEAR_CHOICE = 10.0  # auto keeps a choice this far from the step budget for its branches and gates
 FOLD_MARGIN = 1e-10  # an implicit solve's fold event fires this far from the fold [C_ref]
 DEFAULT_TOL = {"hybrid": (1e-8, 1e-10), "inertial": (1e-7, 1e-9)}
 _COMPILED: dict = {}
@@ -396,8 +397,11 @@ def _plan(net, t1, model, solver, max_steps, save_at, batch=None, limit=NETWORK_
 class _Choice:
     """The solver of each segment of a run (or of a sweep's batch): the requested one, or
     with ``auto`` the one :func:`~metacap_sim.network.stiffness.choose_solver` picks from the
-    Jacobian at the segment's start (the stiffest lane's in a batch). Keeps the compiled
-    functions of the solvers used, the seconds they spent compiling, and the choices for
+    Jacobian at the segment's start (the stiffest lane's in a batch). A clear choice (an
+    explicit step count CLEAR_CHOICE times below or above the budget) is kept for the lane's
+    cap branches and gate states that made it, so a valve cycling through the same states
+    computes its Jacobian once per state, not once per event. Keeps the compiled functions
+    of the solvers used, the seconds they spent compiling, and the choices for
     ``stats["solver_choice"]``: the first, and each later one that changed the solver."""
 
     def __init__(self, mdl, fns, solver, model, max_steps, dense, n_jumps, batch=None):
@@ -405,7 +409,7 @@ class _Choice:
         self.shape = (dense, n_jumps, batch)
         self.used, self.before = {fns.solver: fns}, {}
         self.watch(fns)
-        self.names, self.choices = [], []
+        self.names, self.choices, self.clear = [], [], {}
         if solver != AUTO:
             reason = "requested" if model != "inertial" or solver != "kvaerno5" else \
                 "the inertial level's default (its caps' inertance is stiff)"
@@ -413,16 +417,14 @@ class _Choice:
 
     def segment(self, single, runs, t_stop):
         """The compiled functions for the next segment; ``single``: the unbatched compiled
-        functions (their ``jacobian``), ``runs``: (prm, tab, t, y, branch, gate) per active
-        lane."""
+        functions (their ``jacobian``), ``runs``: (lane, prm, tab, t, y, branch, gate) per
+        active lane."""
         name = self.solver
         if name == AUTO:
-            picks = [choose_solver(single.jacobian(prm, tab, np.float64(t), y, b, g),
-                                   t_stop - t, self.max_steps)
-                     for prm, tab, t, y, b, g in runs]
+            picks = [self._pick(single, run, t_stop) for run in runs]
             name, choice = max(picks, key=lambda pick: pick[1]["explicit_steps"])
             if not self.choices or self.choices[-1]["solver"] != name:
-                self.choices.append({**choice, "t_s": float(runs[0][2])})
+                self.choices.append({**choice, "t_s": float(runs[0][3])})
         if name not in self.used:
             fns = _compiled(self.mdl, name, self.max_steps, *self.shape)
             self.used[name] = fns
@@ -430,6 +432,20 @@ class _Choice:
         if name not in self.names:
             self.names.append(name)
         return self.used[name]
+
+    def _pick(self, single, run, t_stop):
+        """(solver, choice) of one lane's next segment: a kept clear choice for its branches
+        and gates, or :func:`choose_solver` on the Jacobian at its start."""
+        lane, prm, tab, t, y, branch, gate = run
+        key = (lane, np.asarray(branch).tobytes(), np.asarray(gate).tobytes())
+        if key in self.clear:
+            return self.clear[key]
+        pick = choose_solver(single.jacobian(prm, tab, np.float64(t), y, branch, gate),
+                             t_stop - t, self.max_steps)
+        steps = pick[1]["explicit_steps"]
+        if not CLEAR_CHOICE * self.max_steps >= steps >= self.max_steps / CLEAR_CHOICE:
+            self.clear[key] = pick
+        return pick
 
     def watch(self, fns):
         """Count the compile seconds of ``fns`` from now on in :meth:`compile_s`."""
@@ -483,7 +499,7 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
     for _ in range(max_events):
         ts_arg = np.zeros(1) if times is None else np.clip(padded, lane.t, t_stop)
         y = {k: np.asarray(v, np.float64) for k, v in lane.y.items()}
-        seg = choice.segment(fns, [(prm, tab, lane.t, y, lane.branch, lane.gate)], t_stop)
+        seg = choice.segment(fns, [(0, prm, tab, lane.t, y, lane.branch, lane.gate)], t_stop)
         out = seg.segment(prm, tab, rtol, atol, np.float64(lane.t), t_stop, y, lane.branch,
                           lane.gate, ts_arg, jumps)
         lane.take(mdl, fns, prm, tab, out, times, t1, t_stop, (seg.solver, rtol, max_steps))
@@ -558,9 +574,9 @@ def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol
                   else np.clip(padded[None, :], t0[:, None], t_stop))
         y = {k: np.stack([np.asarray(lane.y[k], np.float64) for lane in lanes])
              for k in lanes[0].y}
-        seg = choice.segment(single, [(prms[i], tab_of[i], lane.t, lane_of(y, i), lane.branch,
-                                       lane.gate) for i, lane in enumerate(lanes)
-                                      if active[i]], t_stop)
+        seg = choice.segment(single, [(i, prms[i], tab_of[i], lane.t, lane_of(y, i),
+                                       lane.branch, lane.gate)
+                                      for i, lane in enumerate(lanes) if active[i]], t_stop)
         out = seg.segment(prm, tabs, rtol, atol, t0, t_stop, y,
                           np.stack([lane.branch for lane in lanes]),
                           np.stack([lane.gate for lane in lanes]), ts_arg, jumps)
