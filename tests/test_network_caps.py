@@ -56,6 +56,7 @@ def test_snaps_in_order_at_the_quadrature_times(request, laws, case, v0, t1):
     assert [e["element"] for e in got] == [names[s.element] for s in ref.snaps]
     for e, s in zip(got, ref.snaps):
         assert e["t_s"] == pytest.approx(s.t_s, rel=1e-6)
+        assert e["p_pa"] == pytest.approx(s.p_before, rel=1e-6)  # the onset, g_N = 0
         # the landing at fixed content, the jumping cap's volume
         assert e["dv_after_m3"] == pytest.approx(s.dv_after[s.element],
                                                  abs=1e-6 * laws[s.element].dv_max)

@@ -247,13 +247,16 @@ class NetworkModel:
                 "c_bottom": c_bottom, "c_ref": c_ref, "tables": (t0, t1), "x0": x0,
                 "c_end": content(end + 0.0 * c_ref)}
 
-    def _w_table(self, content, slope_fn, curvature, lo, hi, fold_end, sign, c_ref, span):
+    def _w_table(self, content, slope_fn, curvature, lo, hi, fold_end, sign, c_ref, span,
+                 keep_fold=False):
         """(table, C_fold) of one stable stretch [lo, hi] of a node's equilibrium curve in its
         coordinate u (a cap's volume x, or the travel s of a node with several caps), read
         from the content C through w = sqrt(|C_fold - C| / C_ref) (module docstring):
         ``sign`` = -1: the fold at ``hi`` (w measured down from the top), +1: at ``lo`` (up
         from the bottom); ``content``, ``slope_fn`` = dC/du and ``curvature`` = d2C/du2 are
-        JAX scalar functions, ``span`` [u] the coordinate's scale."""
+        JAX scalar functions, ``span`` [u] the coordinate's scale; ``keep_fold``: no Newton step
+        of the polish longer than the distance to the fold (near it, Newton on C = C_fold -+
+        w^2 C_ref divides by C' ~ 0 and would move the fold's knot)."""
         jax, jnp = jax_module(), jax_numpy()
         x = lo + (hi - lo) * jnp.linspace(0.0, 1.0, BRANCH_POINTS)
         c = jax.vmap(content)(x)
@@ -277,7 +280,10 @@ class NetworkModel:
             for _ in range(2):
                 cp = jax.vmap(slope_fn)(x)
                 step = (jax.vmap(content)(x) - target) / jnp.where(cp != 0, cp, 1.0)
-                x = jnp.clip(jnp.where(jnp.abs(step) < width, x - step, x), lo, hi)
+                move = jnp.abs(step) < width
+                if keep_fold:  # no step farther than the fold: C' ~ 0 there
+                    move = move & (jnp.abs(step) < jnp.abs(x - fold_end))
+                x = jnp.clip(jnp.where(move, x - step, x), lo, hi)
             return x, slopes(w, jax.vmap(slope_fn)(x))
 
         # equal steps in w: the vector field reads x(w) without a search
@@ -422,7 +428,7 @@ class NetworkModel:
 
         def table(lo, hi, fold_end, sign):
             return self._w_table(content, slope_fn, curvature, lo, hi, fold_end, sign, c_ref,
-                                 s_end)
+                                 s_end, keep_fold=True)
 
         folds = {}
         for i, k in enumerate(ks):
