@@ -26,7 +26,8 @@ Plain caps do not depend on the reading. The part ``convergence`` gives the plai
 first peak on three meshes (n_phi = 12, 24, 48) and its observed order, and kappa/mu = 1e4.
 
 Run:  python benchmarks/metacap_reading.py [--parts readings,full,variants,plain,convergence]
-      [--n-phi 12 --n-theta 3]  (results/metacap_reading.json; resumable: cases already in
+      [--n-phi 12 --n-theta 3] [--only NAMES] [--max-steps 200]
+      (results/metacap_reading.json; resumable: cases already in
       the JSON at the same mesh are kept)
 """
 
@@ -95,9 +96,9 @@ def summarise(path):
 FULL_START = {"SA": "rib", "AS": "gap"}  # the full pitch whose class SS holds the mode
 
 
-def run(geometry, rib_span, mesh, **options):
+def run(geometry, rib_span, mesh, max_steps=MAX_STEPS, **options):
     try:
-        path = solve_cap_3d(geometry, NeoHookean(), rib_span=rib_span, max_steps=MAX_STEPS,
+        path = solve_cap_3d(geometry, NeoHookean(), rib_span=rib_span, max_steps=max_steps,
                             **mesh, **options)
     except MetacapError as err:
         return {"class": None, "error": str(err)}
@@ -162,6 +163,9 @@ def main(argv=None):
     ap.add_argument("--n-phi", type=int, default=12)
     ap.add_argument("--n-theta", type=int, default=3)
     ap.add_argument("--only", default=None, help="comma-separated reading names")
+    ap.add_argument("--max-steps", type=int, default=MAX_STEPS,
+                    help="continuation steps of a full-pitch path (a point costs twice the half "
+                         "pitch's)")
     ap.add_argument("--verbose", action="store_true", help="every continuation step")
     args = ap.parse_args(argv)
     if args.verbose:
@@ -174,7 +178,9 @@ def main(argv=None):
     mesh = {"n_phi": args.n_phi, "n_theta": args.n_theta}
     res = load()
     res["conditions"] = {"material": "incompressible neo-Hookean, mu = 0.36 MPa",
-                         "bulk_ratio": 1000.0, "mesh": mesh, "sector": "half a rib pitch",
+                         "bulk_ratio": 1000.0, "mesh": mesh,
+                         "sector": "half a rib pitch (readings); a full pitch from a rib's "
+                                   "or a gap's middle (readings_full_pitch)",
                          "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}
     if "plain" in parts:
         plain = res.setdefault("plain", {})
@@ -214,8 +220,9 @@ def main(argv=None):
             g, span = reading_geometry(*name.split("/"))
             start = FULL_START[kinds[0]]  # the first rib-alternating mode to go unstable
             t0 = time.perf_counter()
-            full[name] = dict(run(g, span, mesh, sector=2 * math.pi / g.ribs, start=start),
-                              mesh_options=mesh,
+            full[name] = dict(run(g, span, mesh, max_steps=args.max_steps,
+                                  sector=2 * math.pi / g.ribs, start=start),
+                              mesh_options=mesh, max_steps=args.max_steps,
                               wall_s=round(time.perf_counter() - t0, 1))
             save(res)
             c = full[name]
