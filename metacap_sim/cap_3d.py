@@ -58,8 +58,12 @@ Measured (benchmarks/metacap_reading.py): the plain cap t/R = 0.075, first press
 11.283 / 11.539 / 11.599 kPa at 12 / 24 / 48 elements from pole to edge (observed order 2.09,
 Richardson 11.618 kPa: +1.5 % over the axisymmetric solid level, -6.3 % under the Kirchhoff
 shell level, which is 8 % stiff at this thickness); kappa/mu = 1e4 moves it by +0.09 %. The
-metacap at 10 x 2 elements (885 nodes, about 2 500 unknowns): 150-200 steps, 2-4 min of
-one core.
+metacap at 10 x 2 elements per half pitch (885 nodes, about 2 500 unknowns): 130-200 steps,
+2-4 min of one core with the four inertia counts (114 s on the cheapest reading); a full
+pitch has twice the unknowns and about 2.5 x the cost a step. Before the first bifurcation
+the full pitch's path equals the half pitch's to 1e-5 (both meshes hold the same elements),
+and the half pitch's rib-alternating count change and the full pitch's located bifurcation
+agree (2.53-2.67 mL against 2.60 mL on one reading).
 
 Limits: the classes of the half and the full pitch admit the modes n = k N / 2 and n = k N / 4
 only (N = 8: n = 2, 4, 6, 8, ... on a full pitch); the others (n odd for N = 8) need a quarter
