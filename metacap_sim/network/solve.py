@@ -89,8 +89,11 @@ class _Compiled:
         if mdl.level == "hybrid":  # inertial caps pass their folds: no branch events
             margin = FOLD_MARGIN if solver == "kvaerno5" else 0.0
             conds += tuple(_early(mdl.fold_value(k), margin) for k in range(len(mdl.caps)))
-        event = (dfx.Event(conds, root_finder=optx.Newton(rtol=1e-12, atol=1e-13))
-                 if conds else None)
+        # every condition is > 0 while its gate or branch holds: only a downward crossing is
+        # an event (a segment that starts on a gate's threshold, just switched, would
+        # otherwise stop again at once: an inertial cap ringing on it made 1e5 empty segments)
+        event = (dfx.Event(conds, root_finder=optx.Newton(rtol=1e-12, atol=1e-13),
+                           direction=(False,) * len(conds)) if conds else None)
 
         def setup(prm):
             tab = mdl.setup(prm)
