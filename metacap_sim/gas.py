@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .content import fixed_content_pressure
 from .errors import InputTypeError, SceneError
 from .inputs import as_instance, as_number, as_positive, show
 from .units import GAMMA_AIR, T_REF
@@ -50,7 +51,8 @@ class IdealGas:
         return "isothermal" if self.n == 1.0 else "polytropic"
 
     def pressure(self, p_s, v_s, v):
-        return p_s * (v_s / v) ** self.n
+        """p = p_s (V_s / V)^n [Pa] (:func:`~metacap_sim.content.fixed_content_pressure`)."""
+        return fixed_content_pressure(p_s, v_s, v, self.n)
 
     def bulk_modulus(self, p):
         return self.n * p

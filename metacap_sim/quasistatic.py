@@ -9,9 +9,10 @@ branch of its law (isothermal gas at the chamber temperature T); along the law t
 
 (x the cap volume change [m^3], P its law [Pa gauge], y the actuator volume with P_a(y) = P,
 y = 0 for P <= 0, y' = 1/P_a'(y)), and the devices give dm/dt = q(x) = sum_k r_k q_k(p),
-p = P0 + P(x) [Pa absolute], r_k = R_k / R for a source of another gas (as
-``dynamics.Model.content_flows``), each q_k from the device's own ``mass_flow`` method with the
-arguments ``dynamics.Model.flows`` passes it (a gated vent counts while x > opens_above). So
+p = P0 + P(x) [Pa absolute], r_k = R_k / R for a source of another gas (its content rate:
+an isothermal node's dC/dt = T sum R_i dm_i/dt, as in :mod:`metacap_sim.network.model`), each
+q_k from the device's own ``mass_flow`` method (a vent's from the chamber to ambient at P0 and
+T0, a gated vent counted while x > opens_above). So
 
     t(x) = t_start + integral_{x_start}^{x} m'(s) / q(s) ds                          [s]
 
@@ -283,9 +284,9 @@ class _Context:
         return tuple((np.asarray(x) > th) * 1.0 for th in self.thresholds)
 
     def flows(self, x, gate=None, p_gauge=None):
-        """Device flows [kg/s of each device's gas], shape x.shape + (devices,), as
-        ``dynamics.Model.flows`` computes them (isothermal chamber at T0; ``gate``: states of
-        the gated vents, default from x)."""
+        """Device flows [kg/s of each device's gas], shape x.shape + (devices,) (isothermal
+        chamber at T0; vents to ambient at P0 and T0; ``gate``: states of the gated vents,
+        default from x)."""
         if p_gauge is None:
             p_gauge, _ = self.pressure(x)
         p = self.p0 + p_gauge

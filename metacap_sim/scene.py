@@ -59,7 +59,7 @@ GASES = ("isothermal", "polytropic", "energy")
 CHAMBER_NUMBERS = ("volume", "n", "temperature", "wall_temperature", "heat_transfer",
                    "pressure")  # the Chamber's numbers that are parameters (scene-file keys)
 DERIVED_FIELDS = ("p0", "gas_constant")  # device fields that copy a scene-wide number
-MODELS = ("hybrid", "inertial")  # the JAX engine's levels (metacap_sim.dynamics)
+MODELS = ("hybrid", "inertial")  # the ODE levels (the network engine, metacap_sim.network)
 SCENE_MODELS = ("auto", "quasistatic") + MODELS  # what a scene may ask for
 
 

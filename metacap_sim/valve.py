@@ -31,8 +31,8 @@ An actuator on the same gas (the untethered swimmer's fins) adds its volume y(P)
 P_a(y) = P, to the gas volume: m(x) = (P0 + P(x)) (V0 + x + y(P(x))) / (R T); the stability
 limits are then the extrema of this m(x) and the landings its level crossings.
 
-Dynamic levels (:func:`dynamic_cycle`): the same valve as a scene of
-:mod:`metacap_sim.dynamics` (``hybrid`` or ``inertial``), run over several cycles; the
+Dynamic levels (:func:`dynamic_cycle`): the same valve as a one-chamber scene on the network
+engine (``hybrid`` or ``inertial``), run over several cycles; the
 period, charge and open times are read from the events after the start-up cycle(s).
 """
 
@@ -51,6 +51,7 @@ from .flow import Orifice, iso6358_mass_flow
 from .inputs import as_array, as_choice, as_count, as_instance, as_number, as_positive, show
 from .library import as_law
 from .numerics import jax_root
+from .scene import MODELS
 from .units import P_ATM, R_AIR, R_CO2, T_REF
 
 GASES = {"air": R_AIR, "co2": R_CO2}
@@ -659,32 +660,34 @@ def orifice_for_frequency(valve: Valve, inflow: float, frequency: float):
 
 
 # ---------------------------------------------------------------------------- dynamic levels
-DYNAMIC_MAX_STEPS = 512  # per segment (one branch of one cycle: measured 30-70 steps)
+# The cycle figures are differences of event times (t_discharge is 5-20 % of a period that
+# starts several periods into the run), so the runs take a tolerance 10x below the hybrid
+# default: at rtol 1e-8 the discharge time is off by 1.3e-5, at 1e-9 by 7e-7, for +10-30 %
+# run time (the reference valve at 5e-6 .. 2e-5 kg/s, against the quasi-static cycle)
+DYNAMIC_TOL = {"hybrid": (1e-9, 1e-11), "inertial": (1e-8, 1e-10)}
 SHORT_RUN = "the {model} run completed {n} cycle(s) after the start-up, fewer than {want}"
 
 
 def valve_scene(valve: Valve, inflow, *, inertance=None, damping_ratio=1.0, name="valve"):
-    """The valve as a :class:`~metacap_sim.scene.Scene` for :mod:`metacap_sim.dynamics`: the
+    """The valve as a one-chamber :class:`~metacap_sim.scene.Scene` for the ODE levels: the
     chamber (isothermal, gas constant of ``valve.gas``), the cap with ``inertance`` [Pa s^2/m^3]
     and ``damping_ratio`` (inertial model), the actuator if any, a source ``feed`` (a constant
     mass flow [kg/s], or a regulated supply through its inlet for a one-element
     :class:`SupplyInflow`) and the vent ``aperture``, gated open while x > x_open.
 
-    Another gas than air is handled as in the quasi-static model: the air-rated conductances
-    are multiplied by s = sqrt(R_air / R), since q_ISO6358 is proportional to C.
+    The conductances stay the air-rated ones: the engine scales each flow by the gas factor
+    of the gas it carries (:func:`~metacap_sim.flow.gas_factor`, the quasi-static model's
+    :attr:`Valve.flow_scale`).
     """
-    from dataclasses import replace
-
     from .flow import ConstantMassFlow, RegulatedSupply
     from .scene import Actuator, Cap, Chamber, Scene
 
     as_instance(valve, Valve, "valve")
-    s, r = valve.flow_scale, valve.gas_constant
+    r = valve.gas_constant
     if isinstance(inflow, SupplyInflow):
         feed = RegulatedSupply(pressure=float(inflow.pressure[0]), p0=valve.p0,
-                               orifice=replace(inflow.inlet,
-                                               conductance=inflow.inlet.conductance * s),
-                               temperature=valve.temperature, gas_constant=r)
+                               orifice=inflow.inlet, temperature=valve.temperature,
+                               gas_constant=r)
     else:
         rate = inflow.rate[0] if isinstance(inflow, MassInflow) else inflow
         feed = ConstantMassFlow(as_number(rate, "inflow", "kg/s"),
@@ -692,16 +695,14 @@ def valve_scene(valve: Valve, inflow, *, inertance=None, damping_ratio=1.0, name
     return Scene(chamber=Chamber(volume=valve.chamber, temperature=valve.temperature,
                                  wall_temperature=valve.temperature, gas_constant=r),
                  cap=Cap(valve.law, inertance=inertance, damping_ratio=damping_ratio),
-                 sources={"feed": feed},
-                 vents={"aperture": replace(valve.orifice,
-                                            conductance=valve.orifice.conductance * s)},
+                 sources={"feed": feed}, vents={"aperture": valve.orifice},
                  actuator=Actuator(valve.actuator) if valve.actuator is not None else None,
                  gates={"aperture": valve.open_dv}, name=name, p0=valve.p0)
 
 
 def cycle_from_run(run, skip=1):
-    """Cycle figures of a dynamic valve run (a :class:`~metacap_sim.dynamics.SimulationResult`
-    of a :func:`valve_scene`), averaged over the n complete cycles after ``skip`` start-up
+    """Cycle figures of a dynamic valve run (the
+    :class:`~metacap_sim.network.results.NetworkResult` of a :func:`valve_scene`), averaged over the n complete cycles after ``skip`` start-up
     cycles. A cycle runs from one snap-back to the next (t_b,j-1 .. t_b,j), so
 
         T = (t_b,last - t_b,skip-1) / n,   t_discharge = mean(t_b,j - t_s,j)  (snap t_s,j),
@@ -740,16 +741,18 @@ def cycle_from_run(run, skip=1):
 
 def dynamic_runs(valve: Valve, inflow, *, model="hybrid", cycles=4, skip=1,
                  inertance=None, damping_ratio=1.0, **options):
-    """Time-domain runs of the valve at each inflow, in one vmapped
-    :func:`metacap_sim.dynamics.sweep` of ``model`` (``"hybrid"`` or ``"inertial"``).
+    """Time-domain runs of the valve at each inflow, all in one vmapped
+    :func:`metacap_sim.simulation.sweep` of ``model`` (``"hybrid"`` or ``"inertial"``) over
+    the feed's rate (or supply pressure).
 
     The quasi-static cycle sets the horizon t1 = 1.25 (skip + cycles + 1) T_qs (the first
     charge starts from ambient) and the regime: an inflow for which it does not oscillate is
     not simulated. Returns (quasi-static :class:`ValveResult`, list of
-    :class:`~metacap_sim.dynamics.SimulationResult` or None per inflow). ``options`` go to
-    the sweep (solver, rtol, atol, max_steps).
+    :class:`~metacap_sim.network.results.NetworkResult` or None per inflow). ``options`` go
+    to the sweep (solver, rtol, atol, max_steps; the tolerances default to
+    :data:`DYNAMIC_TOL`).
     """
-    from .dynamics import MODELS, sweep
+    from .simulation import sweep
 
     as_instance(valve, Valve, "valve")
     as_choice(model, MODELS, "model")
@@ -762,15 +765,14 @@ def dynamic_runs(valve: Valve, inflow, *, model="hybrid", cycles=4, skip=1,
     if not idx.size:
         return qs, runs
     t1 = 1.25 * (skip + cycles + 1) * float(np.max(qs.period[idx]))
-    segments = 2 * int(math.ceil(t1 / float(np.min(qs.period[idx])))) + 4
-    segments = 8 * int(math.ceil(segments / 8))  # few distinct shapes: fewer compiles
     mass_flow = isinstance(inflow, MassInflow)
     values = inflow.rate[idx] if mass_flow else inflow.pressure[idx]
     scene = valve_scene(valve, inflow.take(idx[:1]), inertance=inertance,
                         damping_ratio=damping_ratio)
-    options = {"max_steps": DYNAMIC_MAX_STEPS, **options}
+    if options.get("rtol") is None and options.get("atol") is None:
+        options = {**options, "rtol": DYNAMIC_TOL[model][0], "atol": DYNAMIC_TOL[model][1]}
     done = sweep(scene, t1, "feed.rate" if mass_flow else "feed.pressure", values, model=model,
-                 max_segments=segments, **options)
+                 **options)
     for i, run in zip(idx, done):
         runs[i] = run
     return qs, runs

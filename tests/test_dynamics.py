@@ -1,4 +1,6 @@
-"""Time-domain physics against closed forms, conservation laws and the quasi-static model.
+"""Time-domain physics of one chamber on the network engine (the hybrid and inertial levels:
+``model`` is given, since ``auto`` would take the quadrature for most of these scenes) against
+closed forms, conservation laws and the algebraic snap.
 
 Compiles are the cost here: scenes that share a structure (laws, gas model, device types)
 share one compiled solver, so the analytic tests vary only numbers.
@@ -10,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from metacap_sim.dynamics import simulate, sweep
+from metacap_sim.simulation import simulate, sweep
 from metacap_sim.errors import SceneError, SolverError
 from metacap_sim.flow import ConstantMassFlow, Orifice
 from metacap_sim.pvlaw import PVLaw
@@ -77,7 +79,7 @@ def test_linear_cap_closed_form():
     """(P0 + k x)(V0 + x) = (m0 + q t) R T: the quadratic in x."""
     q, v0 = 2e-5, 50e-6
     scene = Scene(chamber=Chamber(volume=v0), cap=Cap(LINEAR), sources={"feed": ConstantMassFlow(q)})
-    s = simulate(scene, 1.0).series
+    s = simulate(scene, 1.0, model="hybrid").series
     m = P_ATM * v0 / RT + q * s["t"]
     bq = P_ATM + LINEAR_K * v0
     x = (-bq + np.sqrt(bq**2 - 4 * LINEAR_K * (P_ATM * v0 - m * RT))) / (2 * LINEAR_K)
@@ -92,7 +94,7 @@ def gripper():
 
 @pytest.fixture(scope="module")
 def hybrid_run(gripper):
-    return simulate(gripper, 1.0)
+    return simulate(gripper, 1.0, model="hybrid")
 
 
 @pytest.fixture(scope="module")
@@ -168,10 +170,11 @@ def test_inertial_tends_to_hybrid_as_inertance_vanishes(gripper, hybrid_run):
 
 def test_vmap_over_chamber_volume_equals_single_runs(gripper):
     volumes = [10e-6, 30e-6]
-    batch = sweep(gripper, 1.5, "chamber.volume", volumes)
+    batch = sweep(gripper, 1.5, "chamber.volume", volumes, model="hybrid")
     for v0, res in zip(volumes, batch):
         single = simulate(dataclasses.replace(
-            gripper, chamber=dataclasses.replace(gripper.chamber, volume=v0)), 1.5)
+            gripper, chamber=dataclasses.replace(gripper.chamber, volume=v0)), 1.5,
+            model="hybrid")
         assert len(res.events) == len(single.events) == 1
         for key in ("t_s", "dv_before_m3", "dv_after_m3"):
             assert res.events[0][key] == pytest.approx(single.events[0][key], rel=1e-10)
@@ -180,14 +183,13 @@ def test_vmap_over_chamber_volume_equals_single_runs(gripper):
 
 
 def test_failed_solve_raises_with_a_hint(gripper):
-    with pytest.raises(SolverError, match="maximum number of solver steps.*another solver"):
+    with pytest.raises(SolverError, match="maximum number of solver steps.*try solver="):
         simulate(gripper, 1.0, max_steps=8)
 
 
 def test_bad_options_raise_scene_error(gripper):
     with pytest.raises(SceneError, match="kvaerno5"):
         simulate(gripper, 1.0, solver="kvearno5")
-    with pytest.raises(SceneError, match="model='inertial'"):
-        simulate(dataclasses.replace(
-            gripper, chamber=dataclasses.replace(gripper.chamber, gas="energy")), 1.0)
+    with pytest.raises(SceneError, match="rtol"):
+        simulate(gripper, 1.0, rtol=2.0)
     assert math.isfinite(gripper.cap.default_inertance())

@@ -8,10 +8,10 @@ The layers, lowest first (a module may import its own layer and those below):
   content law, species, CSV output;
 - laws: what a cap or an actuator is (P-V laws, interpolation, features, loaders, paths,
   the shipped library, families, the cap models from geometry);
-- physics: gas models, flow devices, waveforms, the one-chamber gas physics;
+- physics: gas models, flow devices, waveforms;
 - scene: what a scene is (components, networks, scene files);
 - levels: what holds at an instant or over time (algebraic snap, snap on a path, coupling,
-  the quadrature, the hybrid and inertial engines);
+  the quadrature, the network engine that runs the hybrid and inertial levels);
 - apps: simulate, valve, swimmer, landscapes, fit, figures;
 - cli.
 """
@@ -28,11 +28,11 @@ LAYERS = {
     "laws": ["interpolation", "features", "pvlaw", "loaders", "library", "path", "family",
              "shell_geometry", "shell", "cap_solid", "cap_modes", "cap_load", "cap_sector",
              "cap_3d", "force_law"],
-    "physics": ["gas", "flow", "waveform", "chamber"],
+    "physics": ["gas", "flow", "waveform"],
     "scene": ["scene", "network.description", "network.scene_file", "network.tables",
               "network.events", "network.peers",
               "network.model", "network.results", "impact_scene"],
-    "levels": ["snap", "path_snap", "coupling", "quasistatic", "shared_gas", "dynamics",
+    "levels": ["snap", "path_snap", "coupling", "quasistatic", "shared_gas",
                "network.solve",
                "network", "impact"],
     "apps": ["simulation", "valve", "swimmer", "landscape", "cap_landscape", "fit", "plotting",

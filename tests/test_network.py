@@ -667,11 +667,6 @@ def _negative_tube(d):
     d["components"]["channel"]["length"] = "-60 mm"
 
 
-def _two_caps(d):
-    d["components"]["cap2"] = {"type": "cap", "law": "swimmer_cap"}
-    d["connections"].append({"from": "cap2", "to": "left"})
-
-
 def _gate_without_cap(d):
     d["components"]["vent"] = {"type": "orifice", "conductance": "0.1 dm3/(s*bar)",
                                "opens_above": "5 mL"}
@@ -694,7 +689,6 @@ def test_network_toml_builds():
 @pytest.mark.parametrize("mutate, names", [
     (_unknown_chamber, ("nowhere",)),
     (_negative_tube, ("channel", "length")),
-    (_two_caps, ("left", "caps")),
     (_gate_without_cap, ("vent", "opens_above")),
     (_gate_unknown_cap, ("vent", "lid")),
 ])

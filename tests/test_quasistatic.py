@@ -22,15 +22,15 @@ from metacap_sim.units import P_ATM, R_AIR, T_REF
 
 @pytest.fixture(scope="module")
 def hybrid():
-    """Tight hybrid reference runs (JAX; each compiles once), cached per scene name."""
-    from metacap_sim import dynamics
+    """Tight hybrid reference runs (JAX, the network engine; each compiles once), cached per
+    scene name."""
+    from metacap_sim.simulation import simulate
 
     cache = {}
 
     def run(name):
         if name not in cache:
-            cache[name] = dynamics.simulate(load_scene(name), model="hybrid", rtol=1e-10,
-                                            atol=1e-12)
+            cache[name] = simulate(load_scene(name), model="hybrid", rtol=1e-10, atol=1e-12)
         return cache[name]
 
     return run

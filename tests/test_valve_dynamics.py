@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from metacap_sim.dynamics import simulate, sweep
+from metacap_sim.simulation import simulate, sweep
 from metacap_sim.flow import Orifice
 from metacap_sim.network.scene_file import load_scene
 from metacap_sim.valve import (SupplyInflow, Valve, cycle_from_run, dynamic_cycle, dynamic_runs,
@@ -32,7 +32,7 @@ def test_hybrid_frequency_matches_quasistatic(valve, hybrid):
     assert res.model == "hybrid" and np.all(res.oscillates)
     assert np.all(res.cycles >= 4)
     # the target is 0.5 %; both levels solve the same equations, so they agree to
-    # the ODE tolerance (measured: 2e-8 .. 2e-7)
+    # the ODE tolerance (valve.DYNAMIC_TOL; measured: 1e-7 .. 7e-7)
     np.testing.assert_allclose(res.frequency, qs.frequency, rtol=1e-5)
     np.testing.assert_allclose(res.t_discharge, qs.t_discharge, rtol=1e-5)
     np.testing.assert_allclose(res.duty, qs.duty, rtol=1e-5)
@@ -72,8 +72,7 @@ def test_inertial_period_tends_to_hybrid_like_m_one_third(valve, hybrid):
     inertances = np.array([1e3, 1e2, 1e1])
     scene = valve_scene(valve, q)
     t1 = 4.5 * quasistatic_cycle(valve, q).period[0]
-    runs = sweep(scene, t1, "cap.inertance", inertances, model="inertial", max_segments=16,
-                 max_steps=4096)
+    runs = sweep(scene, t1, "cap.inertance", inertances, model="inertial", max_steps=4096)
     periods = np.array([cycle_from_run(r)["period"] for r in runs])
     excess = periods / t_hybrid - 1
     assert np.all(excess > 0) and np.all(np.diff(excess) < 0)
@@ -99,7 +98,7 @@ def test_gate_opening_inside_a_branch_is_an_event(law):
         return float(valve.mass_slope(x) / (q - valve.outflow(valve.p0 + law.pressure(x))))
 
     t_snap = t_open + quad(rate, valve.open_dv, x_s, epsrel=1e-12)[0]
-    run = simulate(valve_scene(valve, q), t_snap + 0.05)
+    run = simulate(valve_scene(valve, q), t_snap + 0.05, model="hybrid")
     opened, snap = run.events[:2]
     assert opened["kind"] == "vent_open" and snap["kind"] == "snap"
     assert opened["dv_m3"] == pytest.approx(valve.open_dv, rel=1e-9)
@@ -122,7 +121,7 @@ def test_shipped_valve_scene_is_the_quasistatic_valve(law):
     assert scene.gates["aperture"] == pytest.approx(valve.open_dv, rel=1e-9)
     qs = quasistatic_cycle(valve, SupplyInflow(supply.pressure, supply.orifice))
     assert qs.frequency[0] == pytest.approx(1.0, abs=0.01)
-    got = cycle_from_run(simulate(scene))
+    got = cycle_from_run(simulate(scene, model="hybrid"))
     assert got["cycles"] >= 3
     assert got["period"] == pytest.approx(qs.period[0], rel=1e-5)
     assert got["mass"] == pytest.approx(qs.mass_per_cycle[0], rel=1e-5)

@@ -16,8 +16,10 @@ from .tables import hermite
 class NetworkResult(TableResult):
     """``t`` [s]; ``nodes[NAME]``: ``p_gauge`` [Pa], ``temperature`` [K], ``volume`` [m^3],
     ``mass`` [kg] per species (columns in ``species`` order); ``elements[NAME]``: ``dv``
-    [m^3] of each cap and actuator; ``flows[NAME]``: ``q`` [kg/s] of each edge (a -> b) and
-    source (into its node), and ``delivered`` [kg] of each source; ``events``; ``stats``."""
+    [m^3] of each cap and actuator (inertial caps also ``rate`` [m^3/s], ``accel``
+    [m^3/s^2], ``work_gas`` and ``work_dissipated`` [J]); ``flows[NAME]``: ``q`` [kg/s] of
+    each edge (a -> b) and source (into its node), and ``delivered`` [kg] of each source;
+    ``events`` (a snap's also ``gas_mass_kg``, its node's gas); ``stats``."""
 
     scene: str
     model: str
@@ -80,7 +82,10 @@ class NetworkResult(TableResult):
             e["dv"] = e["dv"][:n]
         if mdl.level == "inertial":  # the caps' rates and accelerations at the points
             for k, (_, name, _) in enumerate(mdl.caps):
-                elements[name].update(rate=ob["v"][:, k], accel=ob["a"][:, k])
+                w_ref = float(tab["caps"][k]["w_ref"])
+                elements[name].update(rate=ob["v"][:, k], accel=ob["a"][:, k],
+                                      work_gas=ys["w"][:, k, 0] * w_ref,
+                                      work_dissipated=ys["w"][:, k, 1] * w_ref)
         flows = {}
         for e, edge in enumerate(net.edges):
             flows[edge.name] = {"q": ob["q_edges"][:, e]}
@@ -108,6 +113,10 @@ class NetworkResult(TableResult):
             ev["p_pa"] = float(node["p_gauge"][min(i, n - 1)])
             if ev["kind"].startswith("snap"):
                 ev["p_after_pa"] = float(node["p_gauge"][min(i + 1, n - 1)])
+        for ev in (e for e in events if e["kind"].startswith("snap")):  # the mass is
+            # continuous through a snap: the node's at the snap time
+            ev["gas_mass_kg"] = float(np.interp(ev["t_s"], ts,
+                                                nodes[ev["node"]]["mass"].sum(axis=1)))
         stats = {**stats, "observe_s": time.perf_counter() - start, "points": n}
         tube_warnings = _tube_warnings(net, ts, nodes, flows, p0)
         if tube_warnings:
@@ -167,7 +176,9 @@ class NetworkResult(TableResult):
         :meth:`Network.from_scene` builds it) under the one-chamber keys (SI): ``t``,
         ``p_gauge``, ``cap_dv``, ``cap_rate`` and ``cap_accel`` (the inertial cap's; 0 for a
         quasi-static one), ``actuator_dv`` (the sum), ``gas_mass`` (every species),
-        ``temperature``, ``volume``, ``flows`` and ``delivered`` (points, devices) into the
+        ``temperature``, ``volume``, ``work_gas`` and ``work_dissipated`` (the inertial
+        cap's works [J], see :meth:`NetworkModel.cap_motion`), ``flows`` and ``delivered``
+        (points, devices) into the
         chamber in :attr:`device_names` order (a vent's delivered mass by the mass balance
         m(t) - m(0) = sum of the deliveries, so for one vent at most), ``gates`` (points,
         gated vents)."""
@@ -198,6 +209,8 @@ class NetworkResult(TableResult):
                "flows": np.stack(flows, axis=1) if flows else np.zeros((self.t.size, 0)),
                "delivered": (np.stack(delivered, axis=1) if delivered
                              else np.zeros((self.t.size, 0)))}
+        if caps and "work_gas" in caps[0]:
+            out.update(work_gas=caps[0]["work_gas"], work_dissipated=caps[0]["work_dissipated"])
         if self.gates is not None and self.gates.shape[1]:
             out["gates"] = self.gates
         return out
