@@ -85,8 +85,9 @@ def solver_options(command):
     ``--atol`` and ``--max-steps`` (None: the model's default)."""
     for option in reversed((
             click.option("--solver", default=None,
-                         help="diffrax solver: tsit5, dopri5, dopri8, kvaerno5 (default: "
-                              "tsit5 for hybrid, kvaerno5 for inertial)."),
+                         help="diffrax solver: auto, tsit5, dopri5, dopri8, kvaerno5 "
+                              "(default: auto for hybrid, Tsit5 or Kvaerno5 from the "
+                              "network's time constants; kvaerno5 for inertial)."),
             click.option("--rtol", type=float, default=None, help="Relative tolerance."),
             click.option("--atol", type=float, default=None,
                          help="Absolute tolerance (scaled states)."),
