@@ -392,7 +392,9 @@ def test_valve_scene_cycles_agree_with_the_one_chamber_engines():
 
 
 # one-chamber engine's inertial snap of gripper_10mL at damping ratio 0.3 (default
-# tolerances, recorded before that engine was retired): onset, landing, rise, overshoot
+# tolerances, recorded before that engine was retired): onset, landing, rise, overshoot;
+# t_s, t10_s and t90_s re-recorded on the network engine when Kvaerno5's Newton came to stop
+# on its rate of convergence (1.2e-9 .. 3.7e-9 from the retired engine's, rtol 1e-7)
 INERTIAL_SNAP_10ML = {"t_s": 0.7259759352114702, "dv_before_m3": 5.217098097928992e-06,
                       "dv_after_m3": 1.2832203397436474e-05, "t10_s": 0.7286799067074801,
                       "t90_s": 0.7298309674935655, "duration_s": 0.0011510608411776646,
