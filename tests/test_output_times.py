@@ -131,11 +131,11 @@ def test_inertial_events_do_not_depend_on_the_output_grid(gripper, inertial_step
 
 def test_sweep_lanes_share_the_output_times(gripper):
     volumes, times = [10e-6, 30e-6], np.linspace(0.0, 1.5, 4)
-    batch = sweep(gripper, 1.5, "chamber.volume", volumes, save_at=times)
+    batch = sweep(gripper, 1.5, "chamber.volume", volumes, save_at=times, model="hybrid")
     for v0, res in zip(volumes, batch):
         single = simulate(dataclasses.replace(
             gripper, chamber=dataclasses.replace(gripper.chamber, volume=v0)), 1.5,
-            save_at=times)
+            save_at=times, model="hybrid")
         assert res.series["t"] == pytest.approx(single.series["t"], rel=1e-10)
         assert res.series["p_gauge"] == pytest.approx(single.series["p_gauge"], rel=1e-10)
         assert res.events[0]["t_s"] == pytest.approx(single.events[0]["t_s"], rel=1e-10)

@@ -168,7 +168,9 @@ def test_simulate_csv_has_no_repeated_rows_and_plots_svg(run_cli, tmp_path):
 def test_valve_solver_options_are_forwarded_and_named_in_the_remedy(run_cli):
     code, help_text, _ = run_cli("valve", "--help")
     assert code == 0
-    code, _, err = run_cli(*VALVE, "--model", "hybrid", "--max-steps", "3")
+    # an explicit solver (auto would take Kvaerno5 for a budget of 3 steps, and then not
+    # name another solver in the remedy)
+    code, _, err = run_cli(*VALVE, "--model", "hybrid", "--solver", "tsit5", "--max-steps", "3")
     assert one_line_error(code, err) and "now 3" in err
     named = set(re.findall(r"--[a-z][a-z-]+", err))
     assert "--solver" in named and named <= set(re.findall(r"--[a-z][a-z-]+", help_text))

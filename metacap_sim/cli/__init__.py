@@ -7,6 +7,7 @@ input.
 """
 
 import os
+import re
 import sys
 import warnings
 
@@ -42,6 +43,15 @@ def show_warning(message, category, filename, lineno, file=None, line=None):
     click.echo(f"metacap-sim: warning: {text}", err=True)
 
 
+def _cli_names(message):
+    """``message`` of the library with the solver options it names as the command's options
+    (``solver='kvaerno5'`` -> ``--solver kvaerno5``, ``rtol`` -> ``--rtol``, ``max_steps`` ->
+    ``--max-steps``), so that a remedy names what the user can type."""
+    message = re.sub(r"(?<![-\w])solver='(\w+)'", r"--solver \1", message)
+    message = re.sub(r"(?<![-\w])(rtol|atol)\b", r"--\1", message)
+    return re.sub(r"(?<![-\w])max_steps\b", "--max-steps", message)
+
+
 def main(argv=None):
     """Entry point of the console script."""
     # In equinox's default error mode diffrax checks output times (--dt, --times) through a
@@ -67,7 +77,7 @@ def main(argv=None):
         except click.ClickException as err:
             fail(err.format_message())
         except MetacapError as err:
-            fail(str(err))
+            fail(_cli_names(str(err)))
         except OSError as err:  # an output file that cannot be written
             fail(f"{err.filename or 'output'}: {err.strerror or err}")
         finally:  # the library is silent again for a caller that goes on in this process

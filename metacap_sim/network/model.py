@@ -781,9 +781,11 @@ class NetworkModel:
             _, tab, branch, gate = args
             ct, gt = tab["caps"][k], tab["gates"][g]
             sign = 2.0 * gate[g] - 1.0
-            if self.level == "inertial":
+            if self.level == "inertial":  # in 1e-3 dV_max: through a snap x moves at up
+                # to ~500 dV_max/s, and Newton's |value| < 1e-13 must stay above the float
+                # resolution of the value, |d value/dt| eps t (6e-13 at t = 5.6 s unscaled)
                 x_ref = self.caps[k][2].dv_max
-                return sign * (y["x"][k] - gt["x"] / x_ref)
+                return 1e-3 * sign * (y["x"][k] - gt["x"] / x_ref)
             c = y["c"][j] * tab["nodes"][j]["c0"]
             on = jnp.where(branch[k] == 0, gt["x"] < jnp.where(ct["fold"], ct["x_a"], 1e30),
                            gt["x"] > ct["x_b"])

@@ -92,10 +92,9 @@ class _Compiled:
         # every condition is > 0 while its gate or branch holds: only a downward crossing is
         # an event (a segment that starts on a gate's threshold, just switched, would
         # otherwise stop again at once: an inertial cap ringing on it made 1e5 empty segments).
-        # Newton's residual test takes atol 1e-10: through an inertial snap a gate's value
-        # moves at ~500/s, so float resolution of t (eps t) puts it at ~1e-12 by t = 10 s
-        # (1e-13 failed at t = 5.6 s); the time step test, 1e-12 t, still holds the time
-        event = (dfx.Event(conds, root_finder=optx.Newton(rtol=1e-12, atol=1e-10),
+        # (Newton stops at |value| < 1e-13: see NetworkModel.gate_value for the inertial
+        # gates, whose values are scaled to keep that above the float resolution of t)
+        event = (dfx.Event(conds, root_finder=optx.Newton(rtol=1e-12, atol=1e-13),
                            direction=(False,) * len(conds)) if conds else None)
 
         def setup(prm):
