@@ -1,4 +1,4 @@
-"""The cap under an apex load (metacap_sim.cap_load): the cost of one F-delta curve on each
+"""The cap under an apex load (metacap_sim.laws.cap_load): the cost of one F-delta curve on each
 cap level, and the two levels' force maximum side by side.
 
 Case: the thin cap of the Reissner check (plain, R = 30 mm, t = 0.3 mm, phi = 30 deg,
@@ -33,8 +33,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from common import dump
 
-from metacap_sim.cap_load import apex_load_curve, reissner_stiffness
-from metacap_sim.shell import DEG, CapGeometry, NeoHookean
+from metacap_sim.laws.cap_load import apex_load_curve, reissner_stiffness
+from metacap_sim.laws.shell import DEG, CapGeometry, NeoHookean
 
 MU = 0.36e6
 CAP = CapGeometry.plain(radius=0.030, angle=30 * DEG, thickness=0.3e-3)

@@ -26,8 +26,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 import numpy as np  # noqa: E402
 
 from common import RESULTS, dump  # noqa: E402
-from metacap_sim.cap_landscape import MEASURES, cap_landscape  # noqa: E402
-from metacap_sim.landscape import plot_landscape  # noqa: E402
+from metacap_sim.apps.cap_landscape import MEASURES, cap_landscape  # noqa: E402
+from metacap_sim.apps.landscape import plot_landscape  # noqa: E402
 
 R = 0.030
 RATIOS = np.linspace(0.0, 0.33, 5)  # t_c/R and t_r/R, as --grid t_c=0:0.33:5 gives them

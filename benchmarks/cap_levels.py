@@ -1,5 +1,5 @@
 """The two levels of the cap model side by side: the axisymmetric Kirchhoff shell
-(metacap_sim.shell) and the axisymmetric solid (metacap_sim.cap_solid), accuracy against cost
+(metacap_sim.laws.shell) and the axisymmetric solid (metacap_sim.laws.cap_solid), accuracy against cost
 on the first pressure maximum, and the paper's metacap with the solid level.
 
 Cases (incompressible neo-Hookean, mu = 0.36 MPa, R = 30 mm, phi = 57.85 deg):
@@ -47,7 +47,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from common import RESULTS, dump
 
-from metacap_sim.shell import CapGeometry, NeoHookean, solve_cap
+from metacap_sim.laws.shell import CapGeometry, NeoHookean, solve_cap
 
 MU = 0.36e6
 SHELL = [30, 60, 120, 240, 480]

@@ -52,7 +52,7 @@ LANDSCAPE_LAWS, LANDSCAPE_V0 = 10, 1000  # 10,000 (law, V0) snap points
 def family(folder):
     """A family of LANDSCAPE_LAWS laws: the shipped metacap law with its pressures scaled by
     1 + 0.05 k, each file with its coordinate line ``# t_c: k mm``."""
-    from metacap_sim.library import data_dir
+    from metacap_sim.laws.library import data_dir
 
     rows = (data_dir() / "pv_curves" / "metacap_fig1.csv").read_text().splitlines()
     table = [r for r in rows if not r.startswith("#")]

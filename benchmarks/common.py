@@ -1,7 +1,7 @@
 """Shared machinery of the speed/accuracy benchmarks (not part of the test suite).
 
 Two kinds of runner solve THE SAME equations, the scaled JAX vector field of
-:class:`metacap_sim.network.model.NetworkModel` (a one-chamber scene as its one-node
+:class:`metacap_sim.levels.network_model.NetworkModel` (a one-chamber scene as its one-node
 network, ``Network.from_scene``):
 
 - :class:`OurRunner`: the network engine's ``simulate_network`` (what ``simulate`` runs for
@@ -10,7 +10,7 @@ network, ``Network.from_scene``):
   checks, ``SolverError``). ``check_against_simulate`` verifies that it reproduces
   ``simulate``.
 - :class:`ScipyRunner`: ``scipy.integrate.solve_ivp`` on the public
-  ``network.peers.flat_problem`` (``NetworkModel.vector_field`` flattened to a vector and
+  ``levels.network_peers.flat_problem`` (``NetworkModel.vector_field`` flattened to a vector and
   jitted, with the analytic Jacobian ``jax.jacfwd`` of it, for Radau/BDF/LSODA); the
   hybrid model's snaps are terminal ``solve_ivp`` events on the cap's fold value followed by a
   restart on the other branch at the same state (the jump is a change of branch at fixed gas
@@ -32,8 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from metacap_sim import simulate
-from metacap_sim.network import Network, simulate_network
-from metacap_sim.network.peers import flat_problem
+from metacap_sim.network.description import Network
+from metacap_sim.solve.run import simulate_network
+from metacap_sim.levels.network_peers import flat_problem
 
 RESULTS = Path(__file__).parent / "results"
 TOLERANCES = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10]
@@ -112,7 +113,7 @@ def check_against_simulate(scene, model, solver, t1, rtol):
 
 # ============================================================================ scipy peers
 class ScipyRunner:
-    """solve_ivp on the model's JAX vector field (``network.peers.flat_problem``: jitted, with
+    """solve_ivp on the model's JAX vector field (``levels.network_peers.flat_problem``: jitted, with
     the Jacobian by jax.jacfwd)."""
 
     def __init__(self, scene, model, t1, prm_overrides=None):

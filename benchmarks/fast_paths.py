@@ -42,7 +42,7 @@ def cold(args, repeat, env=None):
 def vmap_designs():
     from metacap_sim import simulate, sweep
     from metacap_sim.network.scene_file import load_scene
-    from metacap_sim.network.solve import DEFAULT_SOLVER
+    from metacap_sim.solve.run import DEFAULT_SOLVER
 
     scene = load_scene("gripper_90mL")
     v0 = np.linspace(30e-6, 120e-6, N)

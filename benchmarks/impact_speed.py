@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from metacap_sim.force_law import ForceLaw, get_force_law
-from metacap_sim.impact import simulate_impact, threshold_speed
-from metacap_sim.impact_scene import ForceCap, ImpactScene, Impactor
+from metacap_sim.laws.force_law import ForceLaw, get_force_law
+from metacap_sim.levels.impact import simulate_impact, threshold_speed
+from metacap_sim.network.impact_scene import ForceCap, ImpactScene, Impactor
 from metacap_sim.network.scene_file import load_scene
 
 sys.path.insert(0, str(Path(__file__).parent))

@@ -74,7 +74,7 @@ def cold(args, repeat=REPEAT):
 
 def stages(path):
     from metacap_sim import load_law, predict_snap
-    from metacap_sim.loaders import _read_csv
+    from metacap_sim.laws.loaders import _read_csv
 
     out = {}
     start = time.perf_counter()

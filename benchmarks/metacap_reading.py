@@ -3,7 +3,7 @@
 The paper gives the metacap's dimensions (R = 30 mm, phi = 57.85 deg, t/R = 0.075,
 phi_o = 5 deg, phi_c = 8 deg, t_c/R = 0.133, N = 8 radial ribs, phi_r = 47.85 deg,
 theta_r = 35 deg, t_r/R = 0.267) but not what some of them mean. Each reading below is one
-choice of four, traced with the 3-D level (metacap_sim.cap_3d: half a rib pitch, discrete
+choice of four, traced with the 3-D level (metacap_sim.laws.cap_3d: half a rib pitch, discrete
 ribs, Q2/P1-disc, volume control with arc length, the tangent's negative eigenvalues in the four
 parity classes at every point; incompressible neo-Hookean, mu = 0.36 MPa, kappa/mu = 1000; no
 constant tuned). Where the half pitch meets a rib-alternating bifurcation (class SA: fields
@@ -44,9 +44,9 @@ from pathlib import Path
 
 import numpy as np
 
-from metacap_sim.cap_3d import solve_cap_3d
+from metacap_sim.laws.cap_3d import solve_cap_3d
 from metacap_sim.errors import MetacapError
-from metacap_sim.shell_geometry import DEG, CapGeometry, NeoHookean
+from metacap_sim.laws.shell_geometry import DEG, CapGeometry, NeoHookean
 
 OUT = Path(__file__).parent / "results" / "metacap_reading.json"
 R = 0.030

@@ -55,9 +55,10 @@ import numpy as np
 from common import RESULTS, dump, time_at_error
 
 from metacap_sim import load_scene
-from metacap_sim.network import Network, simulate_network
+from metacap_sim.network.description import Network
+from metacap_sim.solve.run import simulate_network
 from metacap_sim.numerics import law_grid
-from metacap_sim.species import air
+from metacap_sim.physics.species import air
 
 SCENE = "swimmer_channel"
 TIMES = np.array([0.5, 1.0, 1.5, 1.58, 1.6, 1.65, 2.0, 3.0])  # fixed output times [s]
@@ -248,7 +249,7 @@ class Textbook:
 # ============================================================================ cold start
 COLD_CODE = ("import time, json; t0 = time.perf_counter(); "
              "from metacap_sim import load_scene; "
-             "from metacap_sim.network import simulate_network; "
+             "from metacap_sim.solve.run import simulate_network; "
              "t_imp = time.perf_counter(); "
              f"net = load_scene('{SCENE}'); "
              "t_load = time.perf_counter(); "
@@ -467,7 +468,7 @@ def main():
 
 
 def gripper():
-    from metacap_sim.quasistatic import simulate_quasistatic
+    from metacap_sim.levels.quasistatic import simulate_quasistatic
 
     scene = load_scene("gripper_90mL")
     t1 = float(scene.t1)

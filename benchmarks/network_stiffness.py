@@ -7,7 +7,7 @@ the dead node behind the wide short tube one of about 15 us per mL of V_d (0.3 u
 0.02 mL), so the stiffness ratio grows as 1/V_d.
 
 For V_d in {2, 0.2, 0.02, 0.002} mL, every solver of the network's table
-(``metacap_sim.network.solve.SOLVERS``) and ``auto`` (the hybrid default: Tsit5 or Kvaerno5
+(``metacap_sim.solve.run.SOLVERS``) and ``auto`` (the hybrid default: Tsit5 or Kvaerno5
 from the Jacobian's time constants; its row also gives the choice) and two tolerances (rtol 1e-5 / atol 1e-7 and the
 hybrid default rtol 1e-8 / atol 1e-10, the default step budget): accepted and rejected steps,
 the error of the node pressures at 21 output times against a scipy Radau reference (the same
@@ -33,7 +33,7 @@ redraws the figure from the JSON. Not run by the tests.
 
 ``--root-finders`` (an experiment on the engine's internals, not the default run; about
 3 compiles): Kvaerno5 at V_d = 0.02 mL with three root finders for its stages, put in place
-of ``network.solve._solver`` for the run: ``chord`` (diffrax's VeryChord, the engine's choice
+of ``solve.run._solver`` for the run: ``chord`` (diffrax's VeryChord, the engine's choice
 for the hybrid level before issue 20), ``newton`` (``optx.Newton(rtol, atol)``: its default Cauchy test asks
 |residual| < atol in f-space, below the round-off floor ||J|| eps |y| once a node's time
 constant is under eps |y| / atol ~ 2 us) and ``newton_rate`` (the same Newton stopped by its
@@ -53,10 +53,11 @@ import numpy as np
 
 from metacap_sim import load_scene
 from metacap_sim.errors import SolverError
-from metacap_sim.flow import Tube
-from metacap_sim.network import Edge, Network, Node, simulate_network
-from metacap_sim.network.solve import SOLVERS
-from metacap_sim.species import air
+from metacap_sim.physics.flow import Tube
+from metacap_sim.network.description import Edge, Network, Node
+from metacap_sim.solve.run import simulate_network
+from metacap_sim.solve.run import SOLVERS
+from metacap_sim.physics.species import air
 from metacap_sim.units import P_ATM
 
 RESULTS = Path(__file__).parent / "results"
@@ -200,7 +201,7 @@ def untethered_channel(log=print):
 def auto_overhead(log=print):
     """Warm medians of ``auto`` and ``tsit5`` side by side on the non-stiff OVERHEAD_SCENES,
     and the first call of ``auto`` after Tsit5's (the Jacobian's trace and compile)."""
-    from metacap_sim.network import Network
+    from metacap_sim.network.description import Network
 
     rows = []
     for name in OVERHEAD_SCENES:
@@ -234,7 +235,7 @@ def root_finders(log=print):
     import diffrax as dfx
     import optimistix as optx
 
-    from metacap_sim.network import solve
+    from metacap_sim.solve import run as solve
 
     finders = {"chord": lambda rtol, atol: None,
                "newton": lambda rtol, atol: optx.Newton(rtol=rtol, atol=atol),

@@ -85,7 +85,7 @@ def dense_case():
 
 def quadrature_case(repeat=7):
     from metacap_sim import load_scene, simulate, sweep
-    from metacap_sim.quasistatic import opening_times
+    from metacap_sim.levels.quasistatic import opening_times
 
     scene = load_scene("gripper_90mL")
     volumes = np.linspace(30e-6, 200e-6, 256)

@@ -2,7 +2,7 @@
 
 Three ways to the first snap time of gripper_90mL, measured side by side in this one run:
 
-- quadrature: ``metacap_sim.quasistatic.opening_times`` (t = integral m'/q dx to the fold) and
+- quadrature: ``metacap_sim.levels.quasistatic.opening_times`` (t = integral m'/q dx to the fold) and
   ``simulate_quasistatic`` (the whole run to t1, with series and events);
 - the hybrid model: the network engine (diffrax, jitted, tolerances traced), over rtol;
 - the textbook formulation with scipy ``solve_ivp``: state = gas mass m, the cap volume by
@@ -31,7 +31,7 @@ import numpy as np
 from common import RESULTS, OurRunner, dump, median_time, time_at_error
 
 from metacap_sim import sweep as sweep_designs
-from metacap_sim.quasistatic import _Context, opening_times, simulate_quasistatic
+from metacap_sim.levels.quasistatic import _Context, opening_times, simulate_quasistatic
 from metacap_sim.network.scene_file import load_scene
 
 TARGET = 1e-6

@@ -1,4 +1,4 @@
-"""Two caps on one gas node (metacap_sim.shared_gas): the node's pressure against its gas
+"""Two caps on one gas node (metacap_sim.levels.shared_gas): the node's pressure against its gas
 content as it is filled, with each snap, for three nodes:
 
 - `thin_cap` + `swimmer_cap` on 90 mL: the lower peak (thin_cap, 23.4 kPa) snaps first, at
@@ -24,8 +24,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from common import RESULTS, dump
 
-from metacap_sim.library import get_law
-from metacap_sim.shared_gas import follow_node
+from metacap_sim.laws.library import get_law
+from metacap_sim.levels.shared_gas import follow_node
 from metacap_sim.units import P_ATM, R_AIR, T_REF
 
 NODES = (("thin_cap", "swimmer_cap", 90e-6), ("swimmer_cap", "swimmer_cap", 1e-6),

@@ -1,4 +1,4 @@
-"""Accuracy against cost of the cap shell model (metacap_sim.shell): the first pressure peak
+"""Accuracy against cost of the cap shell model (metacap_sim.laws.shell): the first pressure peak
 against the number of segments along the meridian, the time of one curve, and issue 11's
 speed target (one curve of the paper's metacap < 10 s cold, < 2 s warm).
 
@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from common import RESULTS, dump
 
-from metacap_sim.shell import CapGeometry, NeoHookean, solve_cap
+from metacap_sim.laws.shell import CapGeometry, NeoHookean, solve_cap
 
 ELEMENTS = [20, 30, 40, 60, 80, 120, 160, 240, 320, 480]
 CASES = {
@@ -49,7 +49,7 @@ CASES = {
 }
 CLI = str(Path(sys.executable).parent / "metacap-sim")
 COLD_SCRIPT = ("import time; t = time.perf_counter(); "
-               "from metacap_sim.shell import CapGeometry, NeoHookean, solve_cap; "
+               "from metacap_sim.laws.shell import CapGeometry, NeoHookean, solve_cap; "
                "p = solve_cap(CapGeometry(), NeoHookean()); "
                "print(time.perf_counter() - t, p.solve_s)")
 

@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 
 from common import (RESULTS, SCIPY_METHODS, OurRunner, ScipyRunner, dump,  # noqa: E402
                     failure_text, median_time)
-from metacap_sim.network.solve import DEFAULT_SOLVER, SOLVERS  # noqa: E402
+from metacap_sim.solve.run import DEFAULT_SOLVER, SOLVERS  # noqa: E402
 from metacap_sim.network.scene_file import load_scene  # noqa: E402
 
 SCENE, T1 = "gripper_90mL", 5.0

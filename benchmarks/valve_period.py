@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 
 from common import RESULTS, dump, failure_text, median_time  # noqa: E402
 from metacap_sim import Orifice, get_law  # noqa: E402
-from metacap_sim import valve as valve_mod  # noqa: E402
+from metacap_sim.apps import valve as valve_mod  # noqa: E402
 
 CHAMBER, ORIFICE_C, INFLOW = 100e-6, 2e-9, 5e-6   # the CLI's example design
 
@@ -118,7 +118,7 @@ def main():
 def scene_quasistatic_period(scene):
     """Quasi-static period [s] of the valve a scene describes (its own supply, inlet, aperture
     and membrane threshold), the reference of its hybrid run."""
-    from metacap_sim.valve import SupplyInflow, Valve, quasistatic_cycle
+    from metacap_sim.apps.valve import SupplyInflow, Valve, quasistatic_cycle
 
     vent, x_open = next(iter(scene.gates.items()))
     supply = next(iter(scene.sources.values()))

@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 from common import (RESULTS, SCIPY_METHODS, TOLERANCES, OurRunner, Reference,  # noqa: E402
                     ScipyRunner, check_against_simulate, dump, errors, failure_text,
                     our_series, time_at_error)
-from metacap_sim.network.solve import SOLVERS  # noqa: E402
+from metacap_sim.solve.run import SOLVERS  # noqa: E402
 from metacap_sim.network.scene_file import load_scene  # noqa: E402
 
 MEASURES = {"snap_time_error": "snap-time error |t - t_ref| / t_ref",

@@ -1,5 +1,5 @@
 """Pages generated at build time (mkdocs-gen-files), so that they cannot drift from the code:
-the scene-file reference from the schema in ``metacap_sim.scene``, the command-line reference
+the scene-file reference from the schema in ``metacap_sim.network.scene``, the command-line reference
 from the click commands, the studies from ``notebooks/`` and the benchmark charts.
 
 The studies are the executed notebooks: the copies the test run left in ``build/notebooks/``
@@ -15,7 +15,7 @@ import click
 import mkdocs_gen_files
 import nbformat
 
-from metacap_sim import scene as scene_module
+from metacap_sim.network import scene as scene_module
 from metacap_sim.cli import _register, cli
 from metacap_sim.network.scene_file import NETWORK_KEYS
 
@@ -64,7 +64,7 @@ def _default(kind, unit, default):
 
 with mkdocs_gen_files.open("reference/scene.md", "w") as page:
     page.write("# Scene files\n\nEvery key each component type accepts, generated from the "
-               "schema the loader checks files against (`metacap_sim.scene.SCHEMA`). A "
+               "schema the loader checks files against (`metacap_sim.network.scene.SCHEMA`). A "
                "quantity is written with its unit (`\"90 mL\"`); a bare number is read in the "
                "default unit. Keys marked *network* make the file a network "
                "(`metacap_sim.network`).\n\n")

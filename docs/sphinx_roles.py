@@ -1,5 +1,5 @@
 """A Griffe extension for the API pages: the docstrings' Sphinx roles (:class:`Scene`,
-:meth:`~metacap_sim.pvlaw.PVLaw.from_arrays`, :mod:`.model`) become the name in code, linked to
+:meth:`~metacap_sim.laws.pvlaw.PVLaw.from_arrays`, :mod:`.model`) become the name in code, linked to
 its entry where the site documents it (an optional autorefs cross-reference: no warning where it
 does not)."""
 

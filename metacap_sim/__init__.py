@@ -4,27 +4,29 @@ Importing the package is light: JAX, diffrax and CoolProp load only on the paths
 """
 
 from ._version import __version__
-from .coupling import CouplingResult, couple, couple_sweep
+from .levels.coupling import CouplingResult, couple, couple_sweep
 from .result_table import SimulationResult
 from .errors import MetacapError, PVLawError, SceneError, SolverError
-from .features import LawFeatures, law_features
-from .force_law import ForceLaw, get_force_law, load_force_law
-from .flow import (CheckValve, CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply, Tube,
-                   iso6358_mass_flow)
-from .gas import IdealGas, RealGasIsotherm, make_gas
-from .impact import ImpactResult, simulate_impact, threshold_speed
-from .impact_scene import ImpactScene
-from .library import DEFAULT_LAW, get_law, shipped_law_names
-from .loaders import load_law, load_path
-from .network import Edge, Feed, Network, NetworkResult, Node, simulate_network
-from .pvlaw import PVLaw
-from .scene import Actuator, Cap, Chamber, Scene
+from .laws.features import LawFeatures, law_features
+from .laws.force_law import ForceLaw, get_force_law, load_force_law
+from .physics.flow import (CheckValve, CO2Canister, ConstantMassFlow, Orifice, Pump,
+                           RegulatedSupply, Tube, iso6358_mass_flow)
+from .physics.gas import IdealGas, RealGasIsotherm, make_gas
+from .levels.impact import ImpactResult, simulate_impact, threshold_speed
+from .network.impact_scene import ImpactScene
+from .laws.library import DEFAULT_LAW, get_law, shipped_law_names
+from .laws.loaders import load_law, load_path
+from .network.description import Edge, Feed, Network, Node
+from .solve.results import NetworkResult
+from .solve.run import simulate_network
+from .laws.pvlaw import PVLaw
+from .network.scene import Actuator, Cap, Chamber, Scene
 from .network.scene_file import load_scene, scene_from_dict, shipped_scene_names
-from .path import FoldingPath
-from .path_snap import snap_on_path
-from .simulation import simulate, sweep
-from .snap import SnapResult, critical_volume, predict_snap
-from .valve import MassInflow, SupplyInflow, Valve, ValveResult, quasistatic_cycle
+from .laws.path import FoldingPath
+from .levels.path_snap import snap_on_path
+from .solve.simulation import simulate, sweep
+from .levels.snap import SnapResult, critical_volume, predict_snap
+from .apps.valve import MassInflow, SupplyInflow, Valve, ValveResult, quasistatic_cycle
 
 __all__ = [
     "Actuator", "CO2Canister", "Cap", "Chamber", "CheckValve", "ConstantMassFlow",

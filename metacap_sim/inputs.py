@@ -3,8 +3,8 @@
 Numbers may be Python or NumPy numbers or 0-d arrays; arrays anything NumPy reads as numbers.
 Strings are refused where a number is expected (a bare "10" has no unit: pass SI numbers, or
 parse a quantity such as "10 mL" with :func:`metacap_sim.units.parse_quantity`). A law may be
-given by name or path (:func:`metacap_sim.library.get_law`), a gas model by name
-(:func:`metacap_sim.gas.make_gas`). Wrong types raise :class:`InputTypeError` (a TypeError),
+given by name or path (:func:`metacap_sim.laws.library.get_law`), a gas model by name
+(:func:`metacap_sim.physics.gas.make_gas`). Wrong types raise :class:`InputTypeError` (a TypeError),
 impossible values :class:`SceneError` (a ValueError); every message is one line.
 """
 

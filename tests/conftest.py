@@ -3,9 +3,9 @@
 import pytest
 
 from metacap_sim.cli import main
-from metacap_sim.flow import Orifice
-from metacap_sim.library import get_law
-from metacap_sim.valve import Valve
+from metacap_sim.physics.flow import Orifice
+from metacap_sim.laws.library import get_law
+from metacap_sim.apps.valve import Valve
 
 
 @pytest.fixture

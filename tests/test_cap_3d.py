@@ -1,4 +1,4 @@
-"""The 3-D level of the cap model (metacap_sim.cap_3d) where it overlaps the axisymmetric
+"""The 3-D level of the cap model (metacap_sim.laws.cap_3d) where it overlaps the axisymmetric
 levels: a plain cap's first pressure maximum, the undeformed volume, dU = P dV along the path,
 and one-line refusals."""
 
@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from metacap_sim.cap_3d import Cap3DModel, negative_eigenvalues, solve_cap_3d
-from metacap_sim.cap_sector import SectorMeshError, sector_mesh
+from metacap_sim.laws.cap_3d import Cap3DModel, negative_eigenvalues, solve_cap_3d
+from metacap_sim.laws.cap_sector import SectorMeshError, sector_mesh
 from metacap_sim.errors import MetacapError
-from metacap_sim.shell import solve_cap
-from metacap_sim.shell_geometry import CapGeometry, CompressibleNeoHookean, NeoHookean
+from metacap_sim.laws.shell import solve_cap
+from metacap_sim.laws.shell_geometry import CapGeometry, CompressibleNeoHookean, NeoHookean
 
 R = 0.030
 
@@ -165,7 +165,7 @@ def test_count_changes_where_the_bordered_stiffness_is_singular():
     class SS first changes: there the eigenvalue of the bordered stiffness nearest zero
     vanishes (relative to the stiffness' scale) and its null vector keeps the volume,
     g . phi = 0, the branch-switching predictor."""
-    from metacap_sim.cap_3d import null_vector
+    from metacap_sim.laws.cap_3d import null_vector
 
     fe = Cap3DModel(CapGeometry.metacap(), NeoHookean(), n_phi=6, n_theta=1)
     lo, hi = 0.4, 0.8

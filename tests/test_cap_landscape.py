@@ -16,12 +16,12 @@ import shutil
 import numpy as np
 import pytest
 
-from metacap_sim.cap_landscape import CapGrid, CapPoint, cap_landscape
+from metacap_sim.apps.cap_landscape import CapGrid, CapPoint, cap_landscape
 from metacap_sim.cli import main
 from metacap_sim.errors import SolverError
-from metacap_sim.landscape import open_landscape, plot_landscape
-from metacap_sim.library import get_law
-from metacap_sim.shell import CapGeometry, NeoHookean
+from metacap_sim.apps.landscape import open_landscape, plot_landscape
+from metacap_sim.laws.library import get_law
+from metacap_sim.laws.shell import CapGeometry, NeoHookean
 
 pytest.importorskip("zarr", reason="landscapes need xarray and zarr (pip install xarray zarr)")
 

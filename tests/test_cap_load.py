@@ -1,4 +1,4 @@
-"""Tests of the cap under an apex load (metacap_sim.cap_load): Reissner's point-load stiffness
+"""Tests of the cap under an apex load (metacap_sim.laws.cap_load): Reissner's point-load stiffness
 of a thin shallow sphere with the mesh-convergence order, the solid level against the shell,
 the work-energy balance along the large-deflection path (the inverted dimple, passed through
 its force maximum), and the `metacap-sim cap --load apex` command."""
@@ -10,16 +10,17 @@ import re
 import numpy as np
 import pytest
 
-from metacap_sim.cap_load import (
+from metacap_sim.laws.cap_load import (
     ApexLoadError,
     ModeWatch,
     apex_load_curve,
     apex_weights,
     reissner_stiffness,
 )
-from metacap_sim.force_law import load_force_law
-from metacap_sim.plotting import plot_apex_load
-from metacap_sim.shell import DEG, CapGeometry, CompressibleNeoHookean, NeoHookean, build_model
+from metacap_sim.laws.force_law import load_force_law
+from metacap_sim.apps.plotting import plot_apex_load
+from metacap_sim.laws.shell import (DEG, CapGeometry, CompressibleNeoHookean, NeoHookean,
+                                    build_model)
 
 # many bending lengths wide: a / (sqrt(R t) / (12 (1 - nu^2))^(1/4)) = 8.7 (nu = 1/2)
 THIN = CapGeometry.plain(radius=0.030, angle=30 * DEG, thickness=0.3e-3)

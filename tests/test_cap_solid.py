@@ -1,4 +1,4 @@
-"""Tests of the axisymmetric solid level of the cap model (metacap_sim.cap_solid): exact
+"""Tests of the axisymmetric solid level of the cap model (metacap_sim.laws.cap_solid): exact
 derivatives, a stress-free reference, the energy as the work of the pressure, the order of
 convergence of the first peak, agreement with the shell level where the shell is valid, and
 the paper's thick cap."""
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from metacap_sim import MetacapError
-from metacap_sim.cap_solid import SolidModel
-from metacap_sim.shell import CapGeometry, CompressibleNeoHookean, NeoHookean, solve_cap
+from metacap_sim.laws.cap_solid import SolidModel
+from metacap_sim.laws.shell import CapGeometry, CompressibleNeoHookean, NeoHookean, solve_cap
 
 MU = 0.36e6
 THIN = CapGeometry.plain(thickness=0.6e-3)  # t/R = 0.02: a shell theory holds
@@ -121,8 +121,8 @@ def test_solid_options_are_checked_in_one_line():
 
 # --------------------------------------------------------------------- non-axisymmetric modes
 def test_mode_zero_stiffness_is_the_axisymmetric_hessian():
-    from metacap_sim.cap_modes import ModeStability
-    from metacap_sim.shell import meridian_volume
+    from metacap_sim.laws.cap_modes import ModeStability
+    from metacap_sim.laws.shell import meridian_volume
 
     model = SolidModel(CapGeometry(), NeoHookean(), 4, "slotted", layers=1)
     modes = ModeStability(model)
@@ -164,7 +164,7 @@ def test_nearly_complete_sphere_bifurcates_near_the_classical_pressure():
     # a 170 deg cap, t/R = 0.02, nu = 0.3 under external pressure: the complete sphere's
     # modes all bifurcate at p_cl = 2E(t/R)^2/sqrt(3(1 - nu^2)). Measured (48 elements):
     # axisymmetric maximum 0.965 p_cl, first non-axisymmetric mode (n = 4) at 0.911 p_cl
-    from metacap_sim.shell import classical_pressure
+    from metacap_sim.laws.shell import classical_pressure
 
     g = CapGeometry.plain(radius=1.0, angle=np.radians(170.0), thickness=0.02)
     path = solve_cap(g, CompressibleNeoHookean(1.0, 0.3), elements=48, model="solid",

@@ -1,13 +1,13 @@
-"""The gas content law (metacap_sim.content): closed forms, the snap's landing, NumPy = JAX."""
+"""The gas content law (metacap_sim.physics.content): closed forms, the snap's landing, NumPy = JAX."""
 
 import numpy as np
 import pytest
 
 from metacap_sim import predict_snap
-from metacap_sim.content import (ActuatorTable, actuator_volume, content_slope,
-                                 fixed_content_pressure, gas_content, landing, limit_volume,
-                                 stability, unstable_interval)
-from metacap_sim.library import get_law
+from metacap_sim.physics.content import (ActuatorTable, actuator_volume, content_slope,
+                                         fixed_content_pressure, gas_content, landing,
+                                         limit_volume, stability, unstable_interval)
+from metacap_sim.laws.library import get_law
 from metacap_sim.units import P_ATM
 
 A, B, END = 2.0, 5.0, 10.0  # C(x) = x^3/3 - (A + B) x^2/2 + A B x: C' = (x - A)(x - B)
@@ -82,7 +82,7 @@ def test_the_algebraic_snap_lands_where_the_content_returns(n):
     """predict_snap's onset (stability) and landing (first + to - change of P_gas - P) are the
     unstable interval's x_a and the return of the content C(x_a) beyond x_b; its critical V0
     the minimum of h."""
-    from metacap_sim.gas import IdealGas
+    from metacap_sim.physics.gas import IdealGas
     from metacap_sim.numerics import law_grid
 
     law, v0 = get_law("swimmer_cap"), 90e-6  # V0* = 8.3 mL (n = 1), 15.4 mL (n = 1.4)

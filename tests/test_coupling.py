@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from metacap_sim.coupling import couple, couple_sweep
+from metacap_sim.levels.coupling import couple, couple_sweep
 from metacap_sim.errors import SceneError
-from metacap_sim.library import get_law
+from metacap_sim.laws.library import get_law
 
 ML = 1e-6
 

@@ -12,13 +12,13 @@ import math
 import numpy as np
 import pytest
 
-from metacap_sim.simulation import simulate, sweep
+from metacap_sim.solve.simulation import simulate, sweep
 from metacap_sim.errors import SceneError, SolverError
-from metacap_sim.flow import ConstantMassFlow, Orifice
-from metacap_sim.pvlaw import PVLaw
-from metacap_sim.scene import Cap, Chamber, Scene
+from metacap_sim.physics.flow import ConstantMassFlow, Orifice
+from metacap_sim.laws.pvlaw import PVLaw
+from metacap_sim.network.scene import Cap, Chamber, Scene
 from metacap_sim.network.scene_file import load_scene
-from metacap_sim.snap import predict_snap
+from metacap_sim.levels.snap import predict_snap
 from metacap_sim.units import GAMMA_AIR, P_ATM, R_AIR, RHO_ISO8778, T_REF
 
 RT = R_AIR * T_REF

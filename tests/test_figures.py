@@ -14,9 +14,9 @@ import pytest
 from matplotlib.figure import Figure
 
 from metacap_sim import get_law, make_gas, predict_snap
-from metacap_sim.network.results import NetworkResult
-from metacap_sim.plotting import plot_geometry, plot_snap
-from metacap_sim.shell_geometry import CapGeometry
+from metacap_sim.solve.results import NetworkResult
+from metacap_sim.apps.plotting import plot_geometry, plot_snap
+from metacap_sim.laws.shell_geometry import CapGeometry
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS_WIDTH_IN = 7.2  # the docs' content column (about 690 px at 96 px per inch)
@@ -93,7 +93,7 @@ def test_snap_legend_explains_the_shaded_release_and_the_points(saved, tmp_path)
 
 def test_law_and_coupling_figures_list_each_entry_once(saved, tmp_path):
     from metacap_sim import couple
-    from metacap_sim.plotting import plot_coupling, plot_laws
+    from metacap_sim.apps.plotting import plot_coupling, plot_laws
 
     cap, actuator = get_law("swimmer_cap"), get_law("bending_actuator")
     plot_laws([get_law("metacap_fig1"), cap, get_law("valve_cap")], tmp_path / "laws.png")
@@ -110,8 +110,8 @@ def test_law_and_coupling_figures_list_each_entry_once(saved, tmp_path):
 def test_landscape_map_explains_its_shading(saved, tmp_path):
     pytest.importorskip("xarray")
     pytest.importorskip("zarr")
-    from metacap_sim.family import Family, write_constructed_family
-    from metacap_sim.landscape import landscape, plot_landscape
+    from metacap_sim.laws.family import Family, write_constructed_family
+    from metacap_sim.apps.landscape import landscape, plot_landscape
 
     write_constructed_family(tmp_path / "family", [2e-3, 11e-3], [3e-3, 9e-3])
     ds = landscape(Family.from_path(tmp_path / "family"), "class,stored_energy_j")
@@ -128,8 +128,8 @@ def test_landscape_map_explains_its_shading(saved, tmp_path):
 
 def _valve_plot(tmp_path, model="quasistatic"):
     from metacap_sim.cli.valve import _plot
-    from metacap_sim.flow import Orifice
-    from metacap_sim.valve import MassInflow, Valve, quasistatic_cycle
+    from metacap_sim.physics.flow import Orifice
+    from metacap_sim.apps.valve import MassInflow, Valve, quasistatic_cycle
 
     valve = Valve(get_law("valve_cap"), 100e-6, Orifice(2e-9))
     source = MassInflow(np.array([2e-6, 5e-6, 1e-5]))

@@ -1,4 +1,4 @@
-"""Calibration of a scene to a pressure trace (metacap_sim.fit, ``metacap-sim fit``)."""
+"""Calibration of a scene to a pressure trace (metacap_sim.apps.fit, ``metacap-sim fit``)."""
 
 import json
 import tomllib
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from metacap_sim.errors import MetacapWarning, SceneError
-from metacap_sim.fit import (
+from metacap_sim.apps.fit import (
     FitError,
     Trace,
     fit,
@@ -17,7 +17,7 @@ from metacap_sim.fit import (
     synthetic_trace,
     write_trace,
 )
-from metacap_sim.library import data_dir
+from metacap_sim.laws.library import data_dir
 from metacap_sim.network.scene_file import load_scene
 
 ML = 1e-6

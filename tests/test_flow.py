@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from metacap_sim.errors import SceneError
-from metacap_sim.flow import (CO2Canister, ConstantMassFlow, Orifice, Pump, RegulatedSupply,
-                              co2_saturation_pressure, iso6358_mass_flow)
+from metacap_sim.physics.flow import (CO2Canister, ConstantMassFlow, Orifice, Pump,
+                                      RegulatedSupply, co2_saturation_pressure, iso6358_mass_flow)
 
 RHO0, T0 = 1.185, 293.15
 C = 1e-8  # 1 dm^3/(s bar)

@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 
 from metacap_sim import MetacapError, PVLaw
 from metacap_sim.errors import PVLawError
-from metacap_sim.force_law import ForceLaw, get_force_law, load_force_law
-from metacap_sim.library import get_law
+from metacap_sim.laws.force_law import ForceLaw, get_force_law, load_force_law
+from metacap_sim.laws.library import get_law
 
 K, A, B = 2000.0, 4e-3, 8e-3  # [N/m], [m], [m]: a bistable cubic
 
@@ -201,7 +201,7 @@ def test_any_force_table_loads_or_fails_in_one_line(tmp_path, text):
 def test_a_force_path_that_folds_gives_the_deflection_controlled_push(tmp_path):
     """A path whose deflection turns back (snap-back under a rigid indenter): the push jumps
     at fixed delta from the fold to the later branch, as a P-V path's inflation law does."""
-    from metacap_sim.force_law import load_force_path
+    from metacap_sim.laws.force_law import load_force_path
 
     s = np.linspace(0.0, 1.0, 201)
     delta = 10e-3 * s + 2e-3 * np.sin(2 * np.pi * s)  # turns back near s = 0.4, on at 0.6

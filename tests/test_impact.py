@@ -14,10 +14,10 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from metacap_sim.errors import MetacapError, SceneError
-from metacap_sim.force_law import ForceLaw
-from metacap_sim.impact import simulate_impact, snap_time_quadrature, threshold_speed
-from metacap_sim.impact_scene import (ForceCap, ImpactScene, Impactor, LinearActuator,
-                                      impact_scene_from_dict)
+from metacap_sim.laws.force_law import ForceLaw
+from metacap_sim.levels.impact import simulate_impact, snap_time_quadrature, threshold_speed
+from metacap_sim.network.impact_scene import (ForceCap, ImpactScene, Impactor, LinearActuator,
+                                              impact_scene_from_dict)
 
 K, A, B = 2000.0, 4e-3, 8e-3  # a bistable cubic F = k d (1 - d/a)(1 - d/b): E_b = k a^2 / 8
 E_B = K * A**2 * (1 / 6 - A / (12 * B))
@@ -197,7 +197,7 @@ def test_bad_force_table_in_a_scene_names_the_file(tmp_path):
 def test_displacement_actuator_needs_the_valley_force_to_reopen(law):
     """A slow imposed stroke from the everted state back to the undeformed one: the push it
     takes peaks at the law's |valley| (quasi-static, plus a small dashpot force)."""
-    from metacap_sim.waveform import Waveform
+    from metacap_sim.physics.waveform import Waveform
 
     stroke = LinearActuator(displacement=B, waveform=Waveform("ramp", period=1.0))
     cap = ForceCap(law, mass=0.01, damping=0.01, start="everted")

@@ -14,8 +14,10 @@ import pytest
 
 from metacap_sim import couple, get_law, predict_snap
 from metacap_sim.errors import SceneError
-from metacap_sim.family import Family, constructed_law, parse_coordinate, write_constructed_family
-from metacap_sim.landscape import landscape, open_landscape, parse_axis, plot_landscape, to_json
+from metacap_sim.laws.family import (Family, constructed_law, parse_coordinate,
+                                     write_constructed_family)
+from metacap_sim.apps.landscape import (landscape, open_landscape, parse_axis, plot_landscape,
+                                        to_json)
 
 pytest.importorskip("xarray", reason="landscapes need xarray and zarr (pip install xarray zarr)")
 pytest.importorskip("zarr", reason="landscapes need xarray and zarr (pip install xarray zarr)")

@@ -2,17 +2,19 @@
 to a higher one. Every import counts, at module level or inside a function; an import of a
 package counts as one of its ``__init__``.
 
-The layers, lowest first (a module may import its own layer and those below):
+Each folder of the package is one layer; lowest first (a module may import its own layer and
+those below):
 
-- base: errors, units, inputs, numerics, JAX set-up, the piecewise polynomials, the gas
-  content law, species, CSV output;
-- laws: what a cap or an actuator is (P-V laws, interpolation, features, loaders, paths,
-  the shipped library, families, the cap models from geometry);
-- physics: gas models, flow devices, waveforms;
-- scene: what a scene is (components, networks, scene files);
+- base (the modules at the package root): errors, units, inputs, numerics, JAX set-up, the
+  version, the result table, the shipped data;
+- laws: what a cap or an actuator is (P-V and force laws, interpolation, features, loaders,
+  paths, the shipped library, families, the cap models from geometry);
+- physics: gas models, species, the gas content law, flow devices, waveforms;
+- network: what a scene is (one-chamber and impact scenes, networks, scene files);
 - levels: what holds at an instant or over time (algebraic snap, snap on a path, coupling,
-  the quadrature, the network engine that runs the hybrid and inertial levels);
-- apps: simulate, valve, swimmer, landscapes, fit, figures;
+  shared gas, the quadrature, the hybrid and inertial equations, impact);
+- solve: running a scene (simulate and sweep, the network run, its events and results);
+- apps: valve, swimmer, landscapes, fit, figures (and the package's own ``__init__``);
 - cli.
 """
 
@@ -23,21 +25,14 @@ import metacap_sim
 
 PACKAGE = Path(metacap_sim.__file__).resolve().parent
 LAYERS = {
-    "base": ["errors", "units", "inputs", "numerics", "_jax", "_version", "ppoly", "content",
-             "species", "result_table", "data"],
-    "laws": ["interpolation", "features", "pvlaw", "loaders", "library", "path", "family",
-             "shell_geometry", "shell", "cap_solid", "cap_modes", "cap_load", "cap_sector",
-             "cap_3d", "force_law"],
-    "physics": ["gas", "flow", "waveform"],
-    "scene": ["scene", "network.description", "network.scene_file", "network.tables",
-              "network.events", "network.peers",
-              "network.model", "network.results", "impact_scene"],
-    "levels": ["snap", "path_snap", "coupling", "quasistatic", "shared_gas",
-               "network.solve",
-               "network", "impact"],
-    "apps": ["simulation", "valve", "swimmer", "landscape", "cap_landscape", "fit", "plotting",
-             "force_figures",
-             ""],
+    "base": ["errors", "units", "inputs", "numerics", "_jax", "_version", "result_table",
+             "data"],
+    "laws": ["laws"],
+    "physics": ["physics"],
+    "network": ["network"],
+    "levels": ["levels"],
+    "solve": ["solve"],
+    "apps": ["apps", ""],
     "cli": ["cli"],
 }
 
@@ -129,12 +124,12 @@ def circles(graph):
 
 def test_the_graph_tools_see_circles_and_layers():
     assert circles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [{"a", "b", "c"}]
-    assert layer_of("metacap_sim.network.solve") > layer_of("metacap_sim.network.model")
+    assert layer_of("metacap_sim.solve.run") > layer_of("metacap_sim.levels.network_model")
     assert layer_of("metacap_sim.cli.simulate") == len(LAYERS) - 1
     graph = import_graph()  # relative, absolute and in-function imports are all seen
-    assert "metacap_sim.content" in graph["metacap_sim.network.model"]
-    assert "metacap_sim.network" in graph["metacap_sim.simulation"]
-    assert "metacap_sim.coupling" in graph["metacap_sim.swimmer"]
+    assert "metacap_sim.physics.content" in graph["metacap_sim.levels.network_model"]
+    assert any(m.startswith("metacap_sim.network.") for m in graph["metacap_sim.solve.simulation"])
+    assert "metacap_sim.levels.coupling" in graph["metacap_sim.apps.swimmer"]
 
 
 def test_no_import_circle():

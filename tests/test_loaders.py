@@ -10,8 +10,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from metacap_sim.errors import PVLawError
-from metacap_sim.library import data_dir, get_law, shipped_law_names
-from metacap_sim.loaders import load_law
+from metacap_sim.laws.library import data_dir, get_law, shipped_law_names
+from metacap_sim.laws.loaders import load_law
 
 ROWS = [(0.0, 0.0), (1.0, 10.0), (2.0, 15.0), (3.0, 12.0), (4.0, 14.0)]
 

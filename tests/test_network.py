@@ -22,13 +22,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from metacap_sim.errors import SceneError
-from metacap_sim.flow import CheckValve, ConstantMassFlow, Orifice, Tube
-from metacap_sim.network import AMBIENT, Edge, Feed, Network, Node, simulate_network
-from metacap_sim.network import solve as network_solve
+from metacap_sim.physics.flow import CheckValve, ConstantMassFlow, Orifice, Tube
+from metacap_sim.network.description import AMBIENT, Edge, Feed, Network, Node
+from metacap_sim.solve.run import simulate_network
+from metacap_sim.solve import run as network_solve
 from metacap_sim.network.scene_file import load_scene, scene_from_dict
-from metacap_sim.species import species_arrays
+from metacap_sim.physics.species import species_arrays
 from metacap_sim.units import GAMMA_AIR, P_ATM, R_AIR, R_CO2, RHO_ISO8778, T_REF
-from metacap_sim.waveform import Waveform
+from metacap_sim.physics.waveform import Waveform
 
 RT = R_AIR * T_REF
 MU_AIR = float(species_arrays()[3][0])
@@ -330,7 +331,7 @@ def test_a_one_chamber_scene_keeps_its_gas_on_the_network():
     is refused in one line naming the engine's gases."""
     import dataclasses
 
-    from metacap_sim.scene import Chamber, Scene
+    from metacap_sim.network.scene import Chamber, Scene
 
     scene = load_scene("gripper_10mL")
     co2 = Scene(chamber=Chamber(volume=10e-6, gas_constant=R_CO2), cap=scene.cap,
@@ -353,7 +354,7 @@ HYBRID_VALVE_SNAPS = [("snap", 1.8378138814817846), ("snap_back", 1.866133464217
 
 
 def test_gripper_snap_agrees_with_the_one_chamber_engines(gripper, gripper_network_run):
-    from metacap_sim.quasistatic import simulate_quasistatic
+    from metacap_sim.levels.quasistatic import simulate_quasistatic
 
     scene, net = gripper
     (t_net,) = gripper_network_run.snap_times
@@ -374,7 +375,7 @@ def test_gripper_snap_agrees_with_the_one_chamber_engines(gripper, gripper_netwo
 
 
 def test_valve_scene_cycles_agree_with_the_one_chamber_engines():
-    from metacap_sim.quasistatic import simulate_quasistatic
+    from metacap_sim.levels.quasistatic import simulate_quasistatic
 
     scene = load_scene("valve")
     t1 = 3.0  # three snaps and snap-backs: 1.84, 1.87, 2.84 s
@@ -457,9 +458,9 @@ def test_polytropic_node_is_a_closed_mass_with_the_algebraic_snap():
     refused in one line naming the remedies."""
     import dataclasses
 
-    from metacap_sim.gas import make_gas
-    from metacap_sim.network.model import NetworkModel
-    from metacap_sim.snap import predict_snap
+    from metacap_sim.physics.gas import make_gas
+    from metacap_sim.levels.network_model import NetworkModel
+    from metacap_sim.levels.snap import predict_snap
 
     scene = load_scene("gripper_10mL")
     poly = dataclasses.replace(scene, chamber=dataclasses.replace(scene.chamber,
@@ -479,13 +480,13 @@ def test_polytropic_node_is_a_closed_mass_with_the_algebraic_snap():
 
 
 def test_scipy_peer_on_the_network_equations_finds_the_quadrature_snap():
-    """solve_ivp (DOP853) on the flat network equations of gripper_90mL (network/peers.py),
+    """solve_ivp (DOP853) on the flat network equations of gripper_90mL (levels/network_peers.py),
     stopped by the fold event, snaps when the quadrature level does; the pressure at the
     event is the stability limit's."""
     from scipy.integrate import solve_ivp
 
-    from metacap_sim.network.peers import flat_problem
-    from metacap_sim.quasistatic import simulate_quasistatic
+    from metacap_sim.levels.network_peers import flat_problem
+    from metacap_sim.levels.quasistatic import simulate_quasistatic
 
     scene = load_scene("gripper_90mL")
     prob = flat_problem(scene)
@@ -533,7 +534,7 @@ def test_one_chamber_series_are_the_quadrature_levels(gripper):
     """A one-chamber network's ``series`` carries the one-chamber keys (the SimulationResult
     interface): at the same output times they are the quadrature level's (gas mass,
     pressure, cap volume, the pump's flow and delivered mass, the chamber volume)."""
-    from metacap_sim.quasistatic import simulate_quasistatic
+    from metacap_sim.levels.quasistatic import simulate_quasistatic
 
     scene, net = gripper
     times = np.linspace(0.0, net.t1, 6)

@@ -1,18 +1,19 @@
 """Several caps on one network node (hybrid level) against the quasi-static quadrature of the
-same physics (metacap_sim.shared_gas.fill_node): the snaps' order, times and landings, the
+same physics (metacap_sim.levels.shared_gas.fill_node): the snaps' order, times and landings, the
 mass balance, the curve's equilibrium and stability law; and the ideal pressure source."""
 
 import numpy as np
 import pytest
 
-from metacap_sim.content import node_stability
+from metacap_sim.physics.content import node_stability
 from metacap_sim.errors import SceneError
-from metacap_sim.flow import ConstantMassFlow, Pump
-from metacap_sim.library import get_law
-from metacap_sim.network import Network, Node, Feed, simulate_network
-from metacap_sim.network.tables import node_curve
-from metacap_sim.scene import Cap
-from metacap_sim.shared_gas import fill_node
+from metacap_sim.physics.flow import ConstantMassFlow, Pump
+from metacap_sim.laws.library import get_law
+from metacap_sim.network.description import Network, Node, Feed
+from metacap_sim.solve.run import simulate_network
+from metacap_sim.levels.inverse_tables import node_curve
+from metacap_sim.network.scene import Cap
+from metacap_sim.levels.shared_gas import fill_node
 from metacap_sim.units import P_ATM, R_AIR, T_REF
 
 Q = 1e-5  # the feed [kg/s]
@@ -132,8 +133,8 @@ def test_held_source_fills_a_chamber_with_the_closed_forms():
     (p2 <= b p1) the flow is q = C p1 rho0 (ISO 6358), so the isothermal chamber rises as
     p2 = P0 + q R T t / V; then it equalises to the source's pressure; the source's pressure
     stays, its mass falls by what the chamber gained."""
-    from metacap_sim.flow import Orifice
-    from metacap_sim.network import Edge
+    from metacap_sim.physics.flow import Orifice
+    from metacap_sim.network.description import Edge
 
     p_s, c, v = 300e3, 1e-9, 50e-6
     net = Network(nodes=(Node("supply", 1e-6, pressure=p_s, held=True), Node("ch", v)),
@@ -194,7 +195,7 @@ to = "chamber"
 def test_sweep_over_the_volume_flips_the_order_in_one_batch(laws, large, small):
     """The node's curve is built once per structure: one vmapped batch over V0 holds both
     orders, each lane as its own run gives it."""
-    from metacap_sim.network.solve import sweep_network
+    from metacap_sim.solve.run import sweep_network
 
     base = two_caps(laws, 50e-6, 4.0)
     runs = sweep_network([base, base.with_parameter("ch.volume", 2e-6)], **TIGHT)
@@ -206,8 +207,8 @@ def test_sweep_over_the_volume_flips_the_order_in_one_batch(laws, large, small):
 
 
 def test_gate_on_a_shared_chamber_is_refused(laws):
-    from metacap_sim.flow import Orifice
-    from metacap_sim.network import Edge
+    from metacap_sim.physics.flow import Orifice
+    from metacap_sim.network.description import Edge
 
     net = two_caps(laws, 50e-6, 1.0)
     net = Network(nodes=net.nodes, sources=net.sources, edges=(
@@ -222,9 +223,9 @@ def test_held_source_follows_its_waveform_against_scipy():
     scipy integration."""
     from scipy.integrate import solve_ivp
 
-    from metacap_sim.flow import Orifice
-    from metacap_sim.network import Edge
-    from metacap_sim.waveform import Waveform
+    from metacap_sim.physics.flow import Orifice
+    from metacap_sim.network.description import Edge
+    from metacap_sim.physics.waveform import Waveform
 
     ramp = Waveform("ramp", period=0.2)
     orifice, v = Orifice(conductance=1e-9), 50e-6
@@ -249,7 +250,7 @@ def test_held_source_follows_its_waveform_against_scipy():
 def test_two_caps_and_an_actuator_on_one_node(laws):
     """An actuator on the same gas is a third element of the node's path (fill_node takes
     its law beside the caps'): the snaps' order and times agree."""
-    from metacap_sim.scene import Actuator
+    from metacap_sim.network.scene import Actuator
 
     act = get_law("bending_actuator")
     thin, fig1 = laws

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from metacap_sim.errors import InputTypeError, SceneError
-from metacap_sim.flow import (
+from metacap_sim.physics.flow import (
     CheckValve,
     CO2Canister,
     ConstantMassFlow,
@@ -18,7 +18,7 @@ from metacap_sim.flow import (
     Tube,
     gas_factor,
 )
-from metacap_sim.species import (
+from metacap_sim.physics.species import (
     SPECIES,
     GasProperties,
     air,
@@ -27,7 +27,7 @@ from metacap_sim.species import (
     species_arrays,
 )
 from metacap_sim.units import R_AIR, R_CO2, T_REF
-from metacap_sim.waveform import TableWaveform, Waveform, waveform_from_toml
+from metacap_sim.physics.waveform import TableWaveform, Waveform, waveform_from_toml
 
 P0 = 101325.0
 AIR, CO2 = pure("air"), pure("co2")
@@ -493,7 +493,8 @@ def test_a_run_that_leaves_the_tube_law_warns_once_naming_the_tube():
     naming the tube and the time (stats['warnings'] and a MetacapWarning); a gentle run through
     the same tube does not warn."""
     from metacap_sim.errors import MetacapWarning
-    from metacap_sim.network import Edge, Network, Node, simulate_network
+    from metacap_sim.network.description import Edge, Network, Node
+    from metacap_sim.solve.run import simulate_network
 
     tube = Tube(length=0.02, diameter=1e-3)
 

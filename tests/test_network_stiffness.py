@@ -7,11 +7,12 @@ import pytest
 
 from metacap_sim import load_scene
 from metacap_sim._jax import jax_module
-from metacap_sim.flow import Tube
-from metacap_sim.network import Edge, Network, Node, simulate_network
-from metacap_sim.network.model import NetworkModel
-from metacap_sim.network.stiffness import choose_solver, jacobian_function, time_constants
-from metacap_sim.species import air
+from metacap_sim.physics.flow import Tube
+from metacap_sim.network.description import Edge, Network, Node
+from metacap_sim.solve.run import simulate_network
+from metacap_sim.levels.network_model import NetworkModel
+from metacap_sim.solve.stiffness import choose_solver, jacobian_function, time_constants
+from metacap_sim.physics.species import air
 from metacap_sim.units import P_ATM
 
 ML = 1e-6

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from metacap_sim import SceneError, get_law, load_scene
-from metacap_sim.library import data_dir
+from metacap_sim.laws.library import data_dir
 
 SHIFTED = "# an FE run that starts at 2 mL\ndV [mL],P [kPa]\n2,0\n3,10\n4,15\n5,12\n6,20\n7,30\n"
 
@@ -54,7 +54,7 @@ def test_a_scene_file_takes_dv_offset(tmp_path, shifted):
 def test_every_scene_key_says_what_it_means():
     """The scene-file reference is generated from SCHEMA and MEANINGS: every key of every
     component type has a meaning, and no meaning names a key the reader does not take."""
-    from metacap_sim.scene import MEANINGS, SCHEMA
+    from metacap_sim.network.scene import MEANINGS, SCHEMA
 
     assert set(MEANINGS) == set(SCHEMA)
     for ctype, schema in SCHEMA.items():

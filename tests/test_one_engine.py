@@ -12,11 +12,12 @@ import pytest
 from pytest import approx as rel
 
 from metacap_sim import simulate, sweep
-from metacap_sim.flow import CO2Canister, ConstantMassFlow, Orifice
-from metacap_sim.network import Feed, Network, Node, simulate_network
-from metacap_sim.scene import Cap, Chamber, Scene
+from metacap_sim.physics.flow import CO2Canister, ConstantMassFlow, Orifice
+from metacap_sim.network.description import Feed, Network, Node
+from metacap_sim.solve.run import simulate_network
+from metacap_sim.network.scene import Cap, Chamber, Scene
 from metacap_sim.network.scene_file import load_scene
-from metacap_sim.species import species_arrays
+from metacap_sim.physics.species import species_arrays
 from metacap_sim.units import P_ATM, R_AIR, T_REF
 
 TIGHT = {"rtol": 1e-10, "atol": 1e-12}
@@ -105,7 +106,7 @@ def test_one_chamber_co2_canister_counts_its_co2():
 def test_a_run_that_ends_before_the_snap_says_how_close_it_came(run_cli):
     """gripper_90mL stopped at 1 s: the line names the pressure reached, the stability-onset
     pressure of the algebraic snap on 90 mL, and a time estimate beyond t1."""
-    from metacap_sim.snap import predict_snap
+    from metacap_sim.levels.snap import predict_snap
 
     code, out, err = run_cli("simulate", "gripper_90mL", "--t1", "1s")
     assert code == 0, err
@@ -184,7 +185,7 @@ def test_sweep_of_a_network_gives_simulate_value_by_value(co2_into_adiabatic_air
 def test_sweep_follows_the_levels_to_the_quadrature():
     """An eligible scene sweeps on the quadrature level (model ``auto``), with each value's
     snap time that of ``simulate`` and of the vectorised ``opening_times``."""
-    from metacap_sim.quasistatic import opening_times
+    from metacap_sim.levels.quasistatic import opening_times
 
     scene = load_scene("gripper_90mL")
     volumes = [60e-6, 90e-6, 120e-6]
@@ -259,7 +260,7 @@ def test_a_cap_law_with_two_peaks_is_refused_in_one_line():
     """The network engine's branch tables hold one unstable interval: a law with two pressure
     peaks is refused at either ODE level, by name, before any compile."""
     from metacap_sim.errors import SceneError
-    from metacap_sim.pvlaw import PVLaw
+    from metacap_sim.laws.pvlaw import PVLaw
 
     dv = np.linspace(0.0, 20e-6, 41)
     p = 20e3 * np.sin(2 * np.pi * dv / 10e-6 - np.pi / 2) + 20e3 + 2e9 * dv  # two humps

@@ -14,15 +14,16 @@ import pytest
 import metacap_sim
 from metacap_sim._jax import jax_module
 from metacap_sim.errors import InputTypeError, SceneError
-from metacap_sim.flow import CO2Canister, ConstantMassFlow, Orifice
-from metacap_sim.pvlaw import PVLaw
-from metacap_sim.scene import Cap, Chamber, Scene
-from metacap_sim.network import Network, simulate_network
-from metacap_sim.network import solve as network_solve
-from metacap_sim.network.events import quintic_hermite
-from metacap_sim.network.model import NetworkModel
+from metacap_sim.physics.flow import CO2Canister, ConstantMassFlow, Orifice
+from metacap_sim.laws.pvlaw import PVLaw
+from metacap_sim.network.scene import Cap, Chamber, Scene
+from metacap_sim.network.description import Network
+from metacap_sim.solve.run import simulate_network
+from metacap_sim.solve import run as network_solve
+from metacap_sim.solve.events import quintic_hermite
+from metacap_sim.levels.network_model import NetworkModel
 from metacap_sim.network.scene_file import load_scene
-from metacap_sim.species import species_arrays
+from metacap_sim.physics.species import species_arrays
 from metacap_sim.units import P_ATM, R_AIR, T_REF
 
 RT = R_AIR * T_REF

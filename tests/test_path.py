@@ -9,10 +9,10 @@ from scipy.optimize import brentq
 
 from metacap_sim import PVLaw, predict_snap
 from metacap_sim.errors import PVLawError
-from metacap_sim.gas import IdealGas
-from metacap_sim.loaders import load_law, load_path
-from metacap_sim.path import FoldingPath
-from metacap_sim.path_snap import snap_on_path
+from metacap_sim.physics.gas import IdealGas
+from metacap_sim.laws.loaders import load_law, load_path
+from metacap_sim.laws.path import FoldingPath
+from metacap_sim.levels.path_snap import snap_on_path
 from metacap_sim.units import P_ATM
 
 # ---------------------------------------------------------------- a constructed S-shaped path
@@ -200,13 +200,13 @@ def test_on_a_path_that_never_folds_the_snap_is_predict_snaps(n):
 # ---------------------------------------------------------------- the shell model's thin cap
 @pytest.fixture(scope="module")
 def thin_cap():
-    from metacap_sim.shell import CapGeometry, NeoHookean, solve_cap
+    from metacap_sim.laws.shell import CapGeometry, NeoHookean, solve_cap
 
     return solve_cap(CapGeometry.plain(), NeoHookean(0.36e6), elements=60)
 
 
 def test_thin_cap_path_through_a_file(thin_cap, tmp_path):
-    from metacap_sim.shell import write_path_csv
+    from metacap_sim.laws.shell import write_path_csv
 
     assert thin_cap.volume_folds
     file = tmp_path / "thin_path.csv"

@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 
 from metacap_sim import couple, get_law, make_gas, predict_snap
-from metacap_sim.family import Family, write_constructed_family
-from metacap_sim.fit import fit, synthetic_trace
-from metacap_sim.landscape import landscape, plot_landscape
-from metacap_sim.network.results import NetworkResult
-from metacap_sim.plotting import plot_coupling, plot_laws, plot_snap
+from metacap_sim.laws.family import Family, write_constructed_family
+from metacap_sim.apps.fit import fit, synthetic_trace
+from metacap_sim.apps.landscape import landscape, plot_landscape
+from metacap_sim.solve.results import NetworkResult
+from metacap_sim.apps.plotting import plot_coupling, plot_laws, plot_snap
 from metacap_sim.network.scene_file import load_scene
-from metacap_sim.plotting import plot_geometry, plot_path
-from metacap_sim.shell import solve_cap
-from metacap_sim.shell_geometry import CapGeometry, NeoHookean
+from metacap_sim.apps.plotting import plot_geometry, plot_path
+from metacap_sim.laws.shell import solve_cap
+from metacap_sim.laws.shell_geometry import CapGeometry, NeoHookean
 
 USER_BACKEND = "svg"  # any backend but Agg, which the library used to switch to
 

@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from metacap_sim import MetacapError, PVLaw, Scene, load_law, scene_from_dict
-from metacap_sim.scene import REQUIRED, SCHEMA
+from metacap_sim.network.scene import REQUIRED, SCHEMA
 
 SETTINGS = settings(max_examples=150, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

@@ -6,7 +6,7 @@ from scipy.integrate import quad
 from scipy.optimize import brentq
 
 from metacap_sim.errors import MetacapWarning, PVLawError
-from metacap_sim.pvlaw import PVLaw
+from metacap_sim.laws.pvlaw import PVLaw
 
 ML = 1e-6
 

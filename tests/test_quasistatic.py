@@ -9,13 +9,13 @@ import pytest
 
 from metacap_sim import get_law
 from metacap_sim.errors import SceneError
-from metacap_sim.flow import CO2Canister, ConstantMassFlow, Orifice, Pump
-from metacap_sim.quasistatic import (
+from metacap_sim.physics.flow import CO2Canister, ConstantMassFlow, Orifice, Pump
+from metacap_sim.levels.quasistatic import (
     opening_times,
     quasistatic_eligible,
     simulate_quasistatic,
 )
-from metacap_sim.scene import Cap, Chamber, Scene
+from metacap_sim.network.scene import Cap, Chamber, Scene
 from metacap_sim.network.scene_file import load_scene
 from metacap_sim.units import P_ATM, R_AIR, T_REF
 
@@ -24,7 +24,7 @@ from metacap_sim.units import P_ATM, R_AIR, T_REF
 def hybrid():
     """Tight hybrid reference runs (JAX, the network engine; each compiles once), cached per
     scene name."""
-    from metacap_sim.simulation import simulate
+    from metacap_sim.solve.simulation import simulate
 
     cache = {}
 
@@ -116,8 +116,8 @@ def test_save_at_reproduces_the_nodes():
 
 
 def test_valve_period(hybrid):
-    from metacap_sim.flow import RegulatedSupply
-    from metacap_sim.valve import SupplyInflow, Valve, quasistatic_cycle
+    from metacap_sim.physics.flow import RegulatedSupply
+    from metacap_sim.apps.valve import SupplyInflow, Valve, quasistatic_cycle
 
     scene = load_scene("valve")
     res = simulate_quasistatic(scene)
@@ -128,7 +128,7 @@ def test_valve_period(hybrid):
     ref = [e["t_s"] for e in hybrid("valve").events if e["kind"] == "snap"]
     assert len(snaps) == len(ref)
     assert snaps[1] - snaps[0] == pytest.approx(ref[1] - ref[0], rel=1e-6)
-    # metacap_sim.valve's cycle of the same valve (supply through the inlet orifice)
+    # metacap_sim.apps.valve's cycle of the same valve (supply through the inlet orifice)
     supply = scene.sources["supply"]
     assert isinstance(supply, RegulatedSupply)
     valve = Valve(scene.cap.law, scene.chamber.volume, scene.vents["aperture"],
@@ -206,7 +206,7 @@ def test_ineligible_scenes_are_named():
 
 
 def test_import_does_not_load_jax(tmp_path):
-    code = ("import sys; import metacap_sim.quasistatic as q; "
+    code = ("import sys; import metacap_sim.levels.quasistatic as q; "
             "from metacap_sim.network.scene_file import load_scene; "
             "r = q.simulate_quasistatic(load_scene('gripper_90mL')); "
             "q.opening_times(load_scene('gripper_90mL'), 'chamber.volume', [5e-5, 9e-5]); "

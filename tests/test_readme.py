@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from metacap_sim import get_law, load_scene, simulate
-from metacap_sim.family import write_constructed_family
+from metacap_sim.laws.family import write_constructed_family
 
 ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text(encoding="utf-8")

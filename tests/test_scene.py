@@ -7,7 +7,7 @@ from click.testing import CliRunner
 
 from metacap_sim.cli import _register, cli
 from metacap_sim.errors import SceneError
-from metacap_sim.library import data_dir
+from metacap_sim.laws.library import data_dir
 from metacap_sim.network.scene_file import load_scene, scene_from_dict, shipped_scene_names
 
 BASE = {
@@ -121,7 +121,7 @@ def test_cli_errors_are_one_line_exit_2(capsys):
 def test_ambient_is_one_reservoir_for_every_device():
     """A change of p0 moves the pump's reference too (it was left at the old ambient), in a
     scene and in a network; a network lists no per-device copy of p0 to set apart."""
-    from metacap_sim.network import Network
+    from metacap_sim.network.description import Network
 
     scene = load_scene("gripper_90mL").with_parameter("p0", 9.0e4)
     assert scene.sources["pump"].p0 == 9.0e4
@@ -138,8 +138,8 @@ def test_parameter_paths_are_the_scene_files_keys(name):
     one unit per number, no alias."""
     import tomllib
 
-    from metacap_sim.fit import parse_parameter_value
-    from metacap_sim.scene import SCHEMA, TOP_SCHEMA, parameter_unit, unit_scale
+    from metacap_sim.apps.fit import parse_parameter_value
+    from metacap_sim.network.scene import SCHEMA, TOP_SCHEMA, parameter_unit, unit_scale
 
     scene = load_scene(name)
     if not hasattr(scene, "parameters"):
@@ -160,7 +160,7 @@ def test_parameter_paths_are_the_scene_files_keys(name):
 
 def test_parameter_paths_have_no_alias():
     """The old internal names and field names are refused, naming the scene file's keys."""
-    from metacap_sim.fit import FitError, parse_parameter_value
+    from metacap_sim.apps.fit import FitError, parse_parameter_value
 
     valve = load_scene("valve")
     for old in ("v0", "aperture.c", "supply.orifice.c", "supply.p0", "inertance"):
@@ -175,8 +175,8 @@ def test_parameter_paths_have_no_alias():
 def test_family_kinds_agree_with_the_scene_schema():
     """A family coordinate named like a cap's key has the schema's kind; the SI spelling of
     each kind is the units table's own SI unit (factor 1)."""
-    from metacap_sim.family import _SI_SPELLING, KNOWN_KINDS
-    from metacap_sim.scene import SCHEMA
+    from metacap_sim.laws.family import _SI_SPELLING, KNOWN_KINDS
+    from metacap_sim.network.scene import SCHEMA
     from metacap_sim.units import unit_factor
 
     shared = set(KNOWN_KINDS) & set(SCHEMA["cap"])
@@ -199,7 +199,7 @@ def test_tube_balance_is_a_scene_key():
     doc["components"]["channel"]["balance"] = "friction"
     friction = scene_from_dict(doc).edges[0].device
     assert (fanno.balance, friction.balance) == ("fanno", "friction")
-    from metacap_sim.species import air
+    from metacap_sim.physics.species import air
 
     gas = air()
     q_fanno = fanno.edge_flow(131325.0, 101325.0, gas, gas)

@@ -1,4 +1,4 @@
-"""Several caps on one gas node (metacap_sim.shared_gas): one cap is the algebraic snap and the
+"""Several caps on one gas node (metacap_sim.levels.shared_gas): one cap is the algebraic snap and the
 quadrature; two caps against a brute-force minimisation of the total potential at fixed
 content, swept finely from the previous state."""
 
@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from metacap_sim import predict_snap
-from metacap_sim.content import node_stability
+from metacap_sim.physics.content import node_stability
 from metacap_sim.errors import SceneError
-from metacap_sim.flow import ConstantMassFlow, Pump
-from metacap_sim.gas import IdealGas
-from metacap_sim.library import get_law
-from metacap_sim.quasistatic import simulate_quasistatic
-from metacap_sim.scene import Actuator, Cap, Chamber, Scene
-from metacap_sim.shared_gas import fill_node, follow_node
+from metacap_sim.physics.flow import ConstantMassFlow, Pump
+from metacap_sim.physics.gas import IdealGas
+from metacap_sim.laws.library import get_law
+from metacap_sim.levels.quasistatic import simulate_quasistatic
+from metacap_sim.network.scene import Actuator, Cap, Chamber, Scene
+from metacap_sim.levels.shared_gas import fill_node, follow_node
 from metacap_sim.units import P_ATM, R_AIR, T_REF
 
 UL = 1e-6  # the brute force's volume unit [m^3] (1 mL): its variables are of order 1
@@ -267,7 +267,7 @@ def test_bad_input_is_named():
 def test_node_law_numpy_equals_jax():
     """node_stability, branch_volume (a falling branch) and node_landing in JAX, jitted."""
     from metacap_sim._jax import jax_module
-    from metacap_sim.content import branch_volume, node_landing
+    from metacap_sim.physics.content import branch_volume, node_landing
 
     jax = jax_module()
     jnp = jax.numpy

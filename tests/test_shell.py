@@ -1,4 +1,4 @@
-"""Tests of the axisymmetric cap shell model (metacap_sim.shell): derivatives, classical
+"""Tests of the axisymmetric cap shell model (metacap_sim.laws.shell): derivatives, classical
 linear and buckling results, mesh convergence, energy consistency, the paper's thin and thick
 caps, the paper's statements about the metacap's class, and the `metacap-sim cap` command."""
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from metacap_sim import MetacapError, load_law
-from metacap_sim.shell import (
+from metacap_sim.laws.shell import (
     RIB_MODELS,
     CapGeometry,
     CompressibleNeoHookean,

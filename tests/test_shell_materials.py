@@ -1,5 +1,5 @@
 """Tests of the Mooney-Rivlin and Gent materials of the cap shell model
-(metacap_sim.shell_geometry) and of every material's 3-D ``solid_energy``: derivatives against
+(metacap_sim.laws.shell_geometry) and of every material's 3-D ``solid_energy``: derivatives against
 finite differences, the neo-Hookean limits, closed forms in uniaxial and equibiaxial stress,
 small-strain moduli, JAX tracing, cap paths, and the `metacap-sim cap --material` options."""
 
@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from metacap_sim import MetacapError
-from metacap_sim.shell import (
+from metacap_sim.laws.shell import (
     CapGeometry,
     CompressibleNeoHookean,
     Gent,

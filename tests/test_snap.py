@@ -6,10 +6,10 @@ from scipy.integrate import quad
 from scipy.optimize import brentq
 
 from metacap_sim.errors import SceneError
-from metacap_sim.gas import IdealGas, RealGasIsotherm
-from metacap_sim.library import get_law
-from metacap_sim.pvlaw import PVLaw
-from metacap_sim.snap import BEYOND, NO_PEAK, TOO_SMALL, critical_volume, predict_snap
+from metacap_sim.physics.gas import IdealGas, RealGasIsotherm
+from metacap_sim.laws.library import get_law
+from metacap_sim.laws.pvlaw import PVLaw
+from metacap_sim.levels.snap import BEYOND, NO_PEAK, TOO_SMALL, critical_volume, predict_snap
 
 ML, P0 = 1e-6, 101300.0
 A, B, C, SPAN = 3e4, 7.2e4, 4e4, 10 * ML
@@ -220,7 +220,7 @@ def test_bad_arguments(kwargs, pattern):
 
 
 def test_bad_gas_models():
-    from metacap_sim.gas import make_gas
+    from metacap_sim.physics.gas import make_gas
 
     with pytest.raises(SceneError, match="polytropic index n = 0.9: must be >= 1"):
         IdealGas(0.9)
@@ -237,7 +237,7 @@ def test_bad_gas_models():
                                               ("stability", "reverse")])
 def test_fast_path_agrees_with_the_grid_scan(name, onset, direction):
     """The monotone-piece algorithm used for single-peak laws against the general grid scan."""
-    from metacap_sim.snap import _branch_of, _snap_general
+    from metacap_sim.levels.snap import _branch_of, _snap_general
 
     law = get_law(name)
     v0 = np.geomspace(1, 2000, 600) * ML

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from metacap_sim import simulate
-from metacap_sim.library import get_law
+from metacap_sim.laws.library import get_law
 from metacap_sim.network.scene_file import load_scene
-from metacap_sim.swimmer import (stroke_energies, tethered_stroke_energy, untethered_valve,
-                                 valve_stroke_energy)
+from metacap_sim.apps.swimmer import (stroke_energies, tethered_stroke_energy, untethered_valve,
+                                      valve_stroke_energy)
 from metacap_sim.units import P_ATM, R_CO2, T_REF
-from metacap_sim.valve import dynamic_cycle, quasistatic_cycle
+from metacap_sim.apps.valve import dynamic_cycle, quasistatic_cycle
 
 
 @pytest.fixture(scope="module")

@@ -20,8 +20,8 @@ import pytest
 
 import metacap_sim as m
 from metacap_sim.errors import SceneError
-from metacap_sim.flow import Orifice
-from metacap_sim.network.solve import jump_times
+from metacap_sim.physics.flow import Orifice
+from metacap_sim.solve.run import jump_times
 from metacap_sim.network.scene_file import scene_from_dict
 from metacap_sim.units import GAMMA_AIR, P_ATM, R_AIR, T_REF
 

@@ -9,10 +9,11 @@ import pytest
 
 from metacap_sim import (Cap, Chamber, MetacapError, Orifice, Pump, Scene, SceneError, Valve,
                          couple, get_law, load_scene, predict_snap, simulate, sweep)
-from metacap_sim.network import Network, simulate_network
+from metacap_sim.network.description import Network
+from metacap_sim.solve.run import simulate_network
 from metacap_sim.errors import InputTypeError
-from metacap_sim.gas import IdealGas
-from metacap_sim.valve import MassInflow, dynamic_cycle, dynamic_runs, valve_scene
+from metacap_sim.physics.gas import IdealGas
+from metacap_sim.apps.valve import MassInflow, dynamic_cycle, dynamic_runs, valve_scene
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,10 @@ import warnings
 
 import pytest
 
-from metacap_sim import library, simulation
+from metacap_sim.laws import library
+from metacap_sim.solve import simulation
 from metacap_sim.errors import SceneError
-from metacap_sim.library import data_dir, shipped_law_names
+from metacap_sim.laws.library import data_dir, shipped_law_names
 from metacap_sim.network.scene_file import load_scene, shipped_scene_names
 from metacap_sim.units import P_ATM, parse_quantity
 

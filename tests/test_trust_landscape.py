@@ -21,8 +21,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from metacap_sim.errors import MetacapWarning, SceneError
-from metacap_sim.family import constructed_law, write_constructed_family
-from metacap_sim.landscape import MAX_POINTS, landscape, open_landscape, parse_axis
+from metacap_sim.laws.family import constructed_law, write_constructed_family
+from metacap_sim.apps.landscape import MAX_POINTS, landscape, open_landscape, parse_axis
 
 pytest.importorskip("zarr", reason="landscapes need xarray and zarr (pip install xarray zarr)")
 
@@ -137,7 +137,7 @@ def test_a_store_of_ours_resumes_and_is_replaced_only_with_overwrite(pristine, t
 CHILD = textwrap.dedent("""
     import io, sys, time
     import numpy as np
-    from metacap_sim.landscape import landscape, parse_axis
+    from metacap_sim.apps.landscape import landscape, parse_axis
 
     real, calls = np.savez, []
 

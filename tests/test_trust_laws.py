@@ -8,8 +8,8 @@ from scipy.interpolate import PPoly, make_interp_spline
 
 from metacap_sim import PVLaw, get_law, load_law, predict_snap, shipped_law_names
 from metacap_sim.errors import MetacapWarning, PVLawError, SceneError
-from metacap_sim.interpolation import NOISE_FACTOR, spurious_extrema, table_noise
-from metacap_sim.ppoly import crossings
+from metacap_sim.laws.interpolation import NOISE_FACTOR, spurious_extrema, table_noise
+from metacap_sim.laws.ppoly import crossings
 
 ML = 1e-6
 V0 = np.array([10, 90]) * ML

@@ -15,13 +15,13 @@ from hypothesis import strategies as st
 
 from metacap_sim.cli import main
 from metacap_sim.errors import InputTypeError, MetacapError, SceneError
-from metacap_sim.gas import make_gas
+from metacap_sim.physics.gas import make_gas
 from metacap_sim.inputs import MAX_POINTS, NETWORK_POINTS
-from metacap_sim.quasistatic import simulate_quasistatic
+from metacap_sim.levels.quasistatic import simulate_quasistatic
 from metacap_sim.network.scene_file import load_scene
-from metacap_sim.shell_geometry import CapGeometry, Gent, MooneyRivlin, NeoHookean
-from metacap_sim.simulation import simulate
-from metacap_sim.waveform import TableWaveform, Waveform
+from metacap_sim.laws.shell_geometry import CapGeometry, Gent, MooneyRivlin, NeoHookean
+from metacap_sim.solve.simulation import simulate
+from metacap_sim.physics.waveform import TableWaveform, Waveform
 
 FLOW = "time [s],factor\n0,0\n0.5,1\n2,1\n"
 SCENE = """name = "fed"

@@ -11,8 +11,8 @@ from scipy.interpolate import CubicSpline
 
 from metacap_sim import PVLaw, get_law, load_law, predict_snap
 from metacap_sim.errors import InputTypeError, MetacapError, MetacapWarning, PVLawError
-from metacap_sim.interpolation import MIN_NOISE_ROWS, table_noise
-from metacap_sim.snap import _h, critical_volume
+from metacap_sim.laws.interpolation import MIN_NOISE_ROWS, table_noise
+from metacap_sim.levels.snap import _h, critical_volume
 
 ML = 1e-6
 FIVE_DV = np.arange(5.0) * ML
@@ -110,7 +110,7 @@ def test_critical_volume_is_the_minimum_of_h_on_a_branch_with_many_turns(fig1):
         law = PVLaw.from_arrays(dv, p, interpolation="cubic", p0_tol=1.0)
     feats = law.features()
     assert len(feats.peaks) == 1
-    from metacap_sim.gas import IdealGas
+    from metacap_sim.physics.gas import IdealGas
 
     x = np.linspace(feats.peaks[0].dv, feats.valleys[0].dv, 400_001)[1:-1]
     h = _h(law, IdealGas(), 101325.0, x)
@@ -125,7 +125,7 @@ def test_critical_volume_of_a_smooth_law_matches_its_dense_minimum():
     p = 40e3 * np.sin(np.pi * dv / (10 * ML)) + 3e3 * dv / ML
     p[0] = 0.0
     law = PVLaw.from_arrays(dv, p)
-    from metacap_sim.gas import IdealGas
+    from metacap_sim.physics.gas import IdealGas
 
     feats = law.features()
     x = np.linspace(feats.peaks[0].dv, feats.valleys[0].dv, 200_001)[1:-1]

@@ -16,8 +16,8 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from metacap_sim.errors import SceneError
-from metacap_sim.flow import RE_LAMINAR, RE_TURBULENT, Tube, darcy_friction
-from metacap_sim.species import GasProperties, mixture, pure
+from metacap_sim.physics.flow import RE_LAMINAR, RE_TURBULENT, Tube, darcy_friction
+from metacap_sim.physics.species import GasProperties, mixture, pure
 
 P0 = 101325.0
 AIR, CO2 = pure("air"), pure("co2")

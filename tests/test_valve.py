@@ -10,11 +10,11 @@ import pytest
 from scipy.integrate import quad
 
 from metacap_sim.errors import SceneError
-from metacap_sim.flow import Orifice
+from metacap_sim.physics.flow import Orifice
 from metacap_sim.units import R_AIR, R_CO2, RHO_ISO8778, T_REF
-from metacap_sim.valve import (NO_INFLOW, RELIEF, THROTTLES, MassInflow, SupplyInflow, Valve,
-                               cycle_trace, inflow_for_frequency, orifice_for_frequency,
-                               period_function, quasistatic_cycle)
+from metacap_sim.apps.valve import (NO_INFLOW, RELIEF, THROTTLES, MassInflow, SupplyInflow, Valve,
+                                    cycle_trace, inflow_for_frequency, orifice_for_frequency,
+                                    period_function, quasistatic_cycle)
 
 KEYS = {"inflow_kg_s", "oscillates", "reason", "frequency_hz", "period_s", "t_charge_s",
         "t_discharge_s", "duty", "open_p_pa", "close_p_pa", "mass_per_cycle_kg", "endurance_s"}

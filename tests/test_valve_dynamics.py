@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from metacap_sim.simulation import simulate, sweep
-from metacap_sim.flow import Orifice
+from metacap_sim.solve.simulation import simulate, sweep
+from metacap_sim.physics.flow import Orifice
 from metacap_sim.network.scene_file import load_scene
-from metacap_sim.valve import (SupplyInflow, Valve, cycle_from_run, dynamic_cycle, dynamic_runs,
-                               quasistatic_cycle, valve_scene)
+from metacap_sim.apps.valve import (SupplyInflow, Valve, cycle_from_run, dynamic_cycle,
+                                    dynamic_runs, quasistatic_cycle, valve_scene)
 
 INFLOWS = np.array([5e-6, 1e-5, 2e-5])  # kg/s
 

@@ -12,9 +12,10 @@ import math
 import numpy as np
 import pytest
 
-from metacap_sim.flow import ZERO_FLOW_BAND, CheckValve, Orifice, iso6358_mass_flow
-from metacap_sim.network import Edge, Network, Node, simulate_network
-from metacap_sim.species import air
+from metacap_sim.physics.flow import ZERO_FLOW_BAND, CheckValve, Orifice, iso6358_mass_flow
+from metacap_sim.network.description import Edge, Network, Node
+from metacap_sim.solve.run import simulate_network
+from metacap_sim.physics.species import air
 from metacap_sim.units import P_ATM, RHO_ISO8778
 
 ML = 1e-6

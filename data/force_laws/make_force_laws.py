@@ -3,7 +3,7 @@
     F(delta) = k0 delta (1 - delta / z_down) (1 - delta / z_e)      [N], delta in [0, 1.5 z_e]
 
 k0 [N/m] is the initial stiffness of the paper's metacap (R = 30 mm, t = 2.25 mm, Fig. 1f/g
-geometry) under an apex point load computed by metacap_sim.cap_load (shell level, 60
+geometry) under an apex point load computed by metacap_sim.laws.cap_load (shell level, 60
 elements, neo-Hookean mu = 0.36 MPa): 2275.5 N/m, scaled by mu (a neo-Hookean cap's forces
 are proportional to mu). z_e = 2 H = 28.07 mm (the mirror image of the cap's rise H =
 14.04 mm) and z_down = 0.55 z_e (so the everted state stores a little energy and the
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-K0_ELITE32 = 2275.5  # [N/m] at mu = 0.36 MPa (metacap_sim.cap_load, see above)
+K0_ELITE32 = 2275.5  # [N/m] at mu = 0.36 MPa (metacap_sim.laws.cap_load, see above)
 MU = {"elite32": 0.36e6, "flex80": 1.55e6}  # [Pa], the paper's two elastomers
 Z_E = 28.07e-3  # [m]
 Z_DOWN = 0.55 * Z_E  # [m]
@@ -37,7 +37,7 @@ def write(name, mu, folder):
     lines = [
         f"# name: {name}",
         "# source: bistable cubic F = k0 delta (1 - delta/z_down) (1 - delta/z_e) (see "
-        "make_force_laws.py); k0 from metacap_sim.cap_load at the paper's geometry",
+        "make_force_laws.py); k0 from metacap_sim.laws.cap_load at the paper's geometry",
         f"# shear_modulus: {mu / 1e6:g} MPa",
         f"# k0: {k0:.6g} N/m",
         f"# z_down: {Z_DOWN * 1e3:.6g} mm",

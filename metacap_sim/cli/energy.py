@@ -6,7 +6,7 @@ import json
 import click
 
 from ..errors import SceneError
-from ..library import DEFAULT_LAW
+from ..laws.library import DEFAULT_LAW
 from ..units import P_ATM
 from .app import cli
 from .options import FIGURE, TABLE, Quantity, check_outputs, fmt, law_options
@@ -47,8 +47,8 @@ def energy(law, read_law, v0, gas, n, fluid, onset, p0, reverse, as_json, csv_pa
     Prints the onset, the landing, dE_air, dE_cap and dE for each V0, and the critical
     chamber volume V0* below which the cap does not snap.
     """
-    from ..gas import make_gas
-    from ..snap import predict_snap
+    from ..physics.gas import make_gas
+    from ..levels.snap import predict_snap
 
     if n is not None and gas != "polytropic":
         raise click.UsageError("--n goes with --gas polytropic")
@@ -69,7 +69,7 @@ def energy(law, read_law, v0, gas, n, fluid, onset, p0, reverse, as_json, csv_pa
             writer.writeheader()
             writer.writerows(rows)
     if plot_path:
-        from ..plotting import plot_snap
+        from ..apps.plotting import plot_snap
 
         plot_snap(law_obj, result, gas_model, plot_path)
     if as_json:
@@ -112,7 +112,7 @@ def energy(law, read_law, v0, gas, n, fluid, onset, p0, reverse, as_json, csv_pa
 def couple(cap, actuator, read_law, fluid, gas_volume, onset, p0, as_json, plot_path):
     """Snap of CAP coupled to ACTUATOR (paper eq. 3): points I and II and the energy the
     actuator releases."""
-    from ..coupling import couple as couple_laws
+    from ..levels.coupling import couple as couple_laws
 
     if fluid and gas_volume is not None:
         raise click.UsageError("--fluid incompressible and --gas-volume exclude each other")
@@ -120,7 +120,7 @@ def couple(cap, actuator, read_law, fluid, gas_volume, onset, p0, as_json, plot_
     cap_law, act_law = read_law(cap), read_law(actuator)
     result = couple_laws(cap_law, act_law, gas_volume=gas_volume, onset=onset, p0=p0)
     if plot_path:
-        from ..plotting import plot_coupling
+        from ..apps.plotting import plot_coupling
 
         plot_coupling(cap_law, act_law, result, plot_path)
     if as_json:

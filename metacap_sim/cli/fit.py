@@ -43,7 +43,7 @@ def fit(scene, data_path, free, bounds, start, model, max_evaluations, toml_path
     inputs = scene_files(scene) + [data_path]
     check_outputs({"--output": (toml_path, (".toml",)), "--plot": (plot_path, FIGURE)},
                   inputs)
-    from ..fit import fit as run_fit
+    from ..apps.fit import fit as run_fit
 
     loaded = load_scene(scene)
     result = run_fit(loaded, data_path, free, bounds=list(bounds) or None,

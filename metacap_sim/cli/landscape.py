@@ -31,7 +31,7 @@ class Axis(click.ParamType):
 
     def convert(self, value, param, ctx):
         from ..errors import MetacapError
-        from ..landscape import parse_axis
+        from ..apps.landscape import parse_axis
 
         if not isinstance(value, str):
             return value
@@ -53,9 +53,9 @@ _NEXT_AXIS = re.compile(r",(?=\s*[A-Za-z_]\w*\s*=)")  # the comma before 'name='
 
 def parse_grid(text):
     """``t_c=0:0.33:5,t_r=0.05,0.1`` -> {name: values of name/R}: each axis in the syntax of
-    :func:`metacap_sim.landscape.parse_axis`, bare numbers (thickness over R)."""
+    :func:`metacap_sim.apps.landscape.parse_axis`, bare numbers (thickness over R)."""
     from ..errors import SceneError
-    from ..landscape import parse_axis
+    from ..apps.landscape import parse_axis
 
     out = {}
     for part in _NEXT_AXIS.split(text.strip()):
@@ -142,8 +142,9 @@ def landscape(family, grid, measures, coords, v0, gas, n, fluid, onset, p0, actu
     points or more also prints its point count and, after the second batch, a time estimate.
     A grid over --max-points is refused before any work.
     """
-    from ..landscape import MAX_POINTS, check_measures, landscape as run, plot_landscape, to_json
-    from ..library import get_law
+    from ..apps.landscape import (MAX_POINTS, check_measures, landscape as run, plot_landscape,
+                                  to_json)
+    from ..laws.library import get_law
 
     ctx = click.get_current_context()
     given = [o for o in CAP_OPTIONS
@@ -167,7 +168,7 @@ def landscape(family, grid, measures, coords, v0, gas, n, fluid, onset, p0, actu
     check_outputs({"-o": (store, STORE), "--plot": (plot_path, FIGURE)},
                   [actuator] if actuator else [])
     if grid is not None:
-        from ..cap_landscape import MEASURES as CAP_MEASURES
+        from ..apps.cap_landscape import MEASURES as CAP_MEASURES
 
         family = _cap_grid(grid, given, **cap_options)
         measures = measures or ",".join(CAP_MEASURES)
@@ -218,11 +219,11 @@ def _cap_grid(text, given, *, radius, angle, thickness, ring_thickness, ring_sta
               ribs, rib_thickness, rib_angle, rib_width, ribs_inside, material_name,
               shear_modulus, mooney_ratio, gent_jm, youngs_modulus, poisson, level, rib_model,
               elements, dv_max):
-    """The :class:`~metacap_sim.cap_landscape.CapGrid` of ``--grid`` with the cap options
+    """The :class:`~metacap_sim.apps.cap_landscape.CapGrid` of ``--grid`` with the cap options
     (values in SI, as the cap command converts them), refusing what the cap command refuses."""
-    from ..cap_landscape import CapGrid
+    from ..apps.cap_landscape import CapGrid
     from ..errors import MetacapError
-    from ..shell import CapGeometry, CapGeometryError
+    from ..laws.shell import CapGeometry, CapGeometryError
     from .shell import MAX_ELEMENTS, OPTION_OF, material_of
 
     try:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ..library import DEFAULT_LAW, get_law, shipped_law_names
+from ..laws.library import DEFAULT_LAW, get_law, shipped_law_names
 from .app import cli
 from .options import FIGURE, check_outputs, fmt, law_options
 
@@ -31,8 +31,8 @@ def force_law_options(command):
 
     @functools.wraps(command)
     def wrapper(*args, read_law, length_unit, force_unit, **kwargs):
-        from ..force_law import FORCE, get_force_law, shipped_force_law_names
-        from ..loaders import table_kind
+        from ..laws.force_law import FORCE, get_force_law, shipped_force_law_names
+        from ..laws.loaders import table_kind
 
         if bool(length_unit) != bool(force_unit):
             raise click.UsageError("--length-unit and --force-unit go together (an .rpt "
@@ -114,11 +114,11 @@ def plot(laws, read_law, output):
     if any(forces) and not all(forces):
         raise click.UsageError("force laws and P-V laws do not share axes; plot them apart")
     if all(forces):
-        from ..force_figures import plot_force_laws
+        from ..apps.force_figures import plot_force_laws
 
         plot_force_laws(loaded, output)
     else:
-        from ..plotting import plot_laws
+        from ..apps.plotting import plot_laws
 
         plot_laws(loaded, output)
     click.echo(f"wrote {output}")

@@ -10,7 +10,7 @@ import click
 
 from ..errors import MetacapError
 from ..inputs import MAX_POINTS
-from ..pvlaw import INTERPOLATIONS
+from ..laws.pvlaw import INTERPOLATIONS
 from ..units import parse_dv_offset, parse_list, parse_quantity
 from .progress import working
 
@@ -51,7 +51,7 @@ def law_options(command):
         offset = None if dv_offset is None else parse_dv_offset(dv_offset, "--dv-offset")
 
         def read_law(name):
-            from ..library import get_law
+            from ..laws.library import get_law
 
             units = {"volume_unit": volume_unit, "pressure_unit": pressure_unit}
             if any(units.values()) and not str(name).lower().endswith(".rpt"):

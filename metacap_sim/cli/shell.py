@@ -165,15 +165,15 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
         gent_jm, youngs_modulus, poisson, level, rib_model, elements, dv_max, normalised, full_path,
         output, as_json, plot, plot_geometry, max_mode, load, delta_max, load_radius):
     """Compute the P-V law of a clamped, ribbed spherical cap (the metacap of Fig. 1c by
-    default) with the axisymmetric shell model of metacap_sim.shell, under volume control
+    default) with the axisymmetric shell model of metacap_sim.laws.shell, under volume control
     with arc-length continuation, and write it as a law CSV (`shell` is the same command).
     With --load apex: its force law F(delta) under an apex load instead (deflection
     control), written as 'delta [mm],F [N]'."""
-    from ..cap_solid import RIB_MODELS as SOLID_RIBS
-    from ..shell import RIB_MODELS as SHELL_RIBS
-    from ..shell import CapGeometry, CapGeometryError, solve_cap, write_path_csv
-    from ..plotting import plot_geometry as draw_geometry
-    from ..plotting import plot_path
+    from ..laws.cap_solid import RIB_MODELS as SOLID_RIBS
+    from ..laws.shell import RIB_MODELS as SHELL_RIBS
+    from ..laws.shell import CapGeometry, CapGeometryError, solve_cap, write_path_csv
+    from ..apps.plotting import plot_geometry as draw_geometry
+    from ..apps.plotting import plot_path
 
     check_outputs({"--output": (output, TABLE), "--plot": (plot, FIGURE),
                    "--plot-geometry": (plot_geometry, FIGURE)})
@@ -221,7 +221,7 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
               output=output, as_json=as_json, plot=plot, plot_geometry=plot_geometry)
         return
     if level == "3d":
-        from ..cap_3d import solve_cap_3d
+        from ..laws.cap_3d import solve_cap_3d
 
         path = solve_cap_3d(geometry, material, n_phi=elements, n_theta=2, dv_max=dv_max)
     else:
@@ -277,7 +277,7 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
 def material_of(material_name, shear_modulus, mooney_ratio, gent_jm, youngs_modulus, poisson):
     """The cap material of the ``--material`` options (moduli in Pa), refusing in one line
     the options that do not go together; the default shear modulus is 0.36 MPa."""
-    from ..shell import CompressibleNeoHookean, Gent, MooneyRivlin, NeoHookean
+    from ..laws.shell import CompressibleNeoHookean, Gent, MooneyRivlin, NeoHookean
 
     for option, value, owner in (("--mooney-ratio", mooney_ratio, "mooney-rivlin"),
                                  ("--gent-jm", gent_jm, "gent")):
@@ -314,8 +314,8 @@ def _check_load_options(load, **given):
 def _apex(geometry, material, *, level, rib_model, elements, delta_max, load_radius, modes,
           full_path, output, as_json, plot, plot_geometry):
     """``--load apex``: the force law F(delta) of the cap under an apex load."""
-    from ..cap_load import ApexLoadError, apex_load_curve, reissner_stiffness, write_force_csv
-    from ..plotting import plot_apex_load
+    from ..laws.cap_load import ApexLoadError, apex_load_curve, reissner_stiffness, write_force_csv
+    from ..apps.plotting import plot_apex_load
 
     try:
         path = apex_load_curve(geometry, material, elements=elements, delta_max=delta_max,

@@ -38,7 +38,7 @@ def simulate(scene, t1, model, solver, rtol, atol, max_steps, dt, times, csv_pat
 
     check_outputs({"--output": (csv_path, TABLE), "--plot": (plot_path, FIGURE)},
                   scene_files(scene))
-    from ..simulation import choose_model, output_limit, simulate as run
+    from ..solve.simulation import choose_model, output_limit, simulate as run
 
     loaded = load_scene(scene)
     t_end = loaded.t1 if t1 is None else t1
@@ -118,10 +118,10 @@ def _output_times(dt, times, t1, limit):
 def _no_snap(scene, t, p_gauge):
     """The line of a one-chamber run that ended before its cap snapped: for a cap alone on an
     isothermal chamber, the gauge pressure reached against the one at which the cap snaps on
-    it (the stability onset of the algebraic snap, :func:`~metacap_sim.snap.predict_snap`),
+    it (the stability onset of the algebraic snap, :func:`~metacap_sim.levels.snap.predict_snap`),
     and while the pressure still rises, the time it would take at the final rate dP/dt."""
-    from ..scene import Scene
-    from ..snap import predict_snap
+    from ..network.scene import Scene
+    from ..levels.snap import predict_snap
 
     if not isinstance(scene, Scene) or scene.actuator is not None \
             or scene.chamber.gas != "isothermal":

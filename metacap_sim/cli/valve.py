@@ -2,7 +2,7 @@
 
 The quasi-static level (the default) imports neither JAX nor CoolProp; ``--model hybrid`` and
 ``--model inertial`` run the time-domain scene over ``--cycles`` cycles after the start-up one
-(:func:`metacap_sim.valve.dynamic_cycle`) and fill the same JSON rows, plus
+(:func:`metacap_sim.apps.valve.dynamic_cycle`) and fill the same JSON rows, plus
 ``cycles_averaged``.
 """
 
@@ -68,8 +68,8 @@ def valve(law, read_law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, o
     """Oscillating valve made of the monostable cap LAW on a chamber: frequency, duty cycle,
     opening and snap-back pressures, gas per cycle and canister endurance for each inflow,
     and the inflow range in which it oscillates."""
-    from ..flow import Orifice
-    from ..valve import MassInflow, SupplyInflow, Valve, dynamic_cycle, quasistatic_cycle
+    from ..physics.flow import Orifice
+    from ..apps.valve import MassInflow, SupplyInflow, Valve, dynamic_cycle, quasistatic_cycle
 
     if inertance is not None and model != "inertial":
         raise click.UsageError("--inertance goes with --model inertial")
@@ -152,8 +152,8 @@ def _plot(the_valve, source, result, limits, path):
     points (the paper's Fig. 5d view), and the chamber pressure over one cycle."""
     import numpy as np
 
-    from ..plotting import _pyplot
-    from ..valve import MassInflow, SupplyInflow, cycle_trace, quasistatic_cycle
+    from ..apps.plotting import _pyplot
+    from ..apps.valve import MassInflow, SupplyInflow, cycle_trace, quasistatic_cycle
 
     plt = _pyplot()
     fig, (ax_f, ax_p) = plt.subplots(1, 2, figsize=(11, 4.2))

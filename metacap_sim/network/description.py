@@ -8,15 +8,15 @@ Nodes are stateful volumes, edges stateless flow laws (as in Cantera's reactor n
   (``air`` or ``co2``), and the caps and actuators sitting on it (none: a rigid node). A
   node with a displacement ``rate`` is a syringe pump: its volume shrinks at that rate until
   its ``stroke`` ends.
-- :class:`Edge`: a flow device (:class:`~metacap_sim.flow.Orifice`,
-  :class:`~metacap_sim.flow.Tube`, :class:`~metacap_sim.flow.CheckValve`) from node ``a`` to
+- :class:`Edge`: a flow device (:class:`~metacap_sim.physics.flow.Orifice`,
+  :class:`~metacap_sim.physics.flow.Tube`, :class:`~metacap_sim.physics.flow.CheckValve`) from node ``a`` to
   node ``b`` (either may be ``"ambient"``), optionally gated by a cap: open while that cap's
   volume change exceeds ``opens_above`` [m^3].
 - :class:`Feed`: a source (pump, mass flow, supply, CO2 canister) into a node.
 
 ``ambient`` is one reservoir of air at p0 [Pa] and 293.15 K, shared by every device. Every
 number is SI. A network is built in Python or read from a scene file (see
-:mod:`metacap_sim.scene`); :meth:`Network.from_scene` turns a one-chamber scene into one.
+:mod:`metacap_sim.network.scene`); :meth:`Network.from_scene` turns a one-chamber scene into one.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ class Node:
         p(t) = P0 + P w(t),      dm/dt = sum of the flows into it      [Pa, kg/s]
 
     (isothermal, rigid: no cap, actuator or plunger); its mass shows the gas it supplied.
-    ``waveform`` (held nodes only): a :class:`~metacap_sim.waveform.Waveform` or a factor
+    ``waveform`` (held nodes only): a :class:`~metacap_sim.physics.waveform.Waveform` or a factor
     table w(t) (1 without), or a ``pressure`` table, whose values are P(t) [Pa gauge].
 
     A syringe pump is a node with a ``rate``: its plunger displaces Q = ``rate`` [m^3/s] of
@@ -94,7 +94,7 @@ class Node:
             object.__setattr__(self, key, as_number(getattr(self, key), f"{where} {key}",
                                                     unit))
         as_choice(self.gas, NODE_GASES, f"{where} gas")
-        from ..species import SPECIES
+        from ..physics.species import SPECIES
 
         as_choice(self.species, SPECIES, f"{where} species")
         if self.heat_transfer < 0:
@@ -202,7 +202,7 @@ class Network:
     model: str = "auto"
 
     def __post_init__(self):
-        from ..flow import (
+        from ..physics.flow import (
             CheckValve,
             ConstantMassFlow,
             Orifice,
@@ -346,7 +346,7 @@ class Network:
     # ------------------------------------------------------------------ one chamber
     @classmethod
     def from_scene(cls, scene, gas=None):
-        """The one-chamber :class:`~metacap_sim.scene.Scene` as a network (node ``chamber``,
+        """The one-chamber :class:`~metacap_sim.network.scene.Scene` as a network (node ``chamber``,
         cap ``cap``, actuator ``actuator``, its sources and vents); ``gas`` overrides the
         chamber's gas model (``polytropic``: a closed node of index ``chamber.n``)."""
         ch = scene.chamber
@@ -369,7 +369,7 @@ class Network:
 def _species_of(gas_constant, where):
     """The species (``air`` or ``co2``) whose gas constant is ``gas_constant`` [J/(kg K)]; a
     network node or source holds one of them (SceneError naming ``where`` otherwise)."""
-    from ..species import SPECIES, species_arrays
+    from ..physics.species import SPECIES, species_arrays
 
     r = species_arrays()[0]
     match = [name for name, value in zip(SPECIES, r) if abs(gas_constant - value) <= 1e-9 * value]

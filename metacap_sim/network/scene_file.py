@@ -1,6 +1,6 @@
 """Scene files that describe networks (several chambers, channels between them, waveforms).
 
-The same TOML as a one-chamber scene (:mod:`metacap_sim.scene`), with these additions::
+The same TOML as a one-chamber scene (:mod:`metacap_sim.network.scene`), with these additions::
 
     [components.body]            # any number of chambers; a chamber may hold no cap, or
                                  # several (each a [[connections]] from a cap to it)
@@ -41,7 +41,7 @@ of its upstream chamber when that chamber holds exactly one. A file is read as a
 it needs one of these features; otherwise it stays a one-chamber :class:`Scene`.
 
 This module is the reader of every scene file (:func:`load_scene`, :func:`scene_from_dict`):
-the components' schema and their builders are :mod:`metacap_sim.scene`'s.
+the components' schema and their builders are :mod:`metacap_sim.network.scene`'s.
 """
 
 from __future__ import annotations
@@ -50,11 +50,10 @@ import tomllib
 from pathlib import Path
 
 from ..errors import SceneError
-from ..library import data_dir
-from ..scene import (EDGE_TYPES, NODE_TYPES, SCENE_MODELS, SCHEMA, SOURCE_TYPES, TOP_KEYS,
-                     Actuator, Cap, _closest,
-                     _law_location, _orifice, _source, _value, chamber_scene_from_dict,
-                     read_components, read_connections)
+from ..laws.library import data_dir
+from .scene import (EDGE_TYPES, NODE_TYPES, SCENE_MODELS, SCHEMA, SOURCE_TYPES, TOP_KEYS,
+                    Actuator, Cap, _closest, _law_location, _orifice, _source, _value,
+                    chamber_scene_from_dict, read_components, read_connections)
 from ..units import P_ATM
 from .description import AMBIENT, Edge, Feed, Network, Node
 
@@ -100,7 +99,7 @@ def needs_network(data):
 def network_from_dict(data, name, folder, p0, t1, model):
     """Build a :class:`Network` from the parsed scene file ``data`` (see the module
     docstring); errors name the component or connection."""
-    from ..flow import CheckValve, Tube
+    from ..physics.flow import CheckValve, Tube
 
     if model == "quasistatic":
         raise SceneError(f"scene '{name}' model = 'quasistatic': that level runs one chamber; "
@@ -185,11 +184,11 @@ def network_from_dict(data, name, folder, p0, t1, model):
 
 
 def scene_from_dict(data, name="scene", folder=None):
-    """Build a :class:`~metacap_sim.scene.Scene` or a :class:`Network` from the parsed TOML
+    """Build a :class:`~metacap_sim.network.scene.Scene` or a :class:`Network` from the parsed TOML
     document ``data``; relative law paths are looked for in ``folder`` (the scene file's),
     then in the current directory. An impact scene (an impactor, a linear actuator or a cap
-    with a ``force_law``) is read as an :class:`~metacap_sim.impact_scene.ImpactScene`."""
-    from ..impact_scene import impact_scene_from_dict, is_impact_document
+    with a ``force_law``) is read as an :class:`~metacap_sim.network.impact_scene.ImpactScene`."""
+    from .impact_scene import impact_scene_from_dict, is_impact_document
 
     if is_impact_document(data):
         return impact_scene_from_dict(data, name, folder)
@@ -236,7 +235,7 @@ def _read_toml(path):
 
 def load_scene(name_or_path):
     """A shipped scene by name (``gripper_90mL``) or a TOML file by path, as a one-chamber
-    :class:`~metacap_sim.scene.Scene` or a :class:`Network`. A relative law path in the file
+    :class:`~metacap_sim.network.scene.Scene` or a :class:`Network`. A relative law path in the file
     is looked for in the file's folder, then in the current directory."""
     path = _scene_path(name_or_path)
     return scene_from_dict(_read_toml(path), name=path.stem, folder=path.parent)
@@ -245,8 +244,8 @@ def load_scene(name_or_path):
 def scene_files(name_or_path) -> list[Path]:
     """The files :func:`load_scene` reads: the TOML file, the law files and the sources' time
     tables it names."""
-    from ..impact_scene import force_law_files
-    from ..waveform import source_tables
+    from .impact_scene import force_law_files
+    from ..physics.waveform import source_tables
 
     path = _scene_path(name_or_path)
     data = _read_toml(path)
