@@ -16,10 +16,11 @@ Quasi-static model (DESIGN.md, "Oscillating valve (quasi-static form)"), SI unit
       t = integral m'(x) / |q_in - o q_out| dx ,  m'(x) = (P'(x)(V0 + x) + P0 + P(x)) / (R T).
   With a constant inflow and a shut aperture this is the mass difference over the inflow.
   The other integrals use composite Gauss-Legendre quadrature (``PANELS`` x 8 nodes).
-- q_out is the ISO 6358 flow of :mod:`metacap_sim.physics.flow` from the chamber to ambient. C and b
-  are air values; another gas of constant R passes s = sqrt(R_air / R) times the air mass
-  flow (same choked volume flow; the ~2 % change of the critical flow function with gamma is
-  neglected). The same factor applies to a supply through an inlet orifice.
+- q_out is the ISO 6358 flow of :mod:`metacap_sim.physics.flow` from the chamber to ambient.
+  C and b are air values; another gas of constant R and ratio gamma passes
+  s = sqrt(R_air / R) psi(gamma) / psi(gamma_air) times the air mass flow
+  (:attr:`Valve.flow_scale`, :func:`~metacap_sim.physics.flow.gas_factor`, as the network
+  engine's edges). The same factor applies to a supply through an inlet orifice.
 
 The cycle exists when every branch is travelled in its direction: the net flow must stay
 positive while charging (else nothing opens: no inflow, or a supply below the peak pressure)
