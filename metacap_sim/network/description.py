@@ -33,6 +33,7 @@ AMBIENT = "ambient"
 NODE_GASES = ("isothermal", "adiabatic", "energy", "polytropic")
 NETWORK_MODELS = ("hybrid", "inertial")
 SYRINGE_STROKE = 0.99  # a syringe's default stroke, as a fraction of its volume
+HELD_VOLUME = 1e-3  # a scene file's pressure source [m^3]: only its mass column depends on it
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,12 @@ class Node:
         if self.pressure < 0:
             raise SceneError(f"{where} pressure = {self.pressure}: the initial gauge pressure "
                              "must be >= 0 Pa")
+        if not isinstance(self.held, bool):
+            raise SceneError(f"{where} held = {self.held!r}: must be true or false")
+        if self.held and (self.gas != "isothermal" or self.caps or self.actuators
+                          or self.rate is not None):
+            raise SceneError(f"{where} held: a pressure source is a rigid isothermal chamber "
+                             "(gas = 'isothermal', no cap, actuator or rate)")
         for _, cap in self.caps:
             peaks = cap.law.features().peaks
             limit = peaks[0].p if peaks else float(cap.law.pressure(cap.law.dv_max))
@@ -112,12 +119,6 @@ class Node:
                 raise SceneError(f"{where} pressure = {self.pressure / 1e3:.6g} kPa: must lie "
                                  f"below the cap's first peak ({limit / 1e3:.6g} kPa)")
         self._check_syringe(where)
-        if not isinstance(self.held, bool):
-            raise SceneError(f"{where} held = {self.held!r}: must be true or false")
-        if self.held and (self.gas != "isothermal" or self.caps or self.actuators
-                          or self.rate is not None):
-            raise SceneError(f"{where} held: a pressure source is a rigid isothermal chamber "
-                             "(gas = 'isothermal', no cap, actuator or rate)")
         if self.waveform is not None and (not self.held or getattr(
                 self.waveform, "kind", None) not in ("factor", "pressure")):
             raise SceneError(f"{where} waveform: only a held chamber (a pressure source) takes "

@@ -434,6 +434,10 @@ SCHEMA = {
                      "wall_temperature": ("temperature", "K", T_REF),
                      "heat_transfer": ("heat_transfer", "W/K", 0.0),
                      "species": ("text", "", "air")},
+    # an ideal pressure source: a node held at ``pressure`` (or its waveform or pressure table)
+    "pressure_source": {"pressure": ("pressure", "kPa", REQUIRED),
+                        "temperature": ("temperature", "K", T_REF),
+                        "species": ("text", "", "air"), **_MODULATION},
 }
 _ISO6358 = {
     "conductance": "sonic conductance C of ISO 6358 (1 dm3/(s*bar) = 1e-8 m^3/(s Pa)): the "
@@ -536,6 +540,16 @@ MEANINGS = {
                                "the volume",
                      "gas": "gas law of the syringe's gas (as for a chamber)",
                      **_CHAMBER_GAS},
+    "pressure_source": {"pressure": "gauge pressure it holds whatever flows in or out (an "
+                                    "ideal source, FONSim's PressureSource), times its "
+                                    "waveform",
+                        "temperature": "temperature of the gas it holds and delivers; "
+                                       "293.15 K, the reference",
+                        "species": "the gas it holds: air or co2",
+                        "waveform": _SOURCE_GAS["waveform"],
+                        "table": "a CSV time table of the factor, or of the gauge pressure "
+                                 "itself (a pressure column), read beside the scene; none: "
+                                 "constant"},
 }
 """What each key of :data:`SCHEMA` means, its unit's sense and why its default is what it is
 (the scene-file reference is generated from both)."""
@@ -544,7 +558,7 @@ EDGE_TYPES = ("orifice", "tube", "check_valve")
 _DEVICE_TYPES = ((CO2Canister, "co2_canister"), (RegulatedSupply, "supply"), (Pump, "pump"),
                  (ConstantMassFlow, "mass_flow"), (Orifice, "orifice"), (Tube, "tube"),
                  (CheckValve, "check_valve"))  # the scene-file type of each device class
-NODE_TYPES = ("chamber", "syringe_pump")  # the stateful volumes of a network
+NODE_TYPES = ("chamber", "syringe_pump", "pressure_source")  # the nodes of a network
 SOURCE_TYPES = ("pump", "mass_flow", "supply", "co2_canister")
 TOP_KEYS = ("name", "description", "model", "t1", "p0", "components", "connections")
 CONNECTION_KEYS = ("from", "to", "via")
@@ -598,7 +612,8 @@ def component_types(scene):
                 **{name: kind(device) for name, _, device in scene.devices()}}
     types = {}
     for node in scene.nodes:
-        types[node.name] = "chamber" if node.rate is None else "syringe_pump"
+        types[node.name] = ("pressure_source" if node.held else
+                            "chamber" if node.rate is None else "syringe_pump")
         types.update({name: "cap" for name, _ in node.caps})
     types.update({e.name: kind(e.device) for e in scene.edges})
     types.update({f.name: kind(f.device) for f in scene.sources})
@@ -696,19 +711,24 @@ def _orifice(v, where):
         raise SceneError(f"{where}: {err}") from None
 
 
+def modulation(v, where, folder=None):
+    """{"waveform": ...} of a parsed table ``v`` with a waveform or a time table
+    (``waveform = {...}`` or ``table = "file.csv"``, not both), {} with neither."""
+    if v.get("waveform") is None and v.get("table") is None:
+        return {}
+    from ..physics.waveform import waveform_from_toml
+
+    if v.get("waveform") is not None and v.get("table") is not None:
+        raise SceneError(f"{where}: give 'waveform' or 'table', not both")
+    if v.get("waveform") is not None:
+        return {"waveform": waveform_from_toml(v["waveform"], f"{where} waveform", folder)}
+    return {"waveform": waveform_from_toml({"table": v["table"]}, where, folder)}
+
+
 def _source(ctype, v, p0, where, folder=None):
     """The source of type ``ctype`` from its parsed table ``v``, with its waveform or time
-    table if one is given (``waveform = {...}`` or ``table = "file.csv"``, not both)."""
-    extra = {}
-    if v.get("waveform") is not None or v.get("table") is not None:
-        from ..physics.waveform import waveform_from_toml
-
-        if v.get("waveform") is not None and v.get("table") is not None:
-            raise SceneError(f"{where}: give 'waveform' or 'table', not both")
-        extra["waveform"] = (
-            waveform_from_toml(v["waveform"], f"{where} waveform", folder)
-            if v.get("waveform") is not None
-            else waveform_from_toml({"table": v["table"]}, where, folder))
+    table if one is given (:func:`modulation`)."""
+    extra = modulation(v, where, folder)
     try:
         if ctype == "pump":
             return Pump(free_flow=v["free_flow"],

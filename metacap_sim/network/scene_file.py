@@ -30,6 +30,11 @@ The same TOML as a one-chamber scene (:mod:`metacap_sim.network.scene`), with th
     to = "body"
     via = "channel"
 
+    [components.line]            # an ideal pressure source: a node held at its pressure
+    type = "pressure_source"     # whatever flows (a compressor line, a wall outlet)
+    pressure = "300 kPa"
+    waveform = { shape = "ramp", period = "0.2 s" }    # optional; or table = "p.csv"
+
     [components.pump]            # a source may be modulated in time
     type = "pump"
     free_flow = "1.5 L/min"
@@ -53,9 +58,9 @@ from ..errors import SceneError
 from ..laws.library import data_dir
 from .scene import (EDGE_TYPES, NODE_TYPES, SCENE_MODELS, SCHEMA, SOURCE_TYPES, TOP_KEYS,
                     Actuator, Cap, _closest, _law_location, _orifice, _source, _value,
-                    chamber_scene_from_dict, read_components, read_connections)
+                    chamber_scene_from_dict, modulation, read_components, read_connections)
 from ..units import P_ATM
-from .description import AMBIENT, Edge, Feed, Network, Node
+from .description import AMBIENT, HELD_VOLUME, Edge, Feed, Network, Node
 
 NETWORK_KEYS = {"chamber": ("species",), "orifice": ("gate",),
                 **{t: ("waveform", "table") for t in ("pump", "mass_flow", "supply",
@@ -66,14 +71,15 @@ NETWORK_KEYS = {"chamber": ("species",), "orifice": ("gate",),
 def needs_network(data):
     """True when the parsed scene file ``data`` uses a network feature: several chambers
     or one with no cap or several, a tube or check valve, an edge between chambers or from
-    ambient, a chamber gas or species only nodes have, a gate key, a source waveform or a syringe pump."""
+    ambient, a chamber gas or species only nodes have, a gate key, a source waveform, a
+    syringe pump or a pressure source."""
     comps = data.get("components")
     if not isinstance(comps, dict):
         return False
     types = {n: t.get("type") for n, t in comps.items()
              if isinstance(t, dict) and isinstance(t.get("type"), str)}
     chambers = [n for n, t in types.items() if t == "chamber"]
-    if len(chambers) > 1 or any(t in ("tube", "check_valve", "syringe_pump")
+    if len(chambers) > 1 or any(t in ("tube", "check_valve", "syringe_pump", "pressure_source")
                                 for t in types.values()):
         return True
     for name, table in comps.items():
@@ -107,8 +113,8 @@ def network_from_dict(data, name, folder, p0, t1, model):
     types, parsed = read_components(data, f"scene '{name}'", folder)
     chambers = [n for n, t in types.items() if t in NODE_TYPES]
     if not chambers:
-        raise SceneError(f"scene '{name}': needs at least one component of type 'chamber' "
-                         "or 'syringe_pump'")
+        raise SceneError(f"scene '{name}': needs at least one component of type "
+                         f"{', '.join(repr(t) for t in NODE_TYPES)}")
     held = {c: {"caps": [], "actuators": []} for c in chambers}
     edges, feeds, used = [], [], set()
     for cw, src, dst, via in read_connections(data, types, f"scene '{name}'"):
@@ -130,8 +136,9 @@ def network_from_dict(data, name, folder, p0, t1, model):
         else:
             raise SceneError(f"{cw}: cannot connect '{src}' ({ksrc}) to '{dst}' ({kdst})"
                              f"{f' via {via!r}' if via else ''}; allowed: source -> chamber, "
-                             "cap/actuator -> chamber, chamber/syringe_pump/ambient -> "
-                             "chamber/syringe_pump/ambient via an orifice, tube or check_valve")
+                             "cap/actuator -> chamber, chamber/syringe_pump/pressure_source/"
+                             "ambient -> chamber/syringe_pump/pressure_source/ambient via an "
+                             "orifice, tube or check_valve")
         used.update({src, dst} | ({via} if via else set()))
     for cname in types:
         if cname not in used:
@@ -140,14 +147,19 @@ def network_from_dict(data, name, folder, p0, t1, model):
     nodes = []
     for c in chambers:
         v = parsed[c]
+        elements = {"caps": tuple((n, Cap(**parsed[n])) for n in held[c]["caps"]),
+                    "actuators": tuple((n, Actuator(parsed[n]["law"]))
+                                       for n in held[c]["actuators"])}
+        if types[c] == "pressure_source":
+            nodes.append(Node(c, HELD_VOLUME, pressure=v["pressure"], held=True,
+                              temperature=v["temperature"], species=v["species"], **elements,
+                              **modulation(v, f"[components.{c}]", folder)))
+            continue
         syringe = {"rate": v["rate"], "stroke": v["stroke"]} if "rate" in v else {}
         nodes.append(Node(c, v["volume"], gas=v["gas"], pressure=v["pressure"],
                           temperature=v["temperature"], species=v["species"],
                           heat_transfer=v["heat_transfer"],
-                          wall_temperature=v["wall_temperature"],
-                          caps=tuple((n, Cap(**parsed[n])) for n in held[c]["caps"]),
-                          actuators=tuple((n, Actuator(parsed[n]["law"]))
-                                          for n in held[c]["actuators"]), **syringe))
+                          wall_temperature=v["wall_temperature"], **elements, **syringe))
     cap_of = {c: held[c]["caps"] for c in chambers}
     built = []
     for via, src, dst in edges:

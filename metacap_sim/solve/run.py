@@ -287,10 +287,12 @@ def output_times(save_at, t1, limit=NETWORK_POINTS):
 
 
 def jump_times(net, t1):
-    """Discontinuity times in (0, t1] [s], sorted: the sources' waveform edges and the
-    syringes' stroke ends t_end = stroke / rate (where dV/dt jumps from -rate to 0)."""
-    jumps = [np.asarray(f.device.waveform.jump_times(t1), float) for f in net.sources
-             if getattr(f.device, "waveform", None) is not None]
+    """Discontinuity times in (0, t1] [s], sorted: the waveform edges of the sources and of
+    the held nodes (pressure sources), and the syringes' stroke ends t_end = stroke / rate
+    (where dV/dt jumps from -rate to 0)."""
+    waveforms = [getattr(f.device, "waveform", None) for f in net.sources]
+    waveforms += [n.waveform for n in net.nodes if n.held]
+    jumps = [np.asarray(w.jump_times(t1), float) for w in waveforms if w is not None]
     jumps += [np.array([n.syringe_stroke / n.rate]) for n in net.nodes if n.rate]
     jumps = np.unique(np.concatenate(jumps)) if jumps else np.zeros(0)
     return jumps[(jumps > 0) & (jumps <= t1)]
