@@ -25,7 +25,15 @@ checked at t_c/R = 0.25 and t_r/R = 0.05 on every reading that makes the metacap
 Plain caps do not depend on the reading. The part ``convergence`` gives the plain thin cap's
 first peak on three meshes (n_phi = 12, 24, 48) and its observed order, and kappa/mu = 1e4.
 
-Run:  python benchmarks/metacap_reading.py [--parts readings,full,variants,plain,convergence]
+Part ``landing`` follows a full-pitch reading's volume-controlled inflation as the cap does:
+along the stable path (no branch switching) until it first goes unstable at fixed volume (a
+volume fold or a bifurcation), then down the unstable mode to the stable state at the same
+volume (metacap_sim.laws.cap_3d.land: a local minimum of the strain energy at that volume),
+then on from it (and back from it to where its branch goes unstable, for the valley and the
+question whether a stable state at negative pressure exists), up to ``--max-jumps`` jumps.
+
+Run:  python benchmarks/metacap_reading.py [--parts readings,full,variants,plain,convergence,
+      landing]
       [--n-phi 12 --n-theta 3] [--only NAMES] [--max-steps 200]
       (results/metacap_reading.json; resumable: cases already in
       the JSON at the same mesh are kept)
@@ -44,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
-from metacap_sim.laws.cap_3d import solve_cap_3d
+from metacap_sim.laws.cap_3d import land, solve_cap_3d
 from metacap_sim.errors import MetacapError
 from metacap_sim.laws.shell_geometry import DEG, CapGeometry, NeoHookean
 
@@ -128,6 +136,70 @@ def save(res):
     tmp.replace(OUT)
 
 
+def _segment(path, kind):
+    """A traced segment of a landing sequence, SI, with its counts."""
+    return {"kind": kind, "dv_m3": [float(v) for v in path.dv],
+            "p_pa": [float(p) for p in path.p], "energy_j": [float(e) for e in path.energy],
+            "negative_eigenvalues": {c: [int(n) for n in v] for c, v in path.negative.items()},
+            "stop_reason": path.stop_reason, "steps": path.steps,
+            "solve_s": round(path.solve_s, 1)}
+
+
+def landings(geometry, rib_span, mesh, sector, start, max_steps, max_jumps, store):
+    """The quasi-static inflation of one reading with its jumps (see the module docstring),
+    written into ``store`` (segments, jumps, and the summary) as it goes."""
+    options = dict(stop_when_unstable=True, max_steps=max_steps)
+    path = solve_cap_3d(geometry, NeoHookean(), rib_span=rib_span, sector=sector, start=start,
+                        branch_switching=False, **mesh, **options)
+    store.update(segments=[_segment(path, "inflation")], jumps=[])
+    yield
+    while path.stop_reason == "unstable" and len(store["jumps"]) < max_jumps:
+        t0 = time.perf_counter()
+        found = land(path.model, path.state)
+        far = [x for x in found if x.energy_drop_j > 1e-6 * abs(x.energy_j)]
+        jump = {"from_dv_m3": float(path.dv[-1]), "from_p_pa": float(path.p[-1]),
+                "landing_s": round(time.perf_counter() - t0, 1),
+                "sides": [{"p_pa": x.p_pa, "energy_drop_j": x.energy_drop_j,
+                           "negative": x.negative, "iterations": x.iterations}
+                          for x in found]}
+        store["jumps"].append(jump)
+        if not far:
+            jump["landing"] = None  # every side came back to the path it left
+            break
+        x = far[0]
+        jump.update(dv_m3=x.dv_m3, p_pa=x.p_pa, energy_drop_j=x.energy_drop_j,
+                    negative=x.negative, mode_eigenvalue=x.mode_eigenvalue)
+        yield
+        back = solve_cap_3d(initial=x, direction=-1, **options)
+        store["segments"].append(_segment(back, f"back from landing {len(store['jumps'])}"))
+        yield
+        path = solve_cap_3d(initial=x, direction=1, **options)
+        store["segments"].append(_segment(path, f"on from landing {len(store['jumps'])}"))
+        yield
+
+
+def landing_summary(store):
+    """Peak (the stable inflation's pressure maximum before the first jump), valley (the
+    lowest pressure of the stable states after it) and whether a stable state (all four
+    classes) at negative pressure exists: bistable."""
+    stable = []
+    for seg in store.get("segments", []):
+        n = seg["negative_eigenvalues"]
+        for i, (v, p) in enumerate(zip(seg["dv_m3"], seg["p_pa"])):
+            stable.append((seg["kind"], v, p, n["SS"][i] == 0,
+                           all(n[c][i] == 0 for c in n)))
+    first = [p for k, _, p, ok, _ in stable if k == "inflation" and ok]
+    later = [(v, p) for k, v, p, ok, _ in stable if k != "inflation" and ok]
+    later_all = [(v, p) for k, v, p, _, ok in stable if k != "inflation" and ok]
+    out = {"peak_pa": max(first) if first else None,
+           "valley": dict(zip(("dv_m3", "p_pa"), min(later, key=lambda t: t[1])))
+           if later else None,
+           "negative_pressure_stable_ss": any(p < 0 for _, p in later),
+           "negative_pressure_stable_all_classes": any(p < 0 for _, p in later_all)}
+    out["class"] = "bistable" if out["negative_pressure_stable_ss"] else "monostable"
+    return out
+
+
 def statements(res):
     """Which of the paper's statements each reading makes true."""
     plain = res.get("plain", {})
@@ -166,6 +238,7 @@ def main(argv=None):
     ap.add_argument("--max-steps", type=int, default=MAX_STEPS,
                     help="continuation steps of a full-pitch path (a point costs twice the half "
                          "pitch's)")
+    ap.add_argument("--max-jumps", type=int, default=3, help="jumps of a landing sequence")
     ap.add_argument("--verbose", action="store_true", help="every continuation step")
     args = ap.parse_args(argv)
     if args.verbose:
@@ -258,6 +331,27 @@ def main(argv=None):
                               "bulk_ratio_1e4_n_phi_24_pa": stiff.peaks[0][1]}
         save(res)
         print(res["convergence"], flush=True)
+    if "landing" in parts:
+        done = res.setdefault("landings", {})
+        for name in names:
+            full = res.get("readings_full_pitch", {}).get(name)
+            prev = done.get(name, {})
+            if not full or "error" in full or (prev.get("complete")
+                                               and prev.get("mesh_options") == mesh):
+                continue
+            g, span = reading_geometry(*name.split("/"))
+            t0 = time.perf_counter()
+            store = done[name] = {"mesh_options": mesh, "start": full["start"],
+                                  "max_steps": args.max_steps}
+            for _ in landings(g, span, mesh, 2 * math.pi / g.ribs, full["start"],
+                              args.max_steps, args.max_jumps, store):
+                store.update(landing_summary(store), wall_s=round(time.perf_counter() - t0, 1))
+                save(res)
+                print(name, [(j.get("dv_m3"), j.get("p_pa")) for j in store["jumps"]],
+                      store["peak_pa"], store["valley"], store["wall_s"], flush=True)
+            store.update(landing_summary(store), complete=True,
+                         wall_s=round(time.perf_counter() - t0, 1))
+            save(res)
     res["statements"] = statements(res)
     save(res)
     for name, st in res["statements"].items():

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from metacap_sim.laws.cap_3d import Cap3DModel, negative_eigenvalues, solve_cap_3d
+from metacap_sim.laws.cap_3d import Cap3DModel, land, negative_eigenvalues, solve_cap_3d
 from metacap_sim.laws.cap_sector import SectorMeshError, sector_mesh
 from metacap_sim.errors import MetacapError
 from metacap_sim.laws.shell import solve_cap
@@ -179,3 +179,46 @@ def test_count_changes_where_the_bordered_stiffness_is_singular():
     _, gv = fe.stiffness_classes(fe.q0, hi)
     assert abs(lam) < 1e-6 * lam_far
     assert abs(gv @ phi) < 1e-6 * np.linalg.norm(gv) * np.linalg.norm(phi)
+
+
+# ---------------------------------------------------------------- landing after a jump
+@pytest.fixture(scope="module")
+def fold_landing():
+    """A very thin plain cap (t/R = 0.02, 8 elements pole to edge): its volume-controlled path
+    turns back at a volume fold (snap-back) and forward again at a second one; traced until
+    it goes unstable past the first fold, and landed from there at the same volume."""
+    g = CapGeometry.plain(thickness=0.02 * R)
+    path = solve_cap_3d(g, n_phi=8, n_theta=1, stop_when_unstable=True)
+    return path, land(path.model, path.state)
+
+
+def test_landing_after_a_volume_fold_lies_on_the_far_branch(fold_landing):
+    """Past the fold the cap jumps at fixed volume. Its landing (the lowest of the sides of
+    the unstable mode) keeps the volume, is stable in every class and has less energy; and
+    it lies on the path's own far branch: traced back from the landing, the path runs down
+    to the second fold, turns up the unstable middle branch and passes, at the jump's
+    volume, the very state the cap jumped from (its pressure and its energy: the energy
+    drop is the difference of two states of one path), then returns to the undeformed
+    state along the stable start."""
+    path, found = fold_landing
+    assert path.stop_reason == "unstable" and path.negative["SS"][-1] == 1
+    far = found[0]
+    assert far.dv_m3 == pytest.approx(path.dv[-1], rel=1e-12)
+    assert all(n == 0 for n in far.negative.values())
+    assert 0 < far.p_pa < 0.5 * path.p[-1]
+    assert far.energy_drop_j > 0.1 * path.energy[-1]
+    back = solve_cap_3d(initial=far, direction=-1, max_steps=120)
+    assert back.stop_reason == "undeformed"
+    unstable = np.flatnonzero(back.negative["SS"] == 1)
+    middle = slice(unstable[0], unstable[-1] + 1)
+    dv, p, e = back.dv[middle], back.p[middle], back.energy[middle]
+    top = int(np.argmax(dv))  # the middle branch rises in volume up to the first fold
+    assert dv[top] > far.dv_m3
+    order = np.argsort(dv[:top + 1])
+    assert np.interp(far.dv_m3, dv[order], p[order]) == pytest.approx(path.p[-1], rel=2e-3)
+    assert np.interp(far.dv_m3, dv[order], e[order]) == pytest.approx(
+        far.energy_j + far.energy_drop_j, rel=2e-3)
+    # the stable start, traced back: the first path's pressures at its volumes
+    start = slice(unstable[-1] + 1, None)
+    assert np.allclose(np.interp(path.dv[1:-3], back.dv[start][::-1], back.p[start][::-1]),
+                       path.p[1:-3], rtol=2e-3)

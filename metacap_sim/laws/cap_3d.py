@@ -26,6 +26,13 @@ without a volume fold is a bifurcation. In class SS the path can switch onto the
 sector's symmetry and are reported: a full pitch starting at the right plane turns the
 rib-alternating ones into class SS.
 
+Landing: past a volume fold, or a bifurcation the path does not switch onto, the state is
+unstable at fixed volume and the cap jumps at that volume. It comes to rest at a local
+minimum of U on V(q) = V (grad U = P grad V with Z^T K Z positive definite), found from the
+unstable state moved along its unstable mode by a shifted Newton method with a line search
+(:func:`land`; the energy drops at every iterate); the path goes on from there
+(``solve_cap_3d(initial=...)``, toward larger or smaller volume).
+
 Material: an isochoric strain energy W~ (the material's :meth:`solid_energy` with no
 volumetric part: for the neo-Hookean, W~ = mu/2 (J^(-2/3) I1 - 3)), made nearly incompressible
 by a mixed Q2/P1-disc volumetric energy (the pressure field linear and discontinuous per
@@ -337,10 +344,13 @@ class Cap3DPath(CapPath):
     constraint's tangent space) at every point, and ``bifurcations``, one dict per change of a
     count that is not a volume fold: ``class``, ``step`` (the first point past it), ``dv_m3``,
     ``p_pa`` (the point before it), ``change`` and ``switched`` (the path went on along the
-    new branch)."""
+    new branch); ``model`` (the :class:`Cap3DModel`) and ``state``, the last point's
+    dimensionless (q, P / mu), to land from (:func:`land`) or continue from."""
 
     negative: dict = field(default_factory=dict)
     bifurcations: list = field(default_factory=list)
+    model: Cap3DModel | None = field(default=None, repr=False, compare=False)
+    state: np.ndarray | None = field(default=None, repr=False, compare=False)
 
 
 def _negative_pivots(K):
@@ -378,6 +388,138 @@ def null_vector(fe, q, P):
     B = sp.bmat([[Ks["SS"], g], [g.T, None]], format="csc")
     lam, vec = eigsh(B, k=1, sigma=0.0, which="LM")
     return float(lam[0]), vec[:-1, 0]
+
+
+def unstable_mode(fe, q, P):
+    """(lambda, phi): the most negative of the eigenpairs nearest zero of the fixed-volume
+    tangent of class SS at (q, P), by the Rayleigh quotient lambda = phi . K phi / phi . phi
+    of the bordered stiffness' three eigenvectors nearest zero (shift-invert Lanczos), each
+    made volume-preserving (g . phi = 0) and normalised (max |phi| = 1)."""
+    Ks, gv = fe.stiffness_classes(q, P)
+    K, g = Ks["SS"], sp.csc_matrix(gv[:, None])
+    B = sp.bmat([[K, g], [g.T, None]], format="csc")
+    best = None
+    for v in eigsh(B, k=3, sigma=0.0, which="LM")[1].T:
+        phi = v[:-1] - (gv @ v[:-1]) / (gv @ gv) * gv
+        lam = float(phi @ (K @ phi) / (phi @ phi))
+        if best is None or lam < best[0]:
+            best = (lam, phi / np.abs(phi).max())
+    return best
+
+
+@dataclass
+class Landing:
+    """Where the volume-controlled cap lands after it loses stability at fixed volume: a
+    local minimum of the strain energy at the same volume (:func:`land`). ``model`` (the
+    :class:`Cap3DModel`), ``state`` (dimensionless q, P / mu), ``dv_m3``, ``p_pa`` (the
+    multiplier of the volume constraint: the gas pressure), ``energy_j`` and
+    ``energy_drop_j`` (the unstable start's strain energy less the landing's: the energy the
+    jump dissipates), ``start_p_pa``, ``negative`` (the landing's counts per parity class,
+    :func:`negative_eigenvalues`), ``sign`` (+1 or -1: the side of the unstable mode it
+    came down), ``mode_eigenvalue`` (the start's, dimensionless) and ``iterations``."""
+
+    model: Cap3DModel = field(repr=False)
+    state: np.ndarray = field(repr=False)
+    dv_m3: float
+    p_pa: float
+    energy_j: float
+    energy_drop_j: float
+    start_p_pa: float
+    negative: dict
+    sign: float
+    mode_eigenvalue: float
+    iterations: int
+
+
+def minimise_at_volume(fe, q, V, *, tol=1e-9, max_iter=300, max_move=0.1):
+    """A local minimum of the strain energy U(q) on the constraint V(q) = V (dimensionless),
+    from q: (q, P, iterations), P the multiplier (grad U = P grad V). A feasible, shifted
+    Newton method: each iterate is pulled back onto the constraint along grad V (scalar
+    Newton); the step solves the bordered system [[K + sigma I, -g], [g^T, 0]] (K = H_U - P H_V,
+    P = grad U . g / g . g the least-squares multiplier) with the least shift sigma >= 0 (found
+    by tenfold increases) that makes the fixed-volume block positive definite (the inertia
+    of :func:`negative_eigenvalues`), is cut to ``max_move`` (max |dq|), and is halved until
+    U drops (Armijo, 1e-4): U decreases monotonically, and near a stable minimum sigma = 0 and
+    the iteration is Newton's. Converged when sigma = 0 and max |dq| < ``tol``. Raises
+    SolverError if it does not converge or the step vanishes."""
+
+    def pull(x):
+        for _ in range(30):
+            v, g, _ = fe.volume(x, derivatives=True)
+            if abs(v - V) < 1e-14 * abs(fe.V0):
+                return x
+            x = x - (v - V) / (g @ g) * g
+        raise FloatingPointError("volume constraint")
+
+    q = pull(q)
+    U = fe.energy(q, False)[0]
+    sigma = 0.0
+    for it in range(max_iter):
+        _, gU, HU = fe.energy(q)
+        _, gV, HV = fe.volume(q, derivatives=True)
+        P = float(gU @ gV / (gV @ gV))
+        r, K = gU - P * gV, (HU - P * HV).tocsc()
+        eye = sp.identity(K.shape[0], format="csc")
+        sigma, shift0 = sigma / 100.0, 1e-8 * abs(K.diagonal()).max()
+        sigma = 0.0 if sigma < shift0 else sigma
+        while True:
+            n, lu = _negative_pivots((K + sigma * eye).tocsc())
+            if n + int(gV @ lu.solve(gV) > 0) - 1 == 0:
+                break
+            sigma = max(10.0 * sigma, shift0)
+        a, b = lu.solve(-r), lu.solve(gV)
+        dq = a - (gV @ a) / (gV @ b) * b
+        dq *= min(1.0, max_move / np.abs(dq).max())
+        if sigma == 0.0 and np.abs(dq).max() < tol:
+            return q, P, it
+        slope, step = r @ dq, 1.0
+        while True:
+            try:
+                qn = pull(q + step * dq)
+                Un = fe.energy(qn, False)[0]
+                if Un <= U + 1e-4 * step * slope:
+                    break
+            except FloatingPointError:
+                pass
+            step *= 0.5
+            if step < 1e-10:
+                if sigma == 0.0 and np.abs(dq).max() < 1e3 * tol:
+                    return q, P, it  # at the float resolution of U
+                raise SolverError("3-D cap landing: the line search stalled")
+        q, U = qn, Un
+    raise SolverError(f"3-D cap landing: no minimum in {max_iter} iterations")
+
+
+def land(fe, state, *, amplitude=0.02, tol=1e-9, max_iter=300):
+    """The landings of the volume-controlled cap from an unstable equilibrium ``state``
+    (dimensionless q, P / mu of the model ``fe``; class SS unstable at fixed volume, past a
+    volume fold or a subcritical bifurcation): at the same volume the cap jumps, and where
+    it comes to rest is a local minimum of U at that volume. From q +- ``amplitude`` phi
+    (phi the unstable mode, :func:`unstable_mode`, max |phi| = 1 in R), each side minimised
+    by :func:`minimise_at_volume`: the list of :class:`Landing` (one a side that converges),
+    lowest energy first. Only fields of class SS move: a landing may still be unstable in the
+    other classes (``negative``)."""
+    q0, P0 = state[:-1], state[-1]
+    R, Ms = fe.g.radius, fe.mat.scale
+    V = fe.volume(q0)[0]
+    U0 = fe.energy(q0, False)[0]
+    lam, phi = unstable_mode(fe, q0, P0)
+    out = []
+    for sign in (1.0, -1.0):
+        try:
+            q, P, it = minimise_at_volume(fe, q0 + sign * amplitude * phi, V, tol=tol,
+                                          max_iter=max_iter)
+        except (SolverError, FloatingPointError, RuntimeError) as err:
+            log.info("landing on the side %+g: %s", sign, err)
+            continue
+        U = fe.energy(q, False)[0]
+        out.append(Landing(model=fe, state=np.concatenate([q, [P]]),
+                           dv_m3=float((V - fe.V0) * R ** 3), p_pa=float(P * Ms),
+                           energy_j=float(U * Ms * R ** 3),
+                           energy_drop_j=float((U0 - U) * Ms * R ** 3),
+                           start_p_pa=float(P0 * Ms), negative=negative_eigenvalues(fe, q, P),
+                           sign=sign, mode_eigenvalue=lam, iterations=it))
+    return sorted(out, key=lambda x: x.energy_j)
 
 
 def _bordered_solve(K, gv, w, F, c):
@@ -435,8 +577,9 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
                  stop_after_first_peak: bool = False, max_steps: int = 400,
                  step: float = 0.05, max_step: float = 0.5, min_step: float = 1e-6,
                  points: int = 40, tol: float = 1e-7, sector=None, start: str = "rib",
-                 stability: bool = True,
-                 branch_switching: bool = True, max_switches: int = 3) -> Cap3DPath:
+                 stability: bool = True, branch_switching: bool = True,
+                 max_switches: int = 3, stop_when_unstable: bool = False,
+                 initial: Landing | None = None, direction: int = 1) -> Cap3DPath:
     """Trace the volume-controlled equilibrium path of a clamped (ribbed) cap with the 3-D
     sector model (:class:`Cap3DModel`; mesh options of :func:`metacap_sim.laws.cap_sector.
     sector_mesh`). The path runs from the undeformed state until dV reaches ``dv_max``
@@ -459,14 +602,28 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
     other classes break the sector's symmetry: they are reported, not followed.
 
     Returns a :class:`Cap3DPath` (dV [m^3], P [Pa], strain energy [J]; peaks, valleys and
-    volume folds by cubic Hermite interpolation; the counts and the bifurcations). Raises
-    SolverError if the continuation stalls."""
+    volume folds by cubic Hermite interpolation; the counts and the bifurcations; the model
+    and the last state). Raises SolverError if the continuation stalls.
+
+    ``stop_when_unstable``: stop at the first point that a continuation step (not a branch
+    switch) reaches unstable at fixed volume in class SS from a stable one: past a volume
+    fold or a bifurcation not switched onto, where the cap jumps (:func:`land`); traced
+    toward smaller volume (``direction`` = -1), also at the first volume fold.
+    ``initial``: start from a :class:`Landing` (its model and state; the mesh options are
+    not used) and trace toward larger (``direction`` = 1) or smaller (-1) volume; the path
+    then stops also when dV drops to 0."""
     geometry = geometry or CapGeometry()
     material = material or NeoHookean()
     t_start = time.perf_counter()
-    fe = Cap3DModel(geometry, material, n_phi=n_phi, n_theta=n_theta,
-                    shell_layers=shell_layers, rib_span=rib_span, bulk_ratio=bulk_ratio,
-                    sector=sector, start=start)
+    if direction not in (1, -1):
+        raise MetacapError(f"direction = {direction}: must be 1 or -1")
+    if initial is not None:
+        fe = initial.model
+        geometry, material = fe.g, fe.mat
+    else:
+        fe = Cap3DModel(geometry, material, n_phi=n_phi, n_theta=n_theta,
+                        shell_layers=shell_layers, rib_span=rib_span, bulk_ratio=bulk_ratio,
+                        sector=sector, start=start)
     R, Ms = geometry.radius, material.scale
     nf = fe.q0.size
     dv_target = (2.4 * geometry.cap_volume if dv_max is None else dv_max) / R ** 3
@@ -487,13 +644,14 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
         return (f"dV = {(fe.volume(y[:-1])[0] - fe.V0) * R ** 3:.4g} m^3, "
                 f"P = {y[-1] * Ms:.4g} Pa")
 
-    y = np.zeros(nf + 1)
+    y = np.zeros(nf + 1) if initial is None else initial.state.copy()
     U, V, F, K, gv = system(y)
     tau = np.concatenate([splu(K).solve(gv), [1.0]])
-    tau /= np.linalg.norm(tau * scale)
+    tau *= direction * np.sign(gv @ tau[:-1]) / np.linalg.norm(tau * scale)
     Ys, Ts, Us, Vs, dVds, Ns = [y.copy()], [tau.copy()], [U], [V], [gv @ tau[:-1]], [counts(y)]
     bifurcations, switches = [], 0
     ds, stop, n_steps, peak_at = step, "dv_max", 0, None
+    progress = [direction * V]
 
     def record(yy, tt):
         V, g = fe.volume(yy[:-1], derivatives=True)[:2]
@@ -557,7 +715,7 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
         record(y, tau)
         log.debug("step %d: %s, %d Newton iterations, negative eigenvalues %s", n_steps,
                   where(y), it + 1, Ns[-1])
-        fold = dVds[-2] * dVds[-1] < 0
+        fold, switched = dVds[-2] * dVds[-1] < 0, False
         for c in Ns[-1]:
             change = Ns[-1][c] - Ns[-2][c]
             if change == 0 or (c == "SS" and fold):
@@ -581,10 +739,15 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
                     event.update(switched=True, step=len(Ys) - 2,
                                  dv_m3=float((Vs[-2] - fe.V0) * R ** 3),
                                  p_pa=float(yb[-1] * Ms))
-                    switches += 1
+                    switches, switched = switches + 1, True
                     log.info("switched onto the branch at %s: now %s", where(yb), where(y))
                 break
         V = Vs[-1]
+        progress.append(direction * V)
+        if (stop_when_unstable and not switched and stability
+                and Ns[-1]["SS"] > 0 == Ns[-2]["SS"]):
+            stop = "unstable"
+            break
         if peak_at is None and Ts[-2][-1] > 0 >= tau[-1]:
             peak_at = n_steps
         if stop_after_first_peak and peak_at is not None and n_steps >= peak_at + 3:
@@ -592,7 +755,13 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
             break
         if V - fe.V0 >= dv_target:
             break
-        if V - fe.V0 < max(Vs) - fe.V0 - 0.25 * dv_target:
+        if direction < 0 and V <= fe.V0:
+            stop = "undeformed"
+            break
+        if direction < 0 and stop_when_unstable and dVds[-1] > 0:
+            stop = "volume_fold"  # e.g. the branch's own turn at the pitchfork it left
+            break
+        if progress[-1] < max(progress) - 0.25 * dv_target:
             stop = "turned_back"  # back by a quarter of the range: another branch
             break
     Ys, Ts = np.array(Ys), np.array(Ts)
@@ -631,4 +800,4 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
                    peaks=locate("p", +1), valleys=locate("p", -1), volume_folds=folds,
                    solve_s=solve_s, steps=n_steps, stop_reason=stop, metadata=meta,
                    negative={c: np.array([n[c] for n in Ns]) for c in Ns[0]},
-                   bifurcations=bifurcations)
+                   bifurcations=bifurcations, model=fe, state=Ys[-1].copy())
