@@ -118,14 +118,13 @@ def main():
 def scene_quasistatic_period(scene):
     """Quasi-static period [s] of the valve a scene describes (its own supply, inlet, aperture
     and membrane threshold), the reference of its hybrid run."""
-    from metacap_sim.apps.valve import SupplyInflow, Valve, quasistatic_cycle
+    from metacap_sim.apps.valve import Valve, quasistatic_cycle
 
     vent, x_open = next(iter(scene.gates.items()))
     supply = next(iter(scene.sources.values()))
     valve = Valve(scene.cap.law, scene.chamber.volume, scene.vents[vent], open_dv=x_open,
                   p0=scene.p0)
-    return float(quasistatic_cycle(valve, SupplyInflow(supply.pressure, supply.orifice))
-                 .period[0])
+    return float(quasistatic_cycle(valve, supply).period[0])
 
 
 def dynamic_valve():

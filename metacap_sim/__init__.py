@@ -26,15 +26,15 @@ from .laws.path import FoldingPath
 from .levels.path_snap import snap_on_path
 from .solve.simulation import simulate, sweep
 from .levels.snap import SnapResult, critical_volume, predict_snap
-from .apps.valve import MassInflow, SupplyInflow, Valve, ValveResult, quasistatic_cycle
+from .apps.valve import Valve, ValveResult, quasistatic_cycle
 
 __all__ = [
     "Actuator", "CO2Canister", "Cap", "Chamber", "CheckValve", "ConstantMassFlow",
     "CouplingResult", "DEFAULT_LAW", "Edge", "Feed", "FoldingPath", "ForceLaw", "IdealGas",
     "ImpactResult", "ImpactScene", "LawFeatures",
-    "MassInflow", "MetacapError", "Network", "NetworkResult", "Node", "Orifice", "PVLaw",
+    "MetacapError", "Network", "NetworkResult", "Node", "Orifice", "PVLaw",
     "PVLawError", "Pump", "RealGasIsotherm", "RegulatedSupply", "Scene", "SceneError",
-    "SimulationResult", "SnapResult", "SolverError", "SupplyInflow", "Tube", "Valve",
+    "SimulationResult", "SnapResult", "SolverError", "Tube", "Valve",
     "ValveResult", "couple", "couple_sweep", "critical_volume", "get_force_law", "get_law",
     "iso6358_mass_flow",
     "law_features", "load_force_law", "load_law", "load_path", "load_scene", "make_gas", "predict_snap",

@@ -129,11 +129,11 @@ def test_landscape_map_explains_its_shading(saved, tmp_path):
 def _valve_plot(tmp_path, model="quasistatic"):
     from metacap_sim.cli.valve import _plot
     from metacap_sim.physics.flow import Orifice
-    from metacap_sim.apps.valve import MassInflow, Valve, quasistatic_cycle
+    from metacap_sim.apps.valve import Valve, quasistatic_cycle, valve_inflows
 
     valve = Valve(get_law("valve_cap"), 100e-6, Orifice(2e-9))
-    source = MassInflow(np.array([2e-6, 5e-6, 1e-5]))
-    result = quasistatic_cycle(valve, source)
+    source = valve_inflows(valve, np.array([2e-6, 5e-6, 1e-5]))
+    result = quasistatic_cycle(valve, source.sources)
     if model != "quasistatic":  # the dynamic levels' result, without running them
         import dataclasses
 

@@ -117,7 +117,7 @@ def test_save_at_reproduces_the_nodes():
 
 def test_valve_period(hybrid):
     from metacap_sim.physics.flow import RegulatedSupply
-    from metacap_sim.apps.valve import SupplyInflow, Valve, quasistatic_cycle
+    from metacap_sim.apps.valve import Valve, quasistatic_cycle
 
     scene = load_scene("valve")
     res = simulate_quasistatic(scene)
@@ -133,7 +133,7 @@ def test_valve_period(hybrid):
     assert isinstance(supply, RegulatedSupply)
     valve = Valve(scene.cap.law, scene.chamber.volume, scene.vents["aperture"],
                   open_dv=scene.gates["aperture"])
-    cyc = quasistatic_cycle(valve, SupplyInflow(supply.pressure, supply.orifice))
+    cyc = quasistatic_cycle(valve, supply)
     assert cyc.oscillates[0]
     assert period == pytest.approx(cyc.period[0], rel=1e-6)
     opened = [e for e in res.events if e["kind"] == "vent_open"]

@@ -7,13 +7,13 @@ No test here runs a solver: every error is raised before anything is compiled.""
 import numpy as np
 import pytest
 
-from metacap_sim import (Cap, Chamber, MetacapError, Orifice, Pump, Scene, SceneError, Valve,
-                         couple, get_law, load_scene, predict_snap, simulate, sweep)
+from metacap_sim import (Cap, Chamber, MetacapError, Orifice, Pump, RegulatedSupply, Scene,
+                         SceneError, Valve, couple, get_law, load_scene, predict_snap, simulate, sweep)
 from metacap_sim.network.description import Network
 from metacap_sim.solve.run import simulate_network
 from metacap_sim.errors import InputTypeError
 from metacap_sim.physics.gas import IdealGas
-from metacap_sim.apps.valve import MassInflow, dynamic_cycle, dynamic_runs, valve_scene
+from metacap_sim.apps.valve import dynamic_cycle, dynamic_runs, quasistatic_cycle, valve_scene
 
 
 @pytest.fixture(scope="module")
@@ -144,7 +144,11 @@ def test_valve_dynamic_entry_points_check_their_options(valve):
     raises(SceneError, lambda: dynamic_cycle(valve, 1e-5, canister=0.0), "canister", "> 0")
     raises(InputTypeError, lambda: dynamic_runs("valve", 1e-5), "Valve")
     raises(InputTypeError, lambda: valve_scene(valve, "1e-5"), "inflow", "string")
-    raises(InputTypeError, lambda: MassInflow("1e-5"), "inflow", "string")
+    raises(InputTypeError, lambda: quasistatic_cycle(valve, "1e-5"), "inflow", "string")
+    supply = RegulatedSupply(50e3, Orifice(1e-10), p0=90e3)
+    raises(SceneError, lambda: quasistatic_cycle(valve, supply), "p0 = 90000 Pa", "ambient")
+    co2 = RegulatedSupply(50e3, Orifice(1e-10), species="co2")
+    raises(SceneError, lambda: quasistatic_cycle(valve, co2), "delivers co2", "valve's gas")
 
 
 # ---------------------------------------------------------------------------- item 12: types

@@ -10,9 +10,9 @@ import pytest
 from scipy.integrate import quad
 
 from metacap_sim.errors import SceneError
-from metacap_sim.physics.flow import Orifice
+from metacap_sim.physics.flow import Orifice, RegulatedSupply
 from metacap_sim.units import R_AIR, R_CO2, RHO_ISO8778, T_REF
-from metacap_sim.apps.valve import (NO_INFLOW, RELIEF, THROTTLES, MassInflow, SupplyInflow, Valve,
+from metacap_sim.apps.valve import (NO_INFLOW, RELIEF, THROTTLES, Valve, valve_inflows,
                                     cycle_trace, inflow_for_frequency, orifice_for_frequency,
                                     period_function, quasistatic_cycle)
 
@@ -85,14 +85,15 @@ def test_mass_balance_per_cycle(valve):
     what came in over the cycle."""
     th = valve.thresholds.dv
     inlet = Orifice(1e-10)
-    for source in (MassInflow(3e-5), SupplyInflow(50e3, inlet)):
+    for source in (3e-5, RegulatedSupply(50e3, inlet)):
         r = quasistatic_cycle(valve, source)
         assert r.oscillates[0]
 
         def out(x):
             p = valve.p0 + valve.law.pressure(x)
             q_out = valve.outflow(p)
-            return float(valve.mass_slope(x) * q_out / (q_out - source.mass_flow(p, valve)[0, 0]))
+            q_in = valve_inflows(valve, source).mass_flow(p, valve)[0, 0]
+            return float(valve.mass_slope(x) * q_out / (q_out - q_in))
 
         passed = quad(out, th["close_onset"], th["open_landing"], points=[valve.valley.dv],
                       epsrel=1e-11, limit=200)[0]
@@ -115,8 +116,8 @@ def test_non_oscillating_regimes_are_reported(law, valve):
     inlet = Orifice(1e-10)
     p_lo, p_hi = valve.supply_range(inlet)
     assert p_lo == pytest.approx(valve.peak.p)
-    s = quasistatic_cycle(valve, SupplyInflow([0.9 * p_lo, 0.5 * (p_lo + p_hi), 1.1 * p_hi],
-                                              inlet))
+    s = quasistatic_cycle(valve, [RegulatedSupply(p, inlet)
+                                  for p in (0.9 * p_lo, 0.5 * (p_lo + p_hi), 1.1 * p_hi)])
     assert list(s.oscillates) == [False, True, False]
     assert "never snaps open" in s.reason[0] and "never closes" in s.reason[2]
     # the membrane shuts before the reverse snap: it throttles instead

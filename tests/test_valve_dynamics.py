@@ -15,7 +15,7 @@ from scipy.integrate import quad
 from metacap_sim.solve.simulation import simulate, sweep
 from metacap_sim.physics.flow import Orifice
 from metacap_sim.network.scene_file import load_scene
-from metacap_sim.apps.valve import (SupplyInflow, Valve, cycle_from_run, dynamic_cycle,
+from metacap_sim.apps.valve import (Valve, cycle_from_run, dynamic_cycle,
                                     dynamic_runs, quasistatic_cycle, valve_scene)
 
 INFLOWS = np.array([5e-6, 1e-5, 2e-5])  # kg/s
@@ -119,7 +119,7 @@ def test_shipped_valve_scene_is_the_quasistatic_valve(law):
     supply = scene.sources["supply"]
     valve = Valve(law, scene.chamber.volume, vent)
     assert scene.gates["aperture"] == pytest.approx(valve.open_dv, rel=1e-9)
-    qs = quasistatic_cycle(valve, SupplyInflow(supply.pressure, supply.orifice))
+    qs = quasistatic_cycle(valve, supply)
     assert qs.frequency[0] == pytest.approx(1.0, abs=0.01)
     got = cycle_from_run(simulate(scene, model="hybrid"))
     assert got["cycles"] >= 3

@@ -48,7 +48,7 @@ import numpy as np
 from ..physics.content import (actuator_volume, content_slope, gas_content, landing, stability,
                                unstable_interval)
 from ..errors import SceneError, SolverError
-from ..physics.flow import Orifice, iso6358_mass_flow
+from ..physics.flow import Orifice, RegulatedSupply, iso6358_mass_flow
 from ..inputs import as_array, as_choice, as_count, as_instance, as_number, as_positive, show
 from ..laws.library import as_law
 from ..numerics import jax_root
@@ -77,59 +77,79 @@ def _supply_reason(p_supply, p_peak):
 
 # ---------------------------------------------------------------------------- inflows
 @dataclass(frozen=True)
-class MassInflow:
-    """A constant mass inflow q_in [kg/s] (one value or an array for a sweep)."""
+class _Inflows:
+    """The inflows of a valve sweep as the network engine's flow sources, all of one kind:
+    constant mass flows q_in [kg/s] (:class:`~metacap_sim.physics.flow.ConstantMassFlow`) or
+    regulated supplies at gauge P_s [Pa] through an inlet orifice
+    (:class:`~metacap_sim.physics.flow.RegulatedSupply`), each built for the valve's gas,
+    temperature and ambient, so the quasi-static cycle and the ODE levels evaluate one law."""
 
-    rate: np.ndarray
-
-    def __post_init__(self):
-        rate = np.atleast_1d(as_array(self.rate, "inflow", "kg/s"))
-        if rate.ndim != 1 or not np.all(np.isfinite(rate)) or np.any(rate < 0):
-            raise SceneError(f"inflow {show(self.rate)}: must be finite mass flows >= 0 kg/s")
-        object.__setattr__(self, "rate", rate)
+    sources: tuple
+    supply: bool  # True: regulated supplies; False: constant mass flows
 
     @property
     def size(self):
-        return self.rate.size
+        return len(self.sources)
+
+    @property
+    def values(self):
+        """The swept numbers: the mass flows [kg/s] or the supplies' gauge pressures [Pa]."""
+        return np.array([s.pressure if self.supply else s.rate for s in self.sources], float)
+
+    @property
+    def inlet(self):
+        """The supplies' inlet orifice (one for the sweep)."""
+        return self.sources[0].orifice
 
     def take(self, index):
         """The inflows at ``index``."""
-        return MassInflow(self.rate[index])
+        return _Inflows(tuple(self.sources[i] for i in np.atleast_1d(index)), self.supply)
 
     def mass_flow(self, p, valve):
-        """q_in [kg/s], shape (inflows, pressures), independent of the chamber pressure p."""
-        return np.broadcast_to(self.rate[:, None], (self.size, np.size(p)))
+        """q_in [kg/s], shape (inflows, pressures), at chamber pressures p [Pa absolute]:
+        each source's own ``mass_flow`` law (a supply's ISO 6358 inlet, scaled by the gas
+        factor of the valve's gas)."""
+        p = np.atleast_1d(np.asarray(p, float))
+        return np.array([np.broadcast_to(s.mass_flow(p, valve.temperature, 0.0), p.shape)
+                         for s in self.sources]).reshape(self.size, p.size)
 
 
-@dataclass(frozen=True)
-class SupplyInflow:
-    """A regulated supply at gauge pressure P_s [Pa] (array for a sweep) feeding the chamber
-    through an inlet orifice: q_in(p) = s ISO6358(P0 + P_s -> p) [kg/s] (negative if p > P0 + P_s).
-    """
+def valve_inflows(valve, inflow) -> _Inflows:
+    """The inflows of ``valve`` from ``inflow``: mass flows [kg/s] (a number or an array of
+    them), one flow source (``ConstantMassFlow`` or ``RegulatedSupply``), or a sequence of
+    sources of one kind. A supply keeps its pressure and inlet orifice; its ambient, delivery
+    temperature and species must be the valve's (one ambient, one isothermal gas), else a
+    one-line SceneError."""
+    from ..physics.flow import ConstantMassFlow
 
-    pressure: np.ndarray
-    inlet: Orifice
-
-    def __post_init__(self):
-        ps = np.atleast_1d(as_array(self.pressure, "supply pressure", "Pa"))
-        if ps.ndim != 1 or not np.all(np.isfinite(ps)):
-            raise SceneError(f"supply pressure {show(self.pressure)}: must be finite gauge Pa")
-        as_instance(self.inlet, Orifice, "supply inlet")
-        object.__setattr__(self, "pressure", ps)
-
-    @property
-    def size(self):
-        return self.pressure.size
-
-    def take(self, index):
-        """The supplies at ``index``."""
-        return SupplyInflow(self.pressure[index], self.inlet)
-
-    def mass_flow(self, p, valve):
-        """q_in [kg/s], shape (supplies, pressures), at chamber pressures p [Pa absolute]."""
-        p = np.atleast_1d(p)
-        up = valve.p0 + self.pressure[:, None]
-        return valve.flow_scale * self.inlet.mass_flow(up, p[None, :], valve.temperature)
+    if isinstance(inflow, _Inflows):
+        return inflow
+    r, t, gas = valve.gas_constant, valve.temperature, valve.gas
+    items = inflow if isinstance(inflow, (list, tuple)) else [inflow]
+    if items and all(isinstance(s, (ConstantMassFlow, RegulatedSupply)) for s in items):
+        kinds = {isinstance(s, RegulatedSupply) for s in items}
+        if len(kinds) > 1:
+            raise SceneError("valve inflow: a sweep takes sources of one kind (mass flows or "
+                             "supplies), not both")
+        for k, s in enumerate(items):
+            where = f"valve inflow #{k + 1}"
+            if getattr(s, "p0", valve.p0) != valve.p0:
+                raise SceneError(f"{where} p0 = {s.p0:.6g} Pa: must be the valve's ambient "
+                                 f"p0 = {valve.p0:.6g} Pa")
+            if s.species != gas or s.temperature != t:
+                raise SceneError(f"{where}: delivers {s.species} at {s.temperature:.6g} K; the "
+                                 f"valve's gas is {gas} at {t:.6g} K (one isothermal gas)")
+        if kinds == {True}:
+            return _Inflows(tuple(RegulatedSupply(s.pressure, s.orifice, p0=valve.p0,
+                                                  temperature=t, gas_constant=r, species=gas)
+                                  for s in items), True)
+        inflow = [s.rate for s in items]
+    rate = np.atleast_1d(as_array(inflow, "inflow", "kg/s"))
+    if rate.ndim != 1 or not np.all(np.isfinite(rate)) or np.any(rate < 0):
+        raise SceneError(f"inflow {show(inflow)}: must be finite mass flows >= 0 kg/s, or "
+                         "flow sources (ConstantMassFlow, RegulatedSupply)")
+    return _Inflows(tuple(ConstantMassFlow(float(q), temperature=t, gas_constant=r,
+                                           species=gas) for q in rate), False)
 
 
 # ---------------------------------------------------------------------------- the valve
@@ -305,7 +325,9 @@ class Valve:
         q_out = float(self.outflow(p_min))
 
         def excess(ps):
-            return float(SupplyInflow(ps, inlet).mass_flow(p_min, self)[0, 0]) - q_out
+            supply = RegulatedSupply(ps, inlet, p0=self.p0, temperature=self.temperature,
+                                     gas_constant=self.gas_constant, species=self.gas)
+            return float(valve_inflows(self, supply).mass_flow(p_min, self)[0, 0]) - q_out
 
         hi = max(2.0 * self.peak.p, 1e4)
         while excess(hi) < 0:
@@ -448,23 +470,22 @@ def _segment(valve, inflow, a, b, is_open, charging):
 
 
 def quasistatic_cycle(valve: Valve, inflow, canister=CANISTER_MASS) -> ValveResult:
-    """The quasi-static cycle of ``valve`` for each inflow of ``inflow`` (a
-    :class:`MassInflow`, a :class:`SupplyInflow`, or mass flows [kg/s]).
+    """The quasi-static cycle of ``valve`` for each inflow of ``inflow`` (mass flows [kg/s],
+    or flow sources: :func:`valve_inflows`).
 
     t_charge = time from x_b to x_s, t_discharge = from x_f to x_r (module docstring), period
     T = t_charge + t_discharge, duty = t_open / T, gas per cycle = integral of q_in over T.
     """
     as_instance(valve, Valve, "valve")
-    if not isinstance(inflow, (MassInflow, SupplyInflow)):
-        inflow = MassInflow(inflow)
+    inflow = valve_inflows(valve, inflow)
     canister = as_positive(canister, "canister mass", "kg")
     n = inflow.size
     nan = np.full(n, np.nan)
-    supply = inflow.pressure if isinstance(inflow, SupplyInflow) else None
+    supply = inflow.values if inflow.supply else None
     th = valve.thresholds
     if th.reason:
         return ValveResult(valve.law.name, "quasistatic",
-                           inflow.rate if supply is None else nan, np.zeros(n, bool),
+                           inflow.values if supply is None else nan, np.zeros(n, bool),
                            (th.reason,) * n, nan, nan, nan, nan, nan, nan, canister, supply)
     law, dv, x_open = valve.law, th.dv, valve.open_dv
     opens_at = min(x_open, dv["open_onset"])   # the aperture opens here while charging
@@ -498,7 +519,7 @@ def quasistatic_cycle(valve: Valve, inflow, canister=CANISTER_MASS) -> ValveResu
     live = inflow.take(idx)
     if supply is None:
         m_shut = np.full(idx.size, valve.mass(opens_at) - th.mass["charge_start"])
-        t_shut = m_shut / live.rate
+        t_shut = m_shut / live.values
     else:
         t_shut, m_shut = _segment(valve, live, dv["charge_start"], opens_at, False, True)
     t_early, m_early = _segment(valve, live, opens_at, dv["open_onset"], True, True)
@@ -506,7 +527,7 @@ def quasistatic_cycle(valve: Valve, inflow, canister=CANISTER_MASS) -> ValveResu
     t_charge, t_discharge, t_open, mass = (nan.copy() for _ in range(4))
     t_charge[idx], t_discharge[idx] = t_shut + t_early, t_dis
     t_open[idx], mass[idx] = t_early + t_dis, m_shut + m_early + m_dis
-    mean_inflow = inflow.rate if supply is None else mass / (t_charge + t_discharge)
+    mean_inflow = inflow.values if supply is None else mass / (t_charge + t_discharge)
     mask = np.where(ok, 1.0, np.nan)
     return ValveResult(law.name, "quasistatic", mean_inflow, ok, tuple(reason), t_charge,
                        t_discharge, t_open, law.pressure(opens_at) * mask,
@@ -515,11 +536,10 @@ def quasistatic_cycle(valve: Valve, inflow, canister=CANISTER_MASS) -> ValveResu
 
 def cycle_trace(valve: Valve, inflow, points=200):
     """One quasi-static cycle for plotting: (t [s], P [Pa gauge], dv [m^3]) from the reverse
-    landing through both snaps and back. ``inflow``: one mass flow [kg/s] or a one-element
-    :class:`MassInflow` / :class:`SupplyInflow`. Time by the trapezoidal rule of
-    dt = m'(x) dx / |q_in - o q_out| on ``points`` volumes per branch."""
-    if not isinstance(inflow, (MassInflow, SupplyInflow)):
-        inflow = MassInflow(inflow)
+    landing through both snaps and back. ``inflow``: one mass flow [kg/s] or one flow source
+    (:func:`valve_inflows`). Time by the trapezoidal rule of dt = m'(x) dx / |q_in - o q_out|
+    on ``points`` volumes per branch."""
+    inflow = valve_inflows(valve, inflow)
     result = quasistatic_cycle(valve, inflow)
     if inflow.size != 1 or not result.oscillates[0]:
         raise SceneError(f"cycle_trace needs one oscillating inflow: {result.reason[0]}")
@@ -673,26 +693,21 @@ def valve_scene(valve: Valve, inflow, *, inertance=None, damping_ratio=1.0, name
     """The valve as a one-chamber :class:`~metacap_sim.network.scene.Scene` for the ODE levels: the
     chamber (isothermal, gas constant of ``valve.gas``), the cap with ``inertance`` [Pa s^2/m^3]
     and ``damping_ratio`` (inertial model), the actuator if any, a source ``feed`` (a constant
-    mass flow [kg/s], or a regulated supply through its inlet for a one-element
-    :class:`SupplyInflow`) and the vent ``aperture``, gated open while x > x_open.
+    mass flow [kg/s] or one flow source, as :func:`valve_inflows` builds it) and the vent
+    ``aperture``, gated open while x > x_open.
 
     The conductances stay the air-rated ones: the engine scales each flow by the gas factor
     of the gas it carries (:func:`~metacap_sim.physics.flow.gas_factor`, the quasi-static model's
     :attr:`Valve.flow_scale`).
     """
-    from ..physics.flow import ConstantMassFlow, RegulatedSupply
     from ..network.scene import Actuator, Cap, Chamber, Scene
 
     as_instance(valve, Valve, "valve")
     r = valve.gas_constant
-    if isinstance(inflow, SupplyInflow):
-        feed = RegulatedSupply(pressure=float(inflow.pressure[0]), p0=valve.p0,
-                               orifice=inflow.inlet, temperature=valve.temperature,
-                               gas_constant=r)
-    else:
-        rate = inflow.rate[0] if isinstance(inflow, MassInflow) else inflow
-        feed = ConstantMassFlow(as_number(rate, "inflow", "kg/s"),
-                                temperature=valve.temperature, gas_constant=r)
+    feeds = valve_inflows(valve, inflow)
+    if feeds.size != 1:
+        raise SceneError(f"valve_scene takes one inflow, got {feeds.size}")
+    feed = feeds.sources[0]
     return Scene(chamber=Chamber(volume=valve.chamber, temperature=valve.temperature,
                                  wall_temperature=valve.temperature, gas_constant=r),
                  cap=Cap(valve.law, inertance=inertance, damping_ratio=damping_ratio),
@@ -758,21 +773,19 @@ def dynamic_runs(valve: Valve, inflow, *, model="hybrid", cycles=4, skip=1,
     as_instance(valve, Valve, "valve")
     as_choice(model, MODELS, "model")
     cycles, skip = as_count(cycles, "cycles"), as_count(skip, "skip")
-    if not isinstance(inflow, (MassInflow, SupplyInflow)):
-        inflow = MassInflow(inflow)
-    qs = quasistatic_cycle(valve, inflow)
+    inflow = valve_inflows(valve, inflow)
+    qs = quasistatic_cycle(valve, inflow.sources)
     runs = [None] * inflow.size
     idx = np.flatnonzero(qs.oscillates)
     if not idx.size:
         return qs, runs
     t1 = 1.25 * (skip + cycles + 1) * float(np.max(qs.period[idx]))
-    mass_flow = isinstance(inflow, MassInflow)
-    values = inflow.rate[idx] if mass_flow else inflow.pressure[idx]
-    scene = valve_scene(valve, inflow.take(idx[:1]), inertance=inertance,
+    values = inflow.values[idx]
+    scene = valve_scene(valve, inflow.take(idx[:1]).sources, inertance=inertance,
                         damping_ratio=damping_ratio)
     if options.get("rtol") is None and options.get("atol") is None:
         options = {**options, "rtol": DYNAMIC_TOL[model][0], "atol": DYNAMIC_TOL[model][1]}
-    done = sweep(scene, t1, "feed.rate" if mass_flow else "feed.pressure", values, model=model,
+    done = sweep(scene, t1, "feed.pressure" if inflow.supply else "feed.rate", values, model=model,
                  **options)
     for i, run in zip(idx, done):
         runs[i] = run
@@ -787,11 +800,10 @@ def dynamic_cycle(valve: Valve, inflow, *, model="hybrid", cycles=4, skip=1,
     averaged (:func:`cycle_from_run`); an inflow that is not simulated keeps the quasi-static
     reason.
     """
-    if not isinstance(inflow, (MassInflow, SupplyInflow)):
-        inflow = MassInflow(inflow)
+    inflow = valve_inflows(valve, inflow)
     canister = as_positive(canister, "canister mass", "kg")
     cycles = as_count(cycles, "cycles")
-    qs, runs = dynamic_runs(valve, inflow, model=model, cycles=cycles, skip=skip, **options)
+    qs, runs = dynamic_runs(valve, inflow.sources, model=model, cycles=cycles, skip=skip, **options)
     n = inflow.size
     keys = ("period", "t_discharge", "t_open", "open_p", "close_p", "mass")
     fields = {key: np.full(n, np.nan) for key in keys}
@@ -809,9 +821,9 @@ def dynamic_cycle(valve: Valve, inflow, *, model="hybrid", cycles=4, skip=1,
             fields[key][i] = got[key]
     mask = np.where(ok, 1.0, np.nan)
     period, t_dis = fields["period"] * mask, fields["t_discharge"] * mask
-    supply = isinstance(inflow, SupplyInflow)
-    mean_inflow = fields["mass"] * mask / period if supply else inflow.rate
+    supply = inflow.supply
+    mean_inflow = fields["mass"] * mask / period if supply else inflow.values
     return ValveResult(valve.law.name, model, mean_inflow, ok, tuple(reason), period - t_dis,
                        t_dis, fields["t_open"] * mask, fields["open_p"] * mask,
                        fields["close_p"] * mask, fields["mass"] * mask, canister,
-                       inflow.pressure if supply else None, counts)
+                       inflow.values if supply else None, counts)

@@ -7,6 +7,7 @@ The quasi-static level (the default) imports neither JAX nor CoolProp; ``--model
 """
 
 import json
+from dataclasses import replace
 
 import click
 
@@ -68,8 +69,8 @@ def valve(law, read_law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, o
     """Oscillating valve made of the monostable cap LAW on a chamber: frequency, duty cycle,
     opening and snap-back pressures, gas per cycle and canister endurance for each inflow,
     and the inflow range in which it oscillates."""
-    from ..physics.flow import Orifice
-    from ..apps.valve import MassInflow, SupplyInflow, Valve, dynamic_cycle, quasistatic_cycle
+    from ..physics.flow import Orifice, RegulatedSupply
+    from ..apps.valve import Valve, dynamic_cycle, quasistatic_cycle, valve_inflows
 
     if inertance is not None and model != "inertial":
         raise click.UsageError("--inertance goes with --model inertial")
@@ -93,12 +94,17 @@ def valve(law, read_law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, o
     else:
         orifice = Orifice.from_aperture(aperture, 0.7 if cd is None else cd, **b)
     the_valve = Valve(read_law(law), chamber, orifice, gas=gas, open_dv=open_dv, p0=p0)
-    source = (MassInflow(inflow) if supply is None
-              else SupplyInflow(supply, Orifice(inlet_c, b=inlet_b)))
-    if model == "quasistatic":
-        result = quasistatic_cycle(the_valve, source, canister=canister)
+    if supply is None:
+        source = valve_inflows(the_valve, inflow)
     else:
-        result = dynamic_cycle(the_valve, source, model=model, cycles=cycles,
+        inlet = Orifice(inlet_c, b=inlet_b)
+        source = valve_inflows(the_valve, [
+            RegulatedSupply(p, inlet, p0=p0, species=gas, temperature=the_valve.temperature)
+            for p in supply])
+    if model == "quasistatic":
+        result = quasistatic_cycle(the_valve, source.sources, canister=canister)
+    else:
+        result = dynamic_cycle(the_valve, source.sources, model=model, cycles=cycles,
                                canister=canister, inertance=inertance, **solve)
     th = the_valve.thresholds
     if supply is None:
@@ -153,19 +159,19 @@ def _plot(the_valve, source, result, limits, path):
     import numpy as np
 
     from ..apps.plotting import _pyplot
-    from ..apps.valve import MassInflow, SupplyInflow, cycle_trace, quasistatic_cycle
+    from ..apps.valve import cycle_trace, quasistatic_cycle
 
     plt = _pyplot()
     fig, (ax_f, ax_p) = plt.subplots(1, 2, figsize=(11, 4.2))
-    mass_mode = isinstance(source, MassInflow)
+    mass_mode = not source.supply
     if limits and limits[1] > limits[0]:
         lo, hi = limits[0], limits[1] if np.isfinite(limits[1]) else 4 * limits[0]
         grid = np.linspace(lo, hi, 302)[1:-1]
-        sweep = quasistatic_cycle(the_valve, MassInflow(grid) if mass_mode
-                                  else SupplyInflow(grid, source.inlet))
+        sweep = quasistatic_cycle(the_valve, grid if mass_mode else [
+            replace(source.sources[0], pressure=p) for p in grid])
         scale = 1e6 if mass_mode else 1e-3
         ax_f.plot(grid * scale, sweep.frequency, "k", label="quasi-static model")
-        given = source.rate if mass_mode else source.pressure
+        given = source.values
         asked = "requested " + ("inflows" if mass_mode else "supplies")
         # the quasi-static points lie on the line: they are the requested values, no model
         ax_f.plot(given * scale, result.frequency, "o",
@@ -178,10 +184,9 @@ def _plot(the_valve, source, result, limits, path):
     live = np.flatnonzero(result.oscillates)
     if live.size:
         i = live[live.size // 2]
-        one = MassInflow(source.rate[i]) if mass_mode else source.take([i])
-        t, p, _ = cycle_trace(the_valve, one)
-        at = (f"{source.rate[i] * 1e6:.3g} mg/s" if mass_mode
-              else f"{source.pressure[i] * 1e-3:.3g} kPa")
+        t, p, _ = cycle_trace(the_valve, source.sources[i])
+        at = (f"{source.values[i] * 1e6:.3g} mg/s" if mass_mode
+              else f"{source.values[i] * 1e-3:.3g} kPa")
         title = f"two quasi-static cycles at {at} (f = {1.0 / t[-1]:.3g} Hz)"
         t = np.concatenate((t, t[1:] + t[-1]))  # two cycles
         p = np.concatenate((p, p[1:]))
