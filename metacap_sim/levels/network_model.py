@@ -76,11 +76,19 @@ class NetworkModel:
     """Static structure of a network (laws, topology, gas models) with the functions of its
     parameter dict ``prm`` (:meth:`Network.parameters`, floats or traced values)."""
 
-    def __init__(self, net, level="hybrid"):
+    def __init__(self, net, level="hybrid", reduced=()):
         from ..physics.species import SPECIES, species_arrays
+        from .fast_nodes import neighbours, structural_reason
 
         self.net = net
         self.level = level
+        self.reduced = tuple(sorted(reduced))  # algebraic nodes (levels.fast_nodes)
+        for j in self.reduced:
+            reason = structural_reason(net, j)
+            if reason is not None or set(neighbours(net, j)) & set(self.reduced):
+                raise SceneError(f"[components.{net.nodes[j].name}]: not reducible to an "
+                                 f"algebraic node ({reason or 'next to a reduced node'})")
+        self.around = {j: neighbours(net, j) for j in self.reduced}
         self.species = SPECIES
         self.R, self.gamma_i, self.cp, self.mu = species_arrays()
         self.names = [n.name for n in net.nodes]
@@ -112,6 +120,8 @@ class NetworkModel:
         self.grids = {k: law_grid(law, 0.0, law.dv_max, minimum=BRANCH_POINTS)
                       for k, (j, _, law) in enumerate(self.caps) if j in self.cap_of_node}
         self.edges = [(e, net.index(e.a), net.index(e.b)) for e in net.edges]
+        self.incident = {j: [(i, 1.0 if b == j else -1.0) for i, (_, a, b) in
+                             enumerate(self.edges) if j in (a, b)] for j in self.reduced}
         self.gates = [(i, [n for _, n, _ in self.caps].index(e.gate[0]))
                       for i, e in enumerate(net.edges) if e.gate is not None]
         for e, k in self.gates:
@@ -530,9 +540,17 @@ class NetworkModel:
 
     # ---------------------------------------------------------------- observables
     def observe(self, t, y, prm, tab, branch, gate):
-        """Pressures, volumes, temperatures, masses and flows of a scaled state (SI)."""
-        from ..physics.species import GasProperties, mixture
+        """Pressures, volumes, temperatures, masses and flows of a scaled state (SI); a
+        reduced node's pressure from its mass balance (:meth:`reduced_pressures`)."""
+        st, known = self.node_states(t, y, prm, tab, branch), None
+        if self.reduced:
+            st, known = self.reduced_pressures(t, y, prm, tab, branch, gate, st)
+        return self.flows(t, y, prm, tab, gate, st, known)
 
+    def node_states(self, t, y, prm, tab, branch):
+        """Per node its pressure [Pa abs], volume [m^3], temperature [K] and species masses
+        [kg] (stacked), the cap volumes [m^3] and actuator volumes [m^3] (lists) of a scaled
+        state; a reduced node at ambient pressure for now (:meth:`reduced_pressures`)."""
         jnp = jax_numpy()
         n_nodes = len(self.net.nodes)
         p, vol, temp, x, acts = [], [], [], [], []
@@ -541,8 +559,11 @@ class NetworkModel:
             ref = tab["nodes"][j]
             c = y["c"][j] * ref["c0"]
             n = self.exponent(j, prm)
-            if node.held:  # an ideal pressure source: p imposed, rigid
-                pj = prm["p0"] + node.held_pressure(prm[f"{node.name}.pressure"], t) + 0.0 * c
+            if node.held or j in self.reduced:  # an ideal pressure source: p imposed,
+                # rigid (a reduced node: placeholder, from its mass balance later)
+                p_node = (prm["p0"] if j in self.reduced
+                          else prm["p0"] + node.held_pressure(prm[f"{node.name}.pressure"], t))
+                pj = p_node + 0.0 * c
                 vj = prm[f"{node.name}.volume"] + 0.0 * c
             elif j in self.cap_of_node and self.level == "inertial":
                 k = self.cap_of_node[j]
@@ -573,7 +594,128 @@ class NetworkModel:
             tj = (prm[f"{node.name}.temperature"] + 0.0 * c if node.gas == "isothermal"
                   else pj * vj / total_r)
             p.append(pj), vol.append(vj), temp.append(tj)
-        p, vol, temp = jnp.stack(p), jnp.stack(vol), jnp.stack(temp)
+        return {"p": jnp.stack(p), "volume": jnp.stack(vol), "temperature": jnp.stack(temp),
+                "masses": masses, "x": x, "actuators": acts}
+
+    def reduced_pressures(self, t, y, prm, tab, branch, gate, st):
+        """(``st`` with each reduced node's pressure and mass, the flows of its edges [kg/s])
+        from its first-order mass balance (:mod:`~metacap_sim.levels.fast_nodes`): P_j the root
+        of sum_e q_e(P_j) = 0 (bisection to x0, then one Newton step, whose derivative is the
+        implicit-function one), then one Newton step on the storage term,
+
+            p_j = P_j + (V_j / (R T_j)) (dP_j/dt) / (d(sum q)/dp_j),   m_j = p_j V_j / (R T_j),
+
+        dP_j/dt = -sum_e (dq_e/dp_k) dp_k/dt / (d(sum q)/dp_j) with the neighbours' rates
+        dp_k/dt of the zeroth-order field (a ``jax.jvp`` of their pressures along it). The
+        edge laws are evaluated once, at x0, with both partial derivatives; the flows at p_j
+        are q_e(x0) + (dq_e/dp_j)(p_j - x0) (the step is a few Pa at most: round-off)."""
+        from .fast_nodes import bisect
+
+        jax, jnp = jax_module(), jax_numpy()
+        gas_of = self.gases(st)
+        frozen = jax.lax.stop_gradient(st["p"])
+        x0 = st["p"]
+        for j in self.reduced:
+            ambient = prm["p0"] + 0.0 * st["p"][0]
+            around = jnp.stack([ambient if k < 0 else frozen[k] for k in self.around[j]])
+            x0 = x0.at[j].set(bisect(
+                lambda q, j=j: sum(self.edge_flow(e, q, frozen, prm, gas_of, gate)[0] * sign
+                                   for e, sign in self.incident[j]),
+                jnp.min(around), jnp.max(around)))
+        linear = {}  # edge -> (q, dq/dp_a, dq/dp_b) at x0
+        for j in self.reduced:
+            for e, _ in self.incident[j]:
+                linear[e] = self.edge_flow(e, None, x0, prm, gas_of, gate, slopes=True)
+
+        def own(e, sign):  # d(sign q_e)/dp_j and the partial on the edge's other node
+            _, a, b = self.edges[e]
+            q, dq_a, dq_b = linear[e]
+            return (sign * dq_b, sign * dq_a, a) if sign > 0 else (sign * dq_a, sign * dq_b, b)
+
+        zeroth, slopes = x0, {}
+        for j in self.reduced:
+            value = sum(sign * linear[e][0] for e, sign in self.incident[j])
+            slope = sum(own(e, sign)[0] for e, sign in self.incident[j])
+            regular = jnp.isfinite(slope) & (slope != 0)
+            slopes[j] = (regular, jnp.where(regular, slope, -1.0))
+            zeroth = zeroth.at[j].set(x0[j] - jnp.where(regular, value / slopes[j][1], 0.0))
+
+        def flows_at(p):  # the reduced nodes' edge flows, linear about x0
+            return {e: linear[e][0] + sign * own(e, sign)[0] * (p[j] - x0[j])
+                    for j in self.reduced for e, sign in self.incident[j]}
+
+        st0 = {**st, "p": zeroth}
+        rates = self.rates(t, y, prm, tab, self.flows(t, y, prm, tab, gate, st0,
+                                                      flows_at(zeroth)))
+
+        def pressures(time, state):
+            return self.node_states(time, state, prm, tab, branch)["p"]
+
+        moving = jax.jvp(pressures, (jnp.asarray(t, float) + 0.0 * st["p"][0], y),
+                         (jnp.ones_like(st["p"][0]), rates))[1]
+        p, masses = zeroth, st["masses"]
+        for j in self.reduced:
+            push = sum(own(e, sign)[1] * (0.0 if own(e, sign)[2] < 0 else moving[own(e, sign)[2]])
+                       for e, sign in self.incident[j])
+            regular, slope = slopes[j]
+            i = self.species.index(self.net.nodes[j].species)
+            capacity = st["volume"][j] / (float(self.R[i]) * st["temperature"][j])
+            p = p.at[j].set(zeroth[j] - jnp.where(regular, capacity * push / slope ** 2, 0.0))
+            masses = masses.at[j, i].set(p[j] * capacity)
+        return {**st, "p": p, "masses": masses}, flows_at(p)
+
+    def edge_flow(self, e, p_j, p, prm, gas_of, gate, slopes=False):
+        """(q_e [kg/s] from its node a to its node b, gated) of edge e at the node pressures
+        ``p`` [Pa abs] (``p_j``: its reduced node's, replacing p's entry); with ``slopes`` also
+        dq/dp_a and dq/dp_b [kg/(s Pa)] (one ``jax.jvp`` over both). ``gas_of``:
+        :meth:`gases`."""
+        jax, jnp = jax_module(), jax_numpy()
+        edge, a, b = self.edges[e]
+        if p_j is not None:
+            p = p.at[a if a in self.reduced else b].set(p_j)
+        gates = {k: g for g, (k, _) in enumerate(self.gates)}
+        device = with_numbers(edge.device, edge.name, prm)
+        ga = self.ambient_gas(p[0]) if a < 0 else gas_of(a)
+        gb = self.ambient_gas(p[0]) if b < 0 else gas_of(b)
+
+        def law(pa, pb):
+            q = device.edge_flow(pa, pb, ga, gb)
+            return q * gate[gates[e]] if e in gates else q
+
+        pa = prm["p0"] + 0.0 * p[0] if a < 0 else p[a]
+        pb = prm["p0"] + 0.0 * p[0] if b < 0 else p[b]
+        if not slopes:
+            return (law(pa, pb),)
+        eye = jnp.eye(2)
+        q, dq = jax.vmap(lambda d: jax.jvp(law, (pa, pb), (d[0], d[1])))(eye)
+        return q[0], dq[0], dq[1]
+
+    def gases(self, st):
+        """The function node index -> GasProperties of the node states ``st``."""
+        from ..physics.species import GasProperties, mixture
+
+        jnp = jax_numpy()
+        masses = st["masses"]
+        gases = mixture(masses / jnp.sum(masses, axis=1, keepdims=True), st["temperature"])
+        return lambda i: GasProperties(*(g[i] for g in gases))
+
+    def ambient_gas(self, like):
+        """GasProperties of the ambient air (at T_REF) shaped like ``like``."""
+        from ..physics.species import mixture
+
+        jnp = jax_numpy()
+        air = jnp.zeros(len(self.species)).at[self.species.index("air")].set(1.0)
+        return mixture(air, T_REF + 0.0 * like)
+
+    def flows(self, t, y, prm, tab, gate, st, known=None):
+        """The observables of :meth:`observe` from the node states ``st``: the flows of the
+        edges and feeds (mass, species, enthalpy) at the nodes' pressures; ``known``: edge ->
+        its (gated) mass flow [kg/s], given instead of its law's (a reduced node's edges)."""
+        from ..physics.species import GasProperties, mixture
+
+        jnp = jax_numpy()
+        p, vol, temp, masses = st["p"], st["volume"], st["temperature"], st["masses"]
+        x, acts = st["x"], st["actuators"]
         fractions = masses / jnp.sum(masses, axis=1, keepdims=True)
         gases = mixture(fractions, temp)
         air = jnp.zeros(len(self.species)).at[self.species.index("air")].set(1.0)
@@ -590,10 +732,12 @@ class NetworkModel:
         for e, (edge, a, b) in enumerate(self.edges):
             pa, ga, ya, cpa = side(a)
             pb, gb, yb, cpb = side(b)
-            device = with_numbers(edge.device, edge.name, prm)
-            q = device.edge_flow(pa, pb, ga, gb)
-            if e in gate_of:
-                q = q * gate[gate_of[e]]
+            if known and e in known:
+                q = known[e]
+            else:
+                q = with_numbers(edge.device, edge.name, prm).edge_flow(pa, pb, ga, gb)
+                if e in gate_of:
+                    q = q * gate[gate_of[e]]
             forward = q > 0
             q_edges.append(q)
             f_edges.append(q * jnp.where(forward, ya, yb))
@@ -632,9 +776,13 @@ class NetworkModel:
     # ---------------------------------------------------------------- equations
     def vector_field(self, t, y, args):
         """d(scaled state)/dt (see the module docstring)."""
-        jnp = jax_numpy()
         prm, tab, branch, gate = args
-        ob = self.observe(t, y, prm, tab, branch, gate)
+        return self.rates(t, y, prm, tab, self.observe(t, y, prm, tab, branch, gate))
+
+    def rates(self, t, y, prm, tab, ob):
+        """d(scaled state)/dt from the observables ``ob`` of the state ``y``; a reduced
+        node's state stays (its pressure and mass are algebraic)."""
+        jnp = jax_numpy()
         n_nodes = len(self.net.nodes)
         dm = [jnp.zeros(len(self.species)) for _ in range(n_nodes)]
         heat = [0.0 * ob["p"][0] for _ in range(n_nodes)]
@@ -653,7 +801,8 @@ class NetworkModel:
         dc = []
         for j, node in enumerate(self.net.nodes):
             ref = tab["nodes"][j]
-            if node.held:  # its content stays: the pressure is imposed
+            if node.held or j in self.reduced:  # its content stays: the pressure is
+                # imposed, or algebraic
                 rate = 0.0 * ref["c0"]
             elif node.gas == "isothermal":
                 rate = ob["temperature"][j] * (dm[j] @ r)
@@ -675,6 +824,8 @@ class NetworkModel:
         m0 = jnp.stack([tab["nodes"][j]["m0"] for j in range(n_nodes)])
         d0 = jnp.stack([tab["nodes"][j]["m0"] for _, j, _ in self.feeds]) if self.feeds \
             else jnp.ones(0)
+        for j in self.reduced:
+            dm[j] = 0.0 * dm[j]
         out = {"c": jnp.stack(dc), "m": jnp.stack(dm) / m0[:, None], "d": ob["q_feeds"] / d0}
         if self.level == "inertial":
             out.update(self.cap_motion(y, ob, prm, tab))

@@ -30,7 +30,8 @@ from ..inputs import NETWORK_POINTS, as_choice, as_count, as_number, as_positive
 from ..network.description import Network
 from ..levels.network_model import NetworkModel
 from .results import NetworkResult
-from .stiffness import choose_solver, jacobian_function
+from ..levels.fast_nodes import fast_nodes, structural_reason
+from .stiffness import choose_solver, jacobian_function, slow_jacobian
 
 SOLVERS = ("tsit5", "dopri5", "dopri8", "kvaerno5")
 AUTO = "auto"  # Tsit5 or Kvaerno5 per segment, from the Jacobian's time constants
@@ -137,8 +138,8 @@ class _Compiled:
             return jax.vmap(lambda t, y, b, g: observe_point(prm, tab, t, y, b, g))(
                 ts, ys, branch, gate)
 
-        key = repr((mdl.net.structure_key(), mdl.level, solver, max_steps, dense, n_jumps,
-                    batch))
+        key = repr((mdl.net.structure_key(), mdl.level, mdl.reduced, solver, max_steps, dense,
+                    n_jumps, batch))
         self.compile_s = 0.0
         if batch is not None:
             setup = jax.vmap(setup)
@@ -274,7 +275,8 @@ def _register_export_types():
 
 
 def _compiled(mdl, solver, max_steps, dense, n_jumps, batch=None):
-    key = (mdl.net.structure_key(), mdl.level, solver, max_steps, dense, n_jumps, batch)
+    key = (mdl.net.structure_key(), mdl.level, mdl.reduced, solver, max_steps, dense, n_jumps,
+           batch)
     if key not in _COMPILED:
         _COMPILED[key] = _Compiled(mdl, solver, max_steps, dense, n_jumps, batch)
     return _COMPILED[key]
@@ -417,6 +419,7 @@ class _Choice:
         self.used, self.before = {fns.solver: fns}, {}
         self.watch(fns)
         self.names, self.choices, self.clear = [], [], {}
+        self.full = None  # the full model's compiled functions, once nodes are reduced
         if solver != AUTO:
             reason = "requested" if model != "inertial" or solver != "kvaerno5" else \
                 "the inertial level's default (its caps' inertance is stiff)"
@@ -447,12 +450,23 @@ class _Choice:
         key = (lane, np.asarray(branch).tobytes(), np.asarray(gate).tobytes())
         if key in self.clear:
             return self.clear[key]
-        pick = choose_solver(single.jacobian(prm, tab, np.float64(t), y, branch, gate),
-                             t_stop - t, self.max_steps)
+        # with algebraic nodes: the full model's Jacobian, their contents (the first entries
+        # of the flattened state) eliminated (stiffness.slow_jacobian): no second compile
+        jac = (self.full or single).jacobian(prm, tab, np.float64(t), y, branch, gate)
+        pick = choose_solver(slow_jacobian(jac, self.mdl.reduced), t_stop - t, self.max_steps)
         steps = pick[1]["explicit_steps"]
         if not CLEAR_CHOICE * self.max_steps >= steps >= self.max_steps / CLEAR_CHOICE:
             self.clear[key] = pick
         return pick
+
+    def reduce(self, mdl):
+        """Run the model ``mdl`` (the same network with algebraic nodes) from now on: the
+        compiled functions of its first solver, which are returned."""
+        self.mdl, self.full = mdl, next(iter(self.used.values()))
+        fns = _compiled(mdl, self.full.solver, self.max_steps, *self.shape)
+        self.used = {fns.solver: fns}
+        self.watch(fns)
+        return fns
 
     def watch(self, fns):
         """Count the compile seconds of ``fns`` from now on in :meth:`compile_s`."""
@@ -463,8 +477,14 @@ class _Choice:
         return sum(f.compile_s - s for f, s in self.before.values())
 
     def stats(self):
-        """``solver_choice`` for the stats: the first choice and the later changes."""
-        return {**self.choices[0], "changes": self.choices[1:]}
+        """``solver_choice`` for the stats: the first choice and the later changes (and the
+        algebraic nodes behind the choice, if any)."""
+        first = dict(self.choices[0])
+        if self.mdl.reduced:
+            names = ", ".join(self.mdl.net.nodes[j].name for j in self.mdl.reduced)
+            first["reason"] += (f"; fast nodes algebraic: {names} (stats['fast_nodes']; "
+                                "reduce_fast_nodes=False keeps them)")
+        return {**first, "changes": self.choices[1:]}
 
     def label(self):
         """The solvers used, in order of first use (``tsit5+kvaerno5``)."""
@@ -472,8 +492,8 @@ class _Choice:
 
 
 def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, atol=None,
-                     max_steps=None, save_at=None, params=None,
-                     max_events=100_000, limit=NETWORK_POINTS) -> NetworkResult:
+                     max_steps=None, save_at=None, params=None, max_events=100_000,
+                     limit=NETWORK_POINTS, reduce_fast_nodes=True) -> NetworkResult:
     """Simulate the network ``net`` (:class:`~metacap_sim.network.description.Network`) from 0 to ``t1``
     [s]. ``model``: ``hybrid`` (caps quasi-static on their laws, snapping at their stability
     limits) or ``inertial`` (each cap with its inertance and damping, for snap durations and
@@ -485,7 +505,11 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
     output; the event points are always added); ``params``: overrides by path
     (``{"chamber.volume": 50e-6}``); ``limit``: the most output times
     (:data:`~metacap_sim.inputs.MAX_POINTS` for a one-chamber scene through
-    :func:`metacap_sim.simulate`). Raises SolverError when a solve fails or a cap leaves its
+    :func:`metacap_sim.simulate`); ``reduce_fast_nodes``: a plain node whose time constant
+    lies decades below the output resolution runs as an algebraic node, its pressure from its
+    mass balance (:mod:`~metacap_sim.levels.fast_nodes`; an approximation of order (its content
+    / its neighbours')^2, the nodes so reduced and why in ``stats["fast_nodes"]``); False keeps
+    every node in the state. Raises SolverError when a solve fails or a cap leaves its
     table."""
     if not isinstance(net, Network):
         raise SceneError(f"network: expected a Network, got {type(net).__name__}")
@@ -499,6 +523,11 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
                      None if times is None else padded.size, jumps.size)
     prm = net.parameters()
     tab, y, gate = fns.setup(prm)
+    fast = {"reduced": [], "rule": "reduce_fast_nodes=False: every node in the state"}
+    if reduce_fast_nodes:
+        mdl, fast = _fast_nodes(net, mdl, fns, prm, tab, y, gate, times, t1)
+        if mdl.reduced:
+            fns = choice.reduce(mdl)
     setup_s = time.perf_counter() - start
     compiled_in_setup = choice.compile_s()
     lane = _Lane(net, y, gate, len(mdl.caps))
@@ -520,7 +549,22 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
     return lane.result(mdl, fns, prm, tab, choice.label(), t1, t_stop,
                        {"setup_s": setup_s, "compile_s": compile_s, "run_s": run_s,
                         "rtol": rtol, "atol": atol, "max_steps": max_steps,
-                        "solver_choice": choice.stats()})
+                        "solver_choice": choice.stats(), "fast_nodes": fast})
+
+
+def _fast_nodes(net, mdl, fns, prm, tab, y, gate, times, t1):
+    """(model, ``stats["fast_nodes"]``) of a run of ``net``: the model ``mdl`` with its fast
+    nodes algebraic (:func:`~metacap_sim.levels.fast_nodes.fast_nodes` on the full model's
+    Jacobian at the start, computed only when a node is structurally reducible)."""
+    candidates = [j for j in range(len(net.nodes)) if structural_reason(net, j) is None]
+    jac = None
+    if candidates:
+        state = {k: np.asarray(v, np.float64) for k, v in y.items()}
+        jac = fns.jacobian(prm, tab, np.float64(0.0), state,
+                           np.zeros(len(mdl.caps), np.int64), gate)
+    masses = [float(np.sum(tab["nodes"][j]["m0"])) for j in range(len(net.nodes))]
+    reduced, fast = fast_nodes(net, jac, masses, times, t1)
+    return (NetworkModel(net, mdl.level, reduced) if reduced else mdl), fast
 
 
 def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol=None,

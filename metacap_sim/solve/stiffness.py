@@ -55,6 +55,25 @@ def jacobian_function(mdl):
     return jacobian
 
 
+def slow_jacobian(jacobian, fast):
+    """The Jacobian [1/s] of the slow variables once the state entries ``fast`` (indices) are
+    algebraic (their rates held at zero, :mod:`~metacap_sim.levels.fast_nodes`): the Schur
+    complement
+
+        J_slow = J_ss - J_sf J_ff^(-1) J_fs,
+
+    the exact linearisation of the reduced model to zeroth order in the fast nodes' volumes
+    (the fast entries' rows and columns removed). ``jacobian`` unchanged for no ``fast``."""
+    jacobian = np.asarray(jacobian, float)
+    fast = list(fast)
+    if not fast:
+        return jacobian
+    slow = [i for i in range(jacobian.shape[0]) if i not in fast]
+    j_ff = jacobian[np.ix_(fast, fast)]
+    coupling = np.linalg.solve(j_ff, jacobian[np.ix_(fast, slow)])
+    return jacobian[np.ix_(slow, slow)] - jacobian[np.ix_(slow, fast)] @ coupling
+
+
 def time_constants(jacobian):
     """(tau_min, tau_max) [s]: the fastest and slowest time constants 1/|lambda| of the
     Jacobian ``jacobian`` [1/s] (NumPy eigenvalues), its zero eigenvalues left out;

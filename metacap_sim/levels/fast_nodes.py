@@ -1,0 +1,154 @@
+"""Fast nodes as algebraic nodes (issue 20): a small node behind wide passages, whose time
+constant lies decades below the output resolution, replaced by its mass balance.
+
+A rigid isothermal node j of volume V_j at temperature T_j (gas constant R) with edges e to
+its neighbours holds m_j = p_j V_j / (R T_j) and obeys
+
+    (V_j / (R T_j)) dp_j/dt = sum_e q_e(p_j; p_k)           [kg/s]   (q_e > 0 into j)
+
+whose own relaxation rate is G_j R T_j / V_j, G_j = -d(sum_e q_e)/dp_j [kg/(s Pa)]: the
+time constant tau_j = V_j / (G_j R T_j) [s] (0.3 us for 0.02 mL behind a 40 mm x 2 mm tube).
+On the slow manifold p_j follows its neighbours. To zeroth order in V_j it stores nothing,
+
+    sum_e q_e(P_j; p_k) = 0,        P_j in [min_k p_k, max_k p_k]
+
+(sum_e q_e decreases in p_j: a bracketed bisection, :func:`bisect`, and a Newton step), an error
+O(V_j) in the neighbours: their capacities lose the node's (C_j / C_k = m_j / m_k, 4e-3 for
+0.02 mL beside 5 mL). The engine keeps the first-order term, the node's storage at the rate of
+the zeroth-order pressure along the slow flow (neighbours' rates dp_k/dt from the zeroth-order
+flows, by the implicit-function theorem on the balance):
+
+    sum_e q_e(p_j; p_k) = (V_j / (R T_j)) dP_j/dt,
+    dP_j/dt = -sum_k (d(sum q)/dp_k) dp_k/dt / (d(sum q)/dp_j),
+
+by one Newton step from P_j (the step is O(tau_j dP_j/dt): the node lags its quasi-steady
+pressure by its time constant; :meth:`~metacap_sim.levels.network_model.NetworkModel.
+reduced_pressures`), so the error is O((C_j / C_k)^2) (``benchmarks/fast_nodes.py`` measures
+the slope), and so is the error of the node's reported mass p_j V_j / (R T_j) in the balance
+of the total mass.
+
+Which nodes (:func:`fast_nodes`): a node is **reducible** when it is a plain isothermal rigid
+chamber (no cap, actuator, plunger, feed; not held), of a network that carries one species (its
+mixture then never changes), and not next to another reduced node (each root is scalar). It is
+**reduced** when, from the exact Jacobian at the start (its diagonal entry for the node's
+content: -1 / tau_j),
+
+    tau_j < TAU_FRACTION * resolution     and     C_j / C_k < CAPACITY_FRACTION
+
+for every neighbour k that stores gas (resolution: the smallest spacing of the output times, or
+t1 / 2000 without them). The first keeps the node's own transient (a layer of a few tau_j after
+the start and after each event) far below what the outputs resolve; the second bounds the
+first-order error, measured in ``benchmarks/fast_nodes.py``: (C_j / C_k)^2 times the
+pressure change, 1e-5 of it at C_j / C_k = 4e-3 (the 0.02 mL chain).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+TAU_FRACTION = 1e-4  # tau_j below this fraction of the output resolution: reducible in time
+CAPACITY_FRACTION = 1e-2  # the node's content below this fraction of each storing neighbour's
+UNRESOLVED = 2000  # without output times the resolution is t1 / UNRESOLVED
+BISECTIONS = 40  # halvings of the bracket: 5e-8 Pa of 50 kPa, then Newton's step squares it
+
+
+def structural_reason(net, j):
+    """Why node ``j`` of the network ``net`` cannot be an algebraic node (a one-line reason),
+    or None when it can: an isothermal rigid chamber with no cap, actuator, plunger or feed,
+    not held, in a network of one species (module docstring)."""
+    node = net.nodes[j]
+    if node.held:
+        return "held (an ideal pressure source)"
+    if node.caps or node.actuators:
+        return "it has a cap or an actuator (it stores gas in their volume)"
+    if node.rate is not None:
+        return "a syringe (its plunger moves its volume)"
+    if node.gas != "isothermal":
+        return f"gas = '{node.gas}' (only an isothermal node stores no energy)"
+    if any(f.node == node.name for f in net.sources):
+        return "it has a feed (its pressure is not bracketed by its neighbours')"
+    species = {n.species for n in net.nodes}
+    species |= {getattr(f.device, "species", "air") for f in net.sources}
+    if len(species) > 1:
+        return "the network carries more than one species (the node's mixture would change)"
+    return None
+
+
+def neighbours(net, j):
+    """Indices of the nodes that share an edge with node ``j`` (-1: ambient)."""
+    name = net.nodes[j].name
+    out = []
+    for e in net.edges:
+        if name in (e.a, e.b):
+            out.append(net.index(e.b if e.a == name else e.a))
+    return out
+
+
+def resolution(times, t1):
+    """The output resolution [s]: the smallest spacing of the output times ``times`` (None or
+    fewer than two: t1 / UNRESOLVED)."""
+    if times is not None:
+        gaps = np.diff(np.unique(np.asarray(times, float)))
+        if gaps.size:
+            return float(gaps.min())
+    return float(t1) / UNRESOLVED
+
+
+def fast_nodes(net, jacobian, masses, times, t1):
+    """(reduced node indices, stats entry) of the network ``net`` from the Jacobian
+    ``jacobian`` [1/s] of its full model at the start (flattened scaled state: the contents
+    first, so entry (j, j) is d(dc_j/dt)/dc_j = -1 / tau_j; None when no node is
+    structurally reducible), the nodes' start masses
+    ``masses`` [kg] and the output times ``times`` (None) up to ``t1`` [s]. The stats entry
+    names each reduced node with its tau_j [s], capacity ratio and the thresholds, and each
+    plain node kept with its reason (module docstring)."""
+    threshold = TAU_FRACTION * resolution(times, t1)
+    reduced, kept, rows = [], [], []
+    for j, node in enumerate(net.nodes):
+        if node.caps or node.actuators or node.held or node.rate is not None:
+            continue  # not a plain chamber: nothing to say
+        reason = structural_reason(net, j)
+        rate = np.nan
+        if reason is None and np.all(np.isfinite(jacobian)):  # read for these nodes only
+            rate = abs(float(jacobian[j, j]))
+        tau = 1.0 / rate if rate > 0 else np.inf
+        storing = [k for k in neighbours(net, j) if k >= 0 and not net.nodes[k].held]
+        ratio = max((masses[j] / masses[k] for k in storing), default=0.0)
+        if reason is None and np.isnan(rate):
+            reason = "the Jacobian is not finite at the start"
+        if reason is None and tau >= threshold:
+            reason = f"time constant {tau:.3g} s >= {threshold:.3g} s"
+        if reason is None and ratio >= CAPACITY_FRACTION:
+            reason = f"content {ratio:.3g} of a neighbour's >= {CAPACITY_FRACTION:g}"
+        if reason is None and any(k in reduced for k in neighbours(net, j)):
+            reason = "next to a reduced node"
+        row = {"node": node.name, "time_constant_s": float(tau) if np.isfinite(tau) else None,
+               "capacity_ratio": float(ratio)}
+        if reason is None:
+            reduced.append(j)
+            rows.append(row)
+        else:
+            kept.append({**row, "reason": reason})
+    return reduced, {"reduced": rows, "kept": kept, "threshold_s": threshold,
+                     "capacity_fraction": CAPACITY_FRACTION,
+                     "rule": f"tau < {TAU_FRACTION:g} x the output resolution and content < "
+                             f"{CAPACITY_FRACTION:g} of each storing neighbour's "
+                             "(reduce_fast_nodes=False keeps every node)"}
+
+
+def bisect(balance, lo, hi):
+    """x0 [Pa abs] within (hi - lo) 2^-BISECTIONS of the root of ``balance`` (decreasing,
+    its root in [lo, hi]: the neighbours' pressures), a constant for the derivatives (the
+    caller's Newton step from x0 carries them): a fixed number of halvings, so it vmaps."""
+    from .._jax import jax_module, jax_numpy
+
+    jax, jnp = jax_module(), jax_numpy()
+
+    def halve(_, bounds):
+        a, b = bounds
+        mid = 0.5 * (a + b)
+        above = balance(mid) < 0  # past the root
+        return jnp.where(above, a, mid), jnp.where(above, mid, b)
+
+    a, b = jax.lax.fori_loop(0, BISECTIONS, halve, jax.lax.stop_gradient((lo, hi)))
+    return jax.lax.stop_gradient(0.5 * (a + b))
