@@ -1,6 +1,6 @@
 """Stiff networks run with no solver option (issue 20): the time constants of the Jacobian,
-the solver ``auto`` picks from them, a dead node's chain against scipy Radau, and the
-untethered robot with its body channel as its own node."""
+the solver ``auto`` picks from them, a dead node's chain against scipy Radau (the node
+algebraic), and the untethered robot with its body channel as its own node."""
 
 import numpy as np
 import pytest
@@ -95,19 +95,25 @@ def chain_reference():
 
 
 def test_the_dead_node_chain_runs_with_no_solver_option_and_matches_radau():
+    # the 0.02 mL node (tau 0.37 us, 4e-3 of the end's content) runs as an algebraic node
+    # (levels.fast_nodes): the rest is not stiff, so auto keeps Tsit5
     nodes = (Node("supply", 100 * ML, pressure=50e3), Node("dead", 0.02 * ML),
              Node("end", 5 * ML))
     edges = (Edge("long", "supply", "dead", LONG), Edge("short", "dead", "end", SHORT))
     res = simulate_network(Network(nodes=nodes, edges=edges, name="chain", t1=20.0),
                            save_at=CHAIN_TIMES)
-    choice = res.stats["solver_choice"]
-    assert res.solver == "kvaerno5" and choice["fastest_time_constant_s"] < 1e-6
-    assert choice["explicit_steps"] > 4096
+    choice, fast = res.stats["solver_choice"], res.stats["fast_nodes"]
+    assert res.solver == "tsit5" and choice["explicit_steps"] < 4096
+    assert [r["node"] for r in fast["reduced"]] == ["dead"]
+    assert fast["reduced"][0]["time_constant_s"] < 1e-6
     idx = np.searchsorted(res.t, CHAIN_TIMES)
     p = np.stack([res.nodes[n]["p_gauge"][idx] for n in ("supply", "dead", "end")], axis=1)
-    assert np.max(np.abs(p - chain_reference())) < 1e-5 * 50e3
+    # after t = 0 (the full model's node starts at ambient, off its slow manifold)
+    assert np.max(np.abs(p - chain_reference())[1:]) < 1e-5 * 50e3
+    # the node's reported mass p V / (R T) keeps the total to the reduction's order,
+    # (V_dead / V_end) x its own content: 4e-3 x 2e-4
     mass = sum(res.nodes[n]["mass"].sum(axis=1) for n in ("supply", "dead", "end"))
-    assert np.max(np.abs(mass / mass[0] - 1)) < 1e-12
+    assert np.max(np.abs(mass / mass[0] - 1)) < 1e-6
 
 
 def test_untethered_with_its_body_channel_runs_under_auto():
@@ -115,6 +121,9 @@ def test_untethered_with_its_body_channel_runs_under_auto():
     res = simulate_network(scene)
     assert res.t[-1] == scene.t1 == 4.0
     assert res.stats["solver_choice"]["solver"] == "kvaerno5"
+    # its 0.5 mL channel carries the canister's CO2: kept in the state (levels.fast_nodes)
+    kept = {r["node"]: r["reason"] for r in res.stats["fast_nodes"]["kept"]}
+    assert res.stats["fast_nodes"]["reduced"] == [] and "species" in kept["body_channel"]
     tight = simulate_network(scene, solver="kvaerno5", rtol=1e-9, atol=1e-11)  # no compile
 
     def snaps(r):
