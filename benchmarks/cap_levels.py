@@ -1,6 +1,6 @@
 """The two levels of the cap model side by side: the axisymmetric Kirchhoff shell
-(metacap_sim.laws.shell) and the axisymmetric solid (metacap_sim.laws.cap_solid), accuracy against cost
-on the first pressure maximum, and the paper's metacap with the solid level.
+(metacap_sim.laws.shell) and the axisymmetric solid (metacap_sim.laws.cap_solid), accuracy against
+cost on the first pressure maximum, and the paper's metacap with the solid level.
 
 Cases (incompressible neo-Hookean, mu = 0.36 MPa, R = 30 mm, phi = 57.85 deg):
 - ``thin``: the paper's thin cap t/R = 0.075, traced to a few steps past its first peak, by

@@ -113,8 +113,8 @@ def check_against_simulate(scene, model, solver, t1, rtol):
 
 # ============================================================================ scipy peers
 class ScipyRunner:
-    """solve_ivp on the model's JAX vector field (``levels.network_peers.flat_problem``: jitted, with
-    the Jacobian by jax.jacfwd)."""
+    """solve_ivp on the model's JAX vector field (``levels.network_peers.flat_problem``: jitted,
+    with the Jacobian by jax.jacfwd)."""
 
     def __init__(self, scene, model, t1, prm_overrides=None):
         self.model, self.t1 = model, float(t1)

@@ -6,8 +6,8 @@
 Runs, each in its own process so that one's JIT caches do not flatter another's timings:
 bench_quasistatic.py, work_precision.py (which also runs valve_period.py), stability_map.py,
 fast_paths.py, quasistatic_level.py (the quadrature level against the hybrid model and scipy),
-network_speed.py (the channel swimmer network against scipy), large_tables.py; then writes results/summary.json and results/summary.md (the tables quoted in
-README.md).
+network_speed.py (the channel swimmer network against scipy), large_tables.py; then writes
+results/summary.json and results/summary.md (the tables quoted in README.md).
 """
 
 from __future__ import annotations

@@ -37,7 +37,8 @@ __all__ = [
     "SimulationResult", "SnapResult", "SolverError", "Tube", "Valve",
     "ValveResult", "couple", "couple_sweep", "critical_volume", "get_force_law", "get_law",
     "iso6358_mass_flow",
-    "law_features", "load_force_law", "load_law", "load_path", "load_scene", "make_gas", "predict_snap",
+    "law_features", "load_force_law", "load_law", "load_path", "load_scene", "make_gas",
+    "predict_snap",
     "quasistatic_cycle", "scene_from_dict", "shipped_law_names", "shipped_scene_names", "simulate",
     "simulate_impact", "simulate_network", "snap_on_path", "sweep", "threshold_speed",
 ]

@@ -55,7 +55,8 @@ class CapPoint:
     dv_max: float | None = None
 
     def solve(self):
-        """The cap's equilibrium path under volume control (:class:`~metacap_sim.laws.shell.CapPath`)."""
+        """The cap's equilibrium path under volume control
+        (:class:`~metacap_sim.laws.shell.CapPath`)."""
         from ..laws.shell import solve_cap
 
         return solve_cap(self.geometry, self.material, elements=self.elements,

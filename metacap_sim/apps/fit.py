@@ -76,9 +76,10 @@ Uncertainty
     noise draws of the valve trace of the tests (200 Hz, 0.1 kPa) the conductance estimates
     scatter by 0.64 % (volume 0.011 %); the standard errors without those samples are
     0.65-0.72 % (0.011-0.012 %), with them 0.03-0.46 % (0.0015-0.008 %): too small and
-    erratic. ``cusp_samples="include"`` keeps them; the standard error of a log parameter is value * sqrt(cov_ii) (delta
-    method); correlations are those of cov. When the Jacobian is singular (condition number
-    of the column-scaled J > 1e8) the standard errors are not given and the message names the
+    erratic. ``cusp_samples="include"`` keeps them; the standard error of a log parameter is value *
+    sqrt(cov_ii) (delta method); correlations are those of cov. When the Jacobian is singular
+    (condition number of the column-scaled J > 1e8) the standard errors are not given and the
+    message names the
     two parameters the data cannot separate; when |r| > 0.999 (``correlation_limit``) they
     are given, but the message (and a :class:`MetacapWarning`) names the pair. 0.999, not
     0.99: the valve's volume and conductance from a 200 Hz trace are correlated at r = 0.98
@@ -175,7 +176,8 @@ def parse_parameter_value(path, text, where="value", scene=None):
     """The SI value of the quantity ``text`` (a number in SI, or a number with a unit of the
     parameter's kind: ``120 mL`` for ``*.volume``, ``0.8 dm3/(s*bar)`` for ``*.conductance``,
     ``1.2 L/min`` for ``*.free_flow``) for the parameter ``path``; the kind is the scene
-    schema's (:func:`metacap_sim.network.scene.parameter_unit`, of ``scene``'s component if given)."""
+    schema's (:func:`metacap_sim.network.scene.parameter_unit`, of ``scene``'s component if
+    given)."""
     from ..network.scene import _value, parameter_unit, unit_scale
 
     try:

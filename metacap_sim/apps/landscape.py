@@ -7,8 +7,9 @@ grid family coordinates x scene axes (``v0`` chamber volumes for the closed-cham
 - ``features`` (per law): ``class``, ``energy_barrier_j``, ``stored_energy_j``,
   ``loop_energy_j``, ``peak_dv_m3``, ``peak_p_pa``, ``valley_dv_m3``, ``valley_p_pa`` (the
   first peak and the first valley after it);
-- closed-chamber snap (:func:`metacap_sim.levels.snap.predict_snap`, per law and V0): ``de_total_j``,
-  ``de_air_j``, ``de_cap_j``, ``onset_dv_m3``, ``post_dv_m3``; ``critical_v0_m3`` (per law);
+- closed-chamber snap (:func:`metacap_sim.levels.snap.predict_snap`, per law and V0):
+  ``de_total_j``, ``de_air_j``, ``de_cap_j``, ``onset_dv_m3``, ``post_dv_m3``; ``critical_v0_m3``
+  (per law);
 - ``de_actuator_j`` (per law): the energy an ``actuator`` law receives from the cap
   (:func:`metacap_sim.levels.coupling.couple`, incompressible fluid, peak onset);
 - the quasi-static valve (:func:`metacap_sim.apps.valve.quasistatic_cycle`, per law and inflow, on a
@@ -933,7 +934,8 @@ def landscape(family, measures, v0=None, actuator=None, store=None, workers=None
     damaged store or another program's Zarr store). ``max_points``: the largest grid (family
     grid x axes) computed (default MAX_POINTS). ``workers``: run on a local Dask cluster of
     that many worker processes (``processes=False``: threads of this process);
-    ``scheduler``: an address or a ``distributed.Client``. ``retry_failed``: compute the stored failures again.
+    ``scheduler``: an address or a ``distributed.Client``. ``retry_failed``: compute the
+    stored failures again.
     ``progress``: None (a bar on a terminal; the point count and a time estimate on stderr
     from ANNOUNCE_POINTS points on), True or False. ``callback(done, total)`` is
     called after each batch is saved (raising from it stops the run; saved points stay).

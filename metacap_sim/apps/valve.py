@@ -718,8 +718,9 @@ def valve_scene(valve: Valve, inflow, *, inertance=None, damping_ratio=1.0, name
 
 def cycle_from_run(run, skip=1):
     """Cycle figures of a dynamic valve run (the
-    :class:`~metacap_sim.solve.results.NetworkResult` of a :func:`valve_scene`), averaged over the n complete cycles after ``skip`` start-up
-    cycles. A cycle runs from one snap-back to the next (t_b,j-1 .. t_b,j), so
+    :class:`~metacap_sim.solve.results.NetworkResult` of a :func:`valve_scene`), averaged over the n
+    complete cycles after ``skip`` start-up cycles. A cycle runs from one snap-back to the next
+    (t_b,j-1 .. t_b,j), so
 
         T = (t_b,last - t_b,skip-1) / n,   t_discharge = mean(t_b,j - t_s,j)  (snap t_s,j),
         t_open = (1/n) integral g dt (g the aperture's gate),  M = (1/n) [D_feed]  (delivered),

@@ -81,7 +81,8 @@ def parse_grid(text):
               "command's options below. Default measures: class, E_r, E_b, first peak and "
               "valley.")
 @click.option("--measure", "measures", default=None,
-              help="Comma list of measures (required with FAMILY): class, energy_barrier_j, stored_energy_j, "
+              help="Comma list of measures (required with FAMILY): class, energy_barrier_j, "
+              "stored_energy_j, "
               "loop_energy_j, peak_dv_m3, peak_p_pa, valley_dv_m3, valley_p_pa, de_total_j, "
               "de_air_j, de_cap_j, onset_dv_m3, post_dv_m3, critical_v0_m3, de_actuator_j, "
               "frequency_hz, mass_per_cycle_kg, duty.")

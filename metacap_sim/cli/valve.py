@@ -122,13 +122,14 @@ def valve(law, read_law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, o
             {"quantity": quantity, "min": limits[0], "max": limits[1]},
             "results": result.rows()}, indent=2, allow_nan=False))
         return
-    click.echo(f"valve ({result.model}): law {result.law} on {chamber * 1e6:.4g} mL of {gas}, aperture "
-               f"C = {orifice.conductance:.4g} m^3/(s Pa), b = {orifice.b:.3g}, membrane opens at "
-               f"{the_valve.open_dv * 1e6:.4g} mL")
+    click.echo(f"valve ({result.model}): law {result.law} on {chamber * 1e6:.4g} mL of {gas}, "
+               f"aperture C = {orifice.conductance:.4g} m^3/(s Pa), b = {orifice.b:.3g}, "
+               f"membrane opens at {the_valve.open_dv * 1e6:.4g} mL")
     if th.reason:
         click.echo(f"  {th.reason}")
     else:
-        click.echo(f"  opens at {th.p['open_onset'] / 1e3:.4g} kPa (cap {th.dv['open_onset'] * 1e6:.4g}"
+        click.echo(f"  opens at {th.p['open_onset'] / 1e3:.4g} kPa "
+                   f"(cap {th.dv['open_onset'] * 1e6:.4g}"
                    f" -> {th.dv['open_landing'] * 1e6:.4g} mL), snaps back at "
                    f"{th.p['close_onset'] / 1e3:.4g} kPa (cap {th.dv['close_onset'] * 1e6:.4g} -> "
                    f"{th.dv['charge_start'] * 1e6:.4g} mL)")
@@ -139,7 +140,8 @@ def valve(law, read_law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, o
             click.echo(f"  oscillates for inflows in ({lo:.4g}, {hi:.4g}) kg/s")
         else:
             click.echo(f"  oscillates for supplies in ({lo / 1e3:.4g}, {hi / 1e3:.4g}) kPa")
-    click.echo(f"{'inflow kg/s' if supply is None else 'supply':>12} {'f Hz':>8} {'T s':>8} {'charge s':>9} {'disch s':>8} "
+    click.echo(f"{'inflow kg/s' if supply is None else 'supply':>12} {'f Hz':>8} {'T s':>8} "
+               f"{'charge s':>9} {'disch s':>8} "
                f"{'duty':>6} {'gas/cyc mg':>10} {'endur. s':>9}")
     for row in result.rows():
         head = (f"{fmt(row['inflow_kg_s']):>12}" if supply is None

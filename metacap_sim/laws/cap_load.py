@@ -204,8 +204,9 @@ def apex_load_curve(geometry: CapGeometry | None = None, material=None, *,
     many steps over [0, delta_max]. ``modes`` (solid level only, e.g. ``range(2, 13)``): the
     Fourier modes n >= 2 whose stability is checked at every step until the first one turns
     unstable (:mod:`metacap_sim.laws.cap_modes`: S_n = d2U/dq_n^2, the dead axial load having no
-    second variation and, for n >= 1, no first variation either). Returns an :class:`ApexPath` (SI; ``delta_m, force_n =``
-    unpacks it). Raises ApexLoadError on a load the model cannot take, SolverError if the
+    second variation and, for n >= 1, no first variation either). Returns an :class:`ApexPath` (SI;
+    ``delta_m, force_n =`` unpacks it). Raises ApexLoadError on a load the model cannot take,
+    SolverError if the
     continuation stalls."""
     geometry = geometry or CapGeometry()
     material = material or NeoHookean()

@@ -3,8 +3,8 @@
 A force law gives the force F [N] that holds a cap's apex at the deflection delta [m] from its
 undeformed state (delta >= 0, toward eversion), as a deflection-controlled FE run, a bench
 test or ``metacap-sim cap ... --load apex`` reports it. It is the P-V law's twin: the same
-table checks, interpolants, range policies and features (:class:`~metacap_sim.laws.pvlaw.TabulatedLaw`
-with the kind :data:`FORCE`), with
+table checks, interpolants, range policies and features
+(:class:`~metacap_sim.laws.pvlaw.TabulatedLaw` with the kind :data:`FORCE`), with
 
     dF/d(delta) [N/m]   and   E(delta) = integral_0^delta F(u) du  [J]  (exact antiderivative).
 

@@ -71,7 +71,8 @@ class LawKind:
 
 PV = LawKind(
     short="P-V", x="dV", y="P", x_word="volume", y_word="pressure", x_si="m^3", y_si="Pa",
-    shown=("mL", 1e6), x_span=(1e-15, 1e3, "1e-15 to 1e3"), y_top=(1e12, "1e12"), zero="gauge pressure",
+    shown=("mL", 1e6), x_span=(1e-15, 1e3, "1e-15 to 1e3"), y_top=(1e12, "1e12"),
+    zero="gauge pressure",
     offset_hint="pass dv_offset='first' (command line: --dv-offset first; scene files: "
                 "dv_offset = \"first\")",
     options=("p0_tol", "shift_pressure", "dv_offset"), arg="dv",

@@ -213,8 +213,8 @@ class ImpactResult:
 
 def simulate_impact(scene, t1=None, *, save_at=None, rtol=None, atol=None,
                     max_steps=None) -> ImpactResult:
-    """Run the impact scene ``scene`` (:class:`~metacap_sim.network.impact_scene.ImpactScene`) from 0
-    to ``t1`` [s] (None: the scene's): diffrax Tsit5 segments between the events (module
+    """Run the impact scene ``scene`` (:class:`~metacap_sim.network.impact_scene.ImpactScene`) from
+    0 to ``t1`` [s] (None: the scene's): diffrax Tsit5 segments between the events (module
     docstring), float64, ``rtol``/``atol`` (default 1e-10, 1e-13 m). ``save_at``: output times
     [s] (the event points are added); None: the solver's steps."""
     scene = as_instance(scene, ImpactScene, "scene")

@@ -122,7 +122,8 @@ def node_curve(laws, points=8192) -> NodeCurve:
     another's piece (an everted cap below its valley), that one is held at its piece's end:
     such points are no equilibria (that element would snap back, a cascade), but they keep
     the sign of C - C_s along a jump (:func:`~metacap_sim.physics.content.node_landing`), so a
-    landing beyond them is found on the curve. The element volumes are each monotone on a leg, so the travel
+    landing beyond them is found on the curve. The element volumes are each monotone on a leg,
+    so the travel
 
         ds = sum_i |dx_i|,   on a leg led by k:  ds/dx_k = 1 + sum_{j != k} |P_k'/P_j'|,
 

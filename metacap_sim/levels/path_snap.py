@@ -2,7 +2,8 @@
 :class:`~metacap_sim.laws.path.FoldingPath`, a :class:`~metacap_sim.laws.shell.CapPath` or a PVLaw).
 
 A cap on a closed chamber of rigid volume V0 holds gas at p = P0 + P(s) in V = V0 + dV(s); the
-gas (p V^n = const during the snap) has the content C(s) = p V^n (:mod:`metacap_sim.physics.content`).
+gas (p V^n = const during the snap) has the content C(s) = p V^n
+(:mod:`metacap_sim.physics.content`).
 The chamber is stable where C rises along the path; DESIGN.md's ``stability`` onset,
 generalised to a path, is the first maximum of C(s) (dC/ds = V^(n-1) (P'(s) V + n p dV'(s))
 turns negative). At fixed gas mass the gas meets the path again where C returns to the onset

@@ -262,8 +262,8 @@ class _Context:
         return gas_content(self.p0 + p, vol) / self.rt
 
     def slope(self, x, law=None):
-        """m'(x) [kg/m^3] (:mod:`~metacap_sim.physics.content`; ``law`` as for :meth:`_gas`); on the grid, kept
-        (designs, grid) and computed by blocks of designs."""
+        """m'(x) [kg/m^3] (:mod:`~metacap_sim.physics.content`; ``law`` as for :meth:`_gas`); on the
+        grid, kept (designs, grid) and computed by blocks of designs."""
         if x is self.grid and law is None:
             if self._grid_slope is None:
                 self._grid_slope = self.by_blocks(
@@ -274,7 +274,8 @@ class _Context:
         return content_slope(self.p0 + p, vol, k, 1.0 + dy * k) / self.rt
 
     def state(self, x):
-        """(P, m, m', y) at x: the content p V / (R T) and its slope (:mod:`~metacap_sim.physics.content`)."""
+        """(P, m, m', y) at x: the content p V / (R T) and its slope
+        (:mod:`~metacap_sim.physics.content`)."""
         p, k, y, dy, vol = self._gas(x)
         return (p, gas_content(self.p0 + p, vol) / self.rt,
                 content_slope(self.p0 + p, vol, k, 1.0 + dy * k) / self.rt, y)
@@ -343,7 +344,8 @@ class _Context:
 
     def folds(self):
         """(x_a, x_b) [m^3]: the stability limits, the ends of the first unstable interval of
-        the content (dV_max where there is none; :func:`metacap_sim.physics.content.unstable_interval`)."""
+        the content (dV_max where there is none;
+        :func:`metacap_sim.physics.content.unstable_interval`)."""
         return unstable_interval(self.slope, self.grid, self.dv_max)[:2]
 
     def level(self, m, lo, hi):

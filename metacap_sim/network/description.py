@@ -9,8 +9,9 @@ Nodes are stateful volumes, edges stateless flow laws (as in Cantera's reactor n
   node with a displacement ``rate`` is a syringe pump: its volume shrinks at that rate until
   its ``stroke`` ends.
 - :class:`Edge`: a flow device (:class:`~metacap_sim.physics.flow.Orifice`,
-  :class:`~metacap_sim.physics.flow.Tube`, :class:`~metacap_sim.physics.flow.CheckValve`) from node ``a`` to
-  node ``b`` (either may be ``"ambient"``), optionally gated by a cap: open while that cap's
+  :class:`~metacap_sim.physics.flow.Tube`, :class:`~metacap_sim.physics.flow.CheckValve`) from node
+  ``a`` to node ``b`` (either may be ``"ambient"``), optionally gated by a cap: open while that
+  cap's
   volume change exceeds ``opens_above`` [m^3].
 - :class:`Feed`: a source (pump, mass flow, supply, CO2 canister) into a node.
 

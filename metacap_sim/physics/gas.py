@@ -51,7 +51,8 @@ class IdealGas:
         return "isothermal" if self.n == 1.0 else "polytropic"
 
     def pressure(self, p_s, v_s, v):
-        """p = p_s (V_s / V)^n [Pa] (:func:`~metacap_sim.physics.content.fixed_content_pressure`)."""
+        """p = p_s (V_s / V)^n [Pa]
+        (:func:`~metacap_sim.physics.content.fixed_content_pressure`)."""
         return fixed_content_pressure(p_s, v_s, v, self.n)
 
     def bulk_modulus(self, p):

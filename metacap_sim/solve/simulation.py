@@ -65,8 +65,8 @@ def choose_model(scene, model=None, ode_options=False):
 def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
              max_steps=None, save_at=None):
     """Simulate ``scene`` (:class:`~metacap_sim.network.scene.Scene` or
-    :class:`~metacap_sim.network.description.Network`) from 0 to ``t1`` [s] (None: the scene's) with the
-    model level ``model`` (None: the scene's; ``auto`` picks the cheapest that answers it);
+    :class:`~metacap_sim.network.description.Network`) from 0 to ``t1`` [s] (None: the scene's) with
+    the model level ``model`` (None: the scene's; ``auto`` picks the cheapest that answers it);
     ``save_at``: output times [s] (the event points are always added). The solver options
     (``solver``, ``rtol``, ``atol``, ``max_steps``: see
     :func:`metacap_sim.solve.run.simulate_network`) apply to the ODE levels; given with ``auto``
@@ -113,8 +113,8 @@ def simulate(scene, t1=None, *, model=None, solver=None, rtol=None, atol=None,
 
 def sweep(scene, t1, parameter, values, *, model=None, **options):
     """Run ``scene`` (:class:`~metacap_sim.network.scene.Scene` or
-    :class:`~metacap_sim.network.description.Network`) to ``t1`` [s] (None: the scene's) once per value of
-    the number at path ``parameter`` (a key of ``scene.parameters()``, e.g.
+    :class:`~metacap_sim.network.description.Network`) to ``t1`` [s] (None: the scene's) once per
+    value of the number at path ``parameter`` (a key of ``scene.parameters()``, e.g.
     ``"chamber.volume"``); a list of results, one per value, each as :func:`simulate` gives
     it for the scene with that value (validated the same way). ``model`` and ``options``
     (``solver``, ``rtol``, ``atol``, ``max_steps``, ``save_at``) as for :func:`simulate`; the
