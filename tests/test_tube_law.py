@@ -16,7 +16,8 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from metacap_sim.errors import SceneError
-from metacap_sim.physics.flow import RE_LAMINAR, RE_TURBULENT, Tube, darcy_friction
+from metacap_sim.physics.flow import (RE_LAMINAR, RE_TURBULENT, Tube, _log_friction,
+                                      darcy_friction)
 from metacap_sim.physics.species import GasProperties, mixture, pure
 
 P0 = 101325.0
@@ -211,6 +212,75 @@ def test_newton_converges_over_a_wide_range_of_tubes_and_states():
             r, _ = tube._residual(np, np.log(g), p1, p2, rt(AIR), AIR.viscosity,
                                   balance == "fanno")
             assert np.max(np.abs(r)) < 1e-12
+
+
+def balance_root(tube, p1, p2, gas_rt, mu):
+    """The mass flux [kg/(m^2 s)] of the class docstring's balance by bisection on ln G
+    (NumPy, vectorised, 90 halvings), an independent reference: the sign of
+    G^2 (f L/(2D) + ln(p1/p_e)) - (p1^2 - p_e^2)/(2 R T), p_e = max(p2, G a) (``fanno``)
+    or p2, with f from darcy_friction, on ln G in [ln(1e-12 p1/a), ln(p1/a)] (friction:
+    no choked limit, up to ln(1e6 p1/a))."""
+    a = np.sqrt(gas_rt)
+    lo = np.log(1e-12 * p1 / a)
+    hi = np.log((1.0 if tube.balance == "fanno" else 1e6) * p1 / a)
+    for _ in range(90):
+        x = 0.5 * (lo + hi)
+        g = np.exp(x)
+        cf = darcy_friction(g * tube.diameter / mu)[0] * tube.length / (2 * tube.diameter)
+        if tube.balance == "fanno":
+            p_e = np.maximum(p2, g * a)
+            miss = g * g * (cf + np.log(p1 / p_e)) - (p1 - p_e) * (p1 + p_e) / (2 * gas_rt)
+        else:
+            miss = g * g * cf - (p1 - p2) * (p1 + p2) / (2 * gas_rt)
+        lo, hi = np.where(miss > 0, lo, x), np.where(miss > 0, x, hi)
+    return np.exp(0.5 * (lo + hi))
+
+
+@pytest.mark.parametrize("balance", ["fanno", "friction"])
+def test_newton_steps_reach_the_root_to_round_off_against_bisection(balance):
+    """The Newton steps from the start of Tube._start (the friction balance's exact root on
+    its piece, the acceleration term and the choked root by closed-form estimates) land on
+    the balance's root to 1e-12 over tubes of 0.2-8 mm and 5 mm-3 m, inlets of 0.3-20 bar,
+    pressure ratios down to 1e-2, air, CO2 and a mixture at 250-400 K: the scenes' channels
+    (1-4 mm, 40-500 mm, up to a few bar) and far beyond, choked flows, the transition and
+    Re up to 1e7 included."""
+    rng = np.random.default_rng(19)
+    n = 4000
+    for _ in range(16):
+        d, length = 10 ** rng.uniform(np.log10(0.2e-3), np.log10(8e-3)), 10 ** rng.uniform(
+            np.log10(5e-3), np.log10(3.0))
+        gas = mixture([rng.uniform(), 0.0], rng.uniform(250.0, 400.0))
+        gas = (AIR, CO2, gas)[rng.integers(3)]
+        p1 = 10 ** rng.uniform(np.log10(3e4), np.log10(2e6), n)
+        p2 = p1 * 10 ** rng.uniform(-2, -1e-9, n)
+        tube = Tube(length, d, balance=balance)
+        g = tube.mass_flux(p1, p2, rt(gas), gas.viscosity)
+        ref = balance_root(tube, p1, p2, rt(gas), gas.viscosity)
+        assert np.max(np.abs(g / ref - 1)) < 1e-12
+
+
+def test_log_friction_is_the_darcy_friction():
+    re = np.geomspace(1e-3, 1e8, 20001)
+    ln_f, sigma = _log_friction(np.log(re), np)
+    f, sigma_ref = darcy_friction(re)
+    assert np.max(np.abs(np.exp(ln_f) / f - 1)) < 1e-13
+    assert np.array_equal(sigma, sigma_ref)
+
+
+def test_jax_flux_equals_numpy_over_a_grid():
+    """The jitted, vmapped law (every state runs the fixed Newton steps, the laminar ones on
+    their stand-in) gives NumPy's mass flux to 1e-13, choked and laminar states included."""
+    from metacap_sim._jax import jax_module
+
+    jax = jax_module()
+    rng = np.random.default_rng(5)
+    p1 = 10 ** rng.uniform(4.6, 6.3, 3000)
+    p2 = p1 * 10 ** rng.uniform(-2, -1e-9, 3000)
+    for tube in (Tube(0.06, 1.5e-3), Tube(0.5, 1e-3), Tube(0.01, 4e-3, balance="friction")):
+        got = jax.jit(jax.vmap(lambda a, b: tube.mass_flux(a, b, rt(AIR), AIR.viscosity)))(
+            p1, p2)
+        want = tube.mass_flux(p1, p2, rt(AIR), AIR.viscosity)
+        assert np.max(np.abs(np.asarray(got) / want - 1)) < 1e-13
 
 
 def test_jax_values_and_derivatives_match_numpy():

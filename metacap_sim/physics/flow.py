@@ -179,7 +179,13 @@ ACCELERATION_SHARE = 0.01  # Tube.validity of "friction": largest ln(p1/p2) / (f
 _F_LAMINAR = 64.0 / RE_LAMINAR
 _SLOPE_TRANSITION = (math.log(BLASIUS * RE_TURBULENT**-0.25 / _F_LAMINAR)
                      / math.log(RE_TURBULENT / RE_LAMINAR))
-_NEWTON_STEPS = 12  # Tube's Newton steps on ln G (1e-14 from its start guess; tests hold it)
+# the pieces of the friction law as ln f = ln f0 + sigma ln Re: (ln f0, sigma) of Poiseuille,
+# the transition and Blasius
+_FRICTION_PIECES = ((math.log(64.0), -1.0),
+                    (math.log(_F_LAMINAR) - _SLOPE_TRANSITION * math.log(RE_LAMINAR),
+                     _SLOPE_TRANSITION),
+                    (math.log(BLASIUS), -0.25))
+_NEWTON_STEPS = 3  # Tube's clipped Newton steps on ln G before its last (tests hold the root)
 
 
 def darcy_friction(reynolds):
@@ -195,6 +201,18 @@ def darcy_friction(reynolds):
                           _F_LAMINAR * (xp.clip(reynolds, RE_LAMINAR, RE_TURBULENT)
                                         / RE_LAMINAR) ** _SLOPE_TRANSITION))
     return f, xp.where(laminar, -1.0, xp.where(turbulent, -0.25, _SLOPE_TRANSITION))
+
+
+def _log_friction(ln_reynolds, xp):
+    """:func:`darcy_friction` in logarithms: (ln f, sigma) at ln Re, ln f = ln f0 + sigma ln Re
+    on each piece (ln f0 = ln 64, sigma = -1 up to Re 2300; ln 0.3164, -1/4 from 4000; the
+    log-linear join between), so that a Newton step on ln G needs no power."""
+    laminar = ln_reynolds <= math.log(RE_LAMINAR)
+    turbulent = ln_reynolds >= math.log(RE_TURBULENT)
+    (f_lam, s_lam), (f_mid, s_mid), (f_turb, s_turb) = _FRICTION_PIECES
+    sigma = xp.where(laminar, s_lam, xp.where(turbulent, s_turb, s_mid))
+    return xp.where(laminar, f_lam, xp.where(turbulent, f_turb, f_mid)) + sigma * ln_reynolds, \
+        sigma
 
 
 @dataclass(frozen=True)
@@ -216,8 +234,10 @@ class Tube:
         G = 2 k s / (1 + sqrt(1 + 4 k^2 s ln(p1/p2)))
     which is exact Poiseuille, q = pi D^4 (p1^2 - p2^2) / (256 mu L R T) [kg/s], where the
     acceleration term ln(p1/p2) is small against f L/(2D). Above Re 2300 the balance is
-    solved by Newton steps on ln G (its residual rises with slope >= 1 in ln G), with
-    implicit-function derivatives under JAX.
+    solved by four Newton steps on ln G (its residual rises with slope >= 1 in ln G) from a
+    closed-form start (:meth:`_start`: the friction-only balance is linear in ln G on each
+    piece of f), with implicit-function derivatives under JAX; without the acceleration term
+    the start is the root.
 
     Choking: dp/dx is singular where the speed reaches a (G a = p), so the exit pressure is
     p_e = max(p2, G a): below p2* = G a the flow is held at the choked value, where the
@@ -268,24 +288,19 @@ class Tube:
         # the other states by Newton; laminar ones solve a stand-in (p1 = 2 p2), so no NaN
         # of theirs reaches a gradient through the branch not taken
         hi = xp.where(laminar, 2.0 * p2, p1)
-        s = (hi - p2) * (hi + p2) / (2.0 * rt)
-        c = self.length / (2.0 * d)
-        guess = xp.minimum(self._laminar(xp, hi, p2, rt, k, fanno),
-                           (s * (d / mu) ** 0.25 / (BLASIUS * c)) ** (4.0 / 7.0))
-        if fanno:
-            guess = xp.minimum(xp.minimum(guess, xp.sqrt(s / xp.log(hi / p2))),
-                               0.999 * hi / xp.sqrt(rt))
-        x = xp.log(guess)
-        for _ in range(_NEWTON_STEPS):
-            r, slope = self._residual(xp, x, hi, p2, rt, mu, fanno)
-            x = x - xp.clip(r / slope, -1.0, 1.0)
-        if xp is not np:  # implicit-function derivative: x* - r(x*)/r'(x*), r' held
-            from .._jax import jax_module
+        x = self._start(xp, hi, p2, rt, mu, fanno)
+        if fanno:  # (the friction balance's start is its root)
+            for _ in range(_NEWTON_STEPS):
+                r, slope = self._residual(xp, x, hi, p2, rt, mu, fanno)
+                x = x - xp.clip(r / slope, -1.0, 1.0)
+            if xp is not np:  # the last step also gives the implicit-function derivative,
+                # x* - r(x*)/r'(x*) with r' held
+                from .._jax import jax_module
 
-            lax = jax_module().lax
-            x = lax.stop_gradient(x)
+                lax = jax_module().lax
+                x = lax.stop_gradient(x)
             r, slope = self._residual(xp, x, hi, p2, rt, mu, fanno)
-            x = x - r / lax.stop_gradient(slope)
+            x = x - r / (slope if xp is np else lax.stop_gradient(slope))
         return xp.where(laminar, g_lam, xp.exp(x))
 
     def _laminar(self, xp, p1, p2, rt, k, fanno):
@@ -296,17 +311,53 @@ class Tube:
             return k * s
         return 2.0 * k * s / (1.0 + xp.sqrt(1.0 + 4.0 * k * k * s * xp.log(p1 / p2)))
 
+    def _start(self, xp, p1, p2, rt, mu, fanno):
+        """x = ln G [ln(kg/(m^2 s))] to start the Newton steps from (p1 > p2). Without the
+        acceleration term the balance G^2 f L/(2D) = s, s = (p1^2 - p2^2)/(2 R T), is linear
+        in x on each piece of f (ln f = ln f0 + sigma ln Re):
+            x_F = (ln s - ln(f0 L/(2D)) - sigma ln(D/mu)) / (2 + sigma)
+        on the piece whose joins bracket the root (the residual rises with x), its exact root.
+        With it (``fanno``), the friction held at s / G_F^2: G_u^2 (s / G_F^2 + ln(p1/p2)) = s;
+        and where p2 lies below the choked exit pressure G_c a (a = sqrt(R T), where G_u
+        peaks), the choked root of (1 - M1^2)/M1^2 + ln M1^2 = K = f L/D, M1 = G_c a / p1:
+        in v = -ln M1^2 it reads e^v - 1 - v = K, from v = ln(1 + K + sqrt(2 K)) (7 % at
+        worst) with K at G_F, and one Newton step with K at that G_c."""
+        ln_s = xp.log((p1 - p2) * (p1 + p2) / (2.0 * rt))
+        ln_d_mu = xp.log(self.diameter / mu)
+        ln_c = xp.log(self.length / (2.0 * self.diameter))
+        roots = [(ln_s - ln_c - ln_f0 - sigma * ln_d_mu) / (2.0 + sigma)
+                 for ln_f0, sigma in _FRICTION_PIECES]
+        # the root is below a join (Re 2300, 4000) where the friction balance's residual
+        # 2 x + ln(c f) - ln s is >= 0 there
+        below = [2.0 * (math.log(re) - ln_d_mu) + ln_c + _log_friction(math.log(re), np)[0]
+                 >= ln_s for re in (RE_LAMINAR, RE_TURBULENT)]
+        x = xp.where(below[0], roots[0], xp.where(below[1], roots[1], roots[2]))
+        if not fanno:
+            return x
+        ln_sound = 0.5 * xp.log(rt)
+        ln_p1_a = xp.log(p1) - ln_sound
+        friction = xp.exp(ln_s - 2.0 * x)  # f L/(2D) at G_F
+        x_u = 0.5 * (ln_s - xp.log(friction + xp.log(p1 / p2)))
+        # the choked root in v = -ln M1^2: e^v - 1 - v = K, v ~ ln(1 + K + sqrt(2 K))
+        v = xp.log1p(2.0 * friction + xp.sqrt(4.0 * friction))
+        k = 2.0 * xp.exp(_log_friction(ln_p1_a - 0.5 * v + ln_d_mu, xp)[0] + ln_c)
+        v = v - (xp.expm1(v) - v - k) / xp.expm1(v)
+        x_c = ln_p1_a - 0.5 * v
+        x = xp.where(x_c + ln_sound > xp.log(p2), x_c, x_u)
+        return xp.minimum(x, math.log(0.999) + ln_p1_a)
+
     def _residual(self, xp, x, p1, p2, rt, mu, fanno):
         """(r, dr/dx) of the balance in x = ln G: r = ln(G^2 (f L/(2D) + ln(p1/p_e)))
         - ln((p1^2 - p_e^2)/(2 R T)), exit pressure p_e = max(p2, G a) (``fanno``) or p2."""
-        g = xp.exp(x)
-        f, sigma = darcy_friction(g * self.diameter / mu)
-        cf = f * self.length / (2.0 * self.diameter)
+        ln_f, sigma = _log_friction(x + xp.log(self.diameter / mu), xp)
+        cf = xp.exp(ln_f) * (self.length / (2.0 * self.diameter))
         if fanno:
-            sonic = g * xp.sqrt(rt)
+            sound = xp.sqrt(rt)
+            sonic = xp.exp(x) * sound
             choked = sonic > p2
             p_e = xp.where(choked, sonic, p2)
-            accel, accel_slope = xp.log(p1 / p_e), xp.where(choked, -1.0, 0.0)
+            accel = xp.where(choked, xp.log(p1 / sound) - x, xp.log(p1 / p2))
+            accel_slope = xp.where(choked, -1.0, 0.0)
         else:
             choked, p_e, accel, accel_slope = False, p2, 0.0, 0.0
         gap = (p1 - p_e) * (p1 + p_e)
@@ -375,8 +426,8 @@ class Tube:
 
 @dataclass(frozen=True)
 class CheckValve:
-    """A check valve: flow only from node a to node b, through an ISO 6358 conductance ``conductance``
-    (``b``, ``m``, ``laminar_ratio`` as for :class:`Orifice`) once the pressure difference
+    """A check valve: flow only from node a to node b, through an ISO 6358 conductance
+    ``conductance`` (``b``, ``m``, ``laminar_ratio`` as for :class:`Orifice`) once the pressure difference
     exceeds the ``cracking_pressure`` P_c [Pa]:
 
         q = gas_factor(R_a, gamma_a) q_ISO6358(p_a - P_c, p_b; T_a)   for p_a - P_c > p_b
