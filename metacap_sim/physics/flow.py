@@ -427,8 +427,8 @@ class Tube:
 @dataclass(frozen=True)
 class CheckValve:
     """A check valve: flow only from node a to node b, through an ISO 6358 conductance
-    ``conductance`` (``b``, ``m``, ``laminar_ratio`` as for :class:`Orifice`) once the pressure difference
-    exceeds the ``cracking_pressure`` P_c [Pa]:
+    ``conductance`` (``b``, ``m``, ``laminar_ratio`` as for :class:`Orifice`) once the
+    pressure difference exceeds the ``cracking_pressure`` P_c [Pa]:
 
         q = gas_factor(R_a, gamma_a) q_ISO6358(p_a - P_c, p_b; T_a)   for p_a - P_c > p_b
         q = 0                                                        otherwise
