@@ -16,7 +16,9 @@ state, rtol 1e-12, atol 1e-12 of the initial masses, the Jacobian by finite diff
 error = max |P - P_ref| / 50 kPa over the three nodes, and wall time: the first call per
 solver (trace, compile and run: ``first_call_s``) apart from the warm runs (median of up to
 ``WARM`` calls, every V_d and tolerance reusing the one compiled program). Only the public
-API is used: ``Network``, ``Node``, ``Edge``, ``simulate_network``, ``load_scene``.
+API is used: ``Network``, ``Node``, ``Edge``, ``simulate_network``, ``load_scene``. Every run
+keeps the dead node in the state (``reduce_fast_nodes=False``): this benchmark measures the
+full stiff model; ``benchmarks/fast_nodes.py`` the dead node as an algebraic node.
 
 Then the untethered robot with its body channel as its own 0.5 mL node
 (``untethered_channel``) under ``auto``: steps, rejections, warm time (median of ``WARM``),
@@ -105,7 +107,8 @@ def reference(dead_volume):
 def one_run(net, solver, rtol, atol):
     start = time.perf_counter()
     try:
-        res = simulate_network(net, solver=solver, rtol=rtol, atol=atol, save_at=TIMES)
+        res = simulate_network(net, solver=solver, rtol=rtol, atol=atol, save_at=TIMES,
+                               reduce_fast_nodes=False)
     except SolverError as err:
         return {"ok": False, "error": str(err), "wall_s": time.perf_counter() - start}
     p = np.stack([res.nodes[n]["p_gauge"] for n in ("supply", "dead", "end")], axis=1)

@@ -7,13 +7,13 @@ its neighbours holds m_j = p_j V_j / (R T_j) and obeys
     (V_j / (R T_j)) dp_j/dt = sum_e q_e(p_j; p_k)           [kg/s]   (q_e > 0 into j)
 
 whose own relaxation rate is G_j R T_j / V_j, G_j = -d(sum_e q_e)/dp_j [kg/(s Pa)]: the
-time constant tau_j = V_j / (G_j R T_j) [s] (0.3 us for 0.02 mL behind a 40 mm x 2 mm tube).
+time constant tau_j = V_j / (G_j R T_j) [s] (0.37 us for 0.02 mL behind a 40 mm x 2 mm tube).
 On the slow manifold p_j follows its neighbours. To zeroth order in V_j it stores nothing,
 
     sum_e q_e(P_j; p_k) = 0,        P_j in [min_k p_k, max_k p_k]
 
-(sum_e q_e decreases in p_j: a bracketed bisection, :func:`bisect`, and a Newton step), an error
-O(V_j) in the neighbours: their capacities lose the node's (C_j / C_k = m_j / m_k, 4e-3 for
+(sum_e q_e decreases in p_j: a bracketed bisection, :func:`bisect`, then a Newton step), an
+error O(V_j) in the neighbours: their capacities lose the node's (C_j / C_k = m_j / m_k, 4e-3 for
 0.02 mL beside 5 mL). The engine keeps the first-order term, the node's storage at the rate of
 the zeroth-order pressure along the slow flow (neighbours' rates dp_k/dt from the zeroth-order
 flows, by the implicit-function theorem on the balance):
@@ -36,10 +36,14 @@ content: -1 / tau_j),
     tau_j < TAU_FRACTION * resolution     and     C_j / C_k < CAPACITY_FRACTION
 
 for every neighbour k that stores gas (resolution: the smallest spacing of the output times, or
-t1 / 2000 without them). The first keeps the node's own transient (a layer of a few tau_j after
-the start and after each event) far below what the outputs resolve; the second bounds the
-first-order error, measured in ``benchmarks/fast_nodes.py``: (C_j / C_k)^2 times the
-pressure change, 1e-5 of it at C_j / C_k = 4e-3 (the 0.02 mL chain).
+t1 / 2000 without them). The error is set by the content ratio, not by tau:
+``benchmarks/fast_nodes.py`` measures 0.37 (C_j / C_k)^2 of the pressure change on the chain
+at 2, 0.2, 0.02 and 0.002 mL (slope 2.0), so CAPACITY_FRACTION = 5e-3 keeps it below the 1e-5
+of issue 20. The time condition keeps the node's own transient, a layer of a few tau_j after
+the start and after each event in which the full node is off its slow manifold (the reduced
+one never is), below what the outputs resolve: at 1e-4 of an output spacing it is over within
+1e-3 of it; and it reduces only nodes far stiffer than ``auto``'s switch to Kvaerno5
+(tau < t1 / 13,500 at the default budget: t1 / 2e7 without output times).
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ from __future__ import annotations
 import numpy as np
 
 TAU_FRACTION = 1e-4  # tau_j below this fraction of the output resolution: reducible in time
-CAPACITY_FRACTION = 1e-2  # the node's content below this fraction of each storing neighbour's
+CAPACITY_FRACTION = 5e-3  # the node's content below this fraction of each storing neighbour's
 UNRESOLVED = 2000  # without output times the resolution is t1 / UNRESOLVED
 BISECTIONS = 40  # halvings of the bracket: 5e-8 Pa of 50 kPa, then Newton's step squares it
 

@@ -629,7 +629,7 @@ class NetworkModel:
 
         def own(e, sign):  # d(sign q_e)/dp_j and the partial on the edge's other node
             _, a, b = self.edges[e]
-            q, dq_a, dq_b = linear[e]
+            _, dq_a, dq_b = linear[e]
             return (sign * dq_b, sign * dq_a, a) if sign > 0 else (sign * dq_a, sign * dq_b, b)
 
         zeroth, slopes = x0, {}

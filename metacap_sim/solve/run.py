@@ -14,6 +14,12 @@ The solver ``auto`` (the hybrid level's default) picks Tsit5 or Kvaerno5 for eac
 the network's time constants at the segment's start (:mod:`metacap_sim.solve.stiffness`:
 the eigenvalues of the exact Jacobian of the vector field, one compiled ``jacfwd`` per
 structure); the choice and its reason are in ``result.stats["solver_choice"]``.
+
+Before that, a fast plain node (its time constant decades below the output resolution, its
+content a small fraction of its neighbours') becomes an algebraic node
+(:mod:`metacap_sim.levels.fast_nodes`): the run takes the reduced model, ``auto`` chooses on
+the full model's Jacobian with those nodes eliminated (its Schur complement), and
+``result.stats["fast_nodes"]`` names them and why (``reduce_fast_nodes=False``: none).
 """
 
 from __future__ import annotations
@@ -459,11 +465,12 @@ class _Choice:
             self.clear[key] = pick
         return pick
 
-    def reduce(self, mdl):
+    def reduce(self, mdl, full):
         """Run the model ``mdl`` (the same network with algebraic nodes) from now on: the
-        compiled functions of its first solver, which are returned."""
-        self.mdl, self.full = mdl, next(iter(self.used.values()))
-        fns = _compiled(mdl, self.full.solver, self.max_steps, *self.shape)
+        compiled functions of its first solver, which are returned; ``full``: the full
+        model's unbatched compiled functions (their Jacobian chooses the solver)."""
+        self.mdl, self.full = mdl, full
+        fns = _compiled(mdl, full.solver, self.max_steps, *self.shape)
         self.used = {fns.solver: fns}
         self.watch(fns)
         return fns
@@ -527,7 +534,7 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
     if reduce_fast_nodes:
         mdl, fast = _fast_nodes(net, mdl, fns, prm, tab, y, gate, times, t1)
         if mdl.reduced:
-            fns = choice.reduce(mdl)
+            fns = choice.reduce(mdl, fns)
     setup_s = time.perf_counter() - start
     compiled_in_setup = choice.compile_s()
     lane = _Lane(net, y, gate, len(mdl.caps))
@@ -569,7 +576,7 @@ def _fast_nodes(net, mdl, fns, prm, tab, y, gate, times, t1):
 
 def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol=None,
                   max_steps=None, save_at=None, max_events=100_000,
-                  limit=NETWORK_POINTS) -> list:
+                  limit=NETWORK_POINTS, reduce_fast_nodes=True) -> list:
     """Simulate the networks ``nets`` (:class:`~metacap_sim.network.description.Network`, the designs of
     one sweep: the same structure, other numbers) from 0 to ``t1`` [s] (None: the first's),
     all in one ``jax.vmap`` over their parameters: every segment is one batched solve of
@@ -580,7 +587,9 @@ def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol
     ``setup_s``, ``compile_s`` and ``run_s`` are the whole batch's, ``lanes`` its size).
 
     Designs whose structures, parameter names or discontinuity times differ cannot share a
-    batch: they run one after the other."""
+    batch: they run one after the other. ``reduce_fast_nodes``: as for
+    :func:`simulate_network`, a node algebraic where it qualifies in every design (the
+    entry ``stats["fast_nodes"]``: the first design's)."""
     import jax
 
     nets = list(nets)
@@ -590,7 +599,8 @@ def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol
     solver, rtol, atol, max_steps = _options(model, solver, rtol, atol, max_steps, t1)
     prms = [n.parameters() for n in nets]
     one = dict(model=model, solver=solver, rtol=rtol, atol=atol, max_steps=max_steps,
-               save_at=save_at, max_events=max_events, limit=limit)
+               save_at=save_at, max_events=max_events, limit=limit,
+               reduce_fast_nodes=reduce_fast_nodes)
     shared = (len({repr(n.structure_key()) for n in nets}) == 1
               and all(p.keys() == prms[0].keys() for p in prms)
               and all(np.array_equal(jump_times(n, t1), jump_times(nets[0], t1)) for n in nets)
@@ -617,6 +627,17 @@ def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol
     single = _compiled(mdl, fns.solver, max_steps, None if times is None else padded.size,
                        jumps.size)  # the events' cap volumes, the observables, the Jacobian
     choice.watch(single)
+    fast = {"reduced": [], "rule": "reduce_fast_nodes=False: every node in the state"}
+    if reduce_fast_nodes:  # a node algebraic where it is fast in every lane
+        picks = [_fast_nodes(n, mdl, single, prms[i], tab_of[i], lane_of(ys, i), gates[i],
+                             times, t1) for i, n in enumerate(nets)]
+        common = set.intersection(*(set(m.reduced) for m, _ in picks))
+        fast = {**picks[0][1], "reduced": [r for r in picks[0][1]["reduced"]
+                                           if nets[0].index(r["node"]) in common]}
+        if common:
+            fns = choice.reduce(NetworkModel(nets[0], model, common), single)
+            mdl, single = fns.mdl, _compiled(fns.mdl, fns.solver, max_steps, *choice.shape[:2])
+            choice.watch(single)
     run_start = time.perf_counter()
     for _ in range(max_events):
         active = [lane.y_end is None for lane in lanes]
@@ -645,7 +666,7 @@ def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol
     stats = {"setup_s": setup_s, "compile_s": compile_s,
              "run_s": time.perf_counter() - run_start - (compile_s - compiled_in_setup),
              "rtol": rtol, "atol": atol, "max_steps": max_steps, "lanes": size,
-             "solver_choice": choice.stats()}
+             "solver_choice": choice.stats(), "fast_nodes": fast}
     return [lane.result(mdl, single, prms[i], tab_of[i], choice.label(), t1, t_stop, stats)
             for i, lane in enumerate(lanes)]
 
