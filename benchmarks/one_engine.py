@@ -2,8 +2,10 @@
 
 - sweep: 32 swimmer_channel designs over ``channel.diameter`` through the public ``sweep``
   (one ``jax.vmap`` per segment over the designs) against 32 sequential ``simulate`` calls;
-  warm medians and their ratio (target <= 0.25), compile time separate, and the largest
-  difference of the snap times (target 1e-8 relative);
+  warm medians and their ratio (target <= 0.25), first calls separate, with the default
+  solver (auto) and with Tsit5 on both sides; the largest difference of the snap times at
+  the default tolerances and at converged ones (rtol 1e-11: target 1e-8 relative), and the
+  load average;
 - dense output: swimmer_channel with 2,001 output times against the run without (target
   <= 2x), warm medians, compile separate;
 - quadrature: 256 gripper_90mL designs over ``chamber.volume`` through the public ``sweep``
@@ -54,17 +56,44 @@ def sweep_case():
     net = load_scene("swimmer_channel")
     diameters = np.linspace(1.2e-3, 2.0e-3, DESIGNS)
     designs = [net.with_parameter("channel.diameter", d) for d in diameters]
-    first_s, seq_s, seq_runs, seq = timed(lambda: [simulate(d) for d in designs], repeat=3)
-    first_v, vmap_s, vmap_runs, vm = timed(lambda: sweep(net, None, "channel.diameter",
-                                                         diameters))
-    diffs = [abs(a - b) / b for r, s in zip(vm, seq) for a, b in zip(r.snap_times, s.snap_times)]
-    same_count = all(len(r.snap_times) == len(s.snap_times) for r, s in zip(vm, seq))
-    return {"designs": DESIGNS, "parameter": "channel.diameter 1.2-2.0 mm",
-            "sequential_first_s": first_s, "sequential_median_s": seq_s,
-            "sequential_runs_s": seq_runs, "sweep_first_s": first_v,
-            "sweep_compile_s": vm[0].stats.get("compile_s"), "sweep_median_s": vmap_s,
-            "sweep_runs_s": vmap_runs, "ratio": vmap_s / seq_s, "target_ratio": 0.25,
-            "same_snap_count": same_count, "max_snap_time_rel_diff": max(diffs, default=0.0)}
+    out = {"designs": DESIGNS, "parameter": "channel.diameter 1.2-2.0 mm",
+           "load_before": os.getloadavg()}
+    # the default solver (auto) and the same explicit solver on both sides
+    for label, options in (("", {}), ("tsit5_", {"solver": "tsit5"})):
+        first_s, seq_s, seq_runs, seq = timed(lambda o=options: [simulate(d, **o)
+                                                                 for d in designs], repeat=3)
+        first_v, vmap_s, vmap_runs, vm = timed(lambda o=options: sweep(
+            net, None, "channel.diameter", diameters, **o), repeat=3 if label else REPEAT)
+        out.update({f"{label}sequential_first_s": first_s, f"{label}sequential_median_s": seq_s,
+                    f"{label}sequential_runs_s": seq_runs, f"{label}sweep_first_s": first_v,
+                    f"{label}sweep_median_s": vmap_s, f"{label}sweep_runs_s": vmap_runs,
+                    f"{label}ratio": vmap_s / seq_s,
+                    f"{label}sweep_solvers": vm[0].solver,
+                    f"{label}sequential_solvers": sorted({s.solver for s in seq}),
+                    f"{label}same_snap_count": _same_count(vm, seq),
+                    f"{label}max_snap_time_rel_diff": _snap_diff(vm, seq)})
+    out["target_ratio"] = 0.25
+    # converged on both sides: the lanes' snap times against the single runs' (at the default
+    # tolerances both are accurate to ~1e-7 only, so any change of rounding or solver shows)
+    tight = {"rtol": 1e-11, "atol": 1e-13}
+    seq = [simulate(d, **tight) for d in designs]
+    vm = sweep(net, None, "channel.diameter", diameters, **tight)
+    out.update({"converged_tolerances": tight, "converged_same_snap_count": _same_count(vm, seq),
+                "converged_max_snap_time_rel_diff": _snap_diff(vm, seq),
+                "default_vs_converged_max_rel_error": _snap_diff(
+                    [simulate(d) for d in designs], seq),
+                "target_snap_time_rel_diff": 1e-8, "load_after": os.getloadavg()})
+    return out
+
+
+def _same_count(results, singles):
+    return all(len(r.snap_times) == len(s.snap_times) for r, s in zip(results, singles))
+
+
+def _snap_diff(results, singles):
+    """The largest relative difference of the snap times of two lists of runs."""
+    return max((abs(a - b) / b for r, s in zip(results, singles)
+                for a, b in zip(r.snap_times, s.snap_times)), default=0.0)
 
 
 def dense_case():
