@@ -2,8 +2,8 @@
 
 Three ways to the first snap time of gripper_90mL, measured side by side in this one run:
 
-- quadrature: ``metacap_sim.levels.quasistatic.opening_times`` (t = integral m'/q dx to the fold) and
-  ``simulate_quasistatic`` (the whole run to t1, with series and events);
+- quadrature: ``metacap_sim.levels.quasistatic.opening_times`` (t = integral m'/q dx to the
+  fold) and ``simulate_quasistatic`` (the whole run to t1, with series and events);
 - the hybrid model: the network engine (diffrax, jitted, tolerances traced), over rtol;
 - the textbook formulation with scipy ``solve_ivp``: state = gas mass m, the cap volume by
   ``scipy.optimize.brentq`` on its branch at every call (m(x) = m), dm/dt = q(p(x)), a terminal
@@ -11,8 +11,11 @@ Three ways to the first snap time of gripper_90mL, measured side by side in this
 
 Errors are relative to the quadrature at 800 intervals and 8 Gauss points (checked against the
 hybrid model at rtol 1e-12). Each method's time at error <= 1e-6 is read off its
-work-precision curve (``common.time_at_error``). Plus the 256-design sweep of the opening time
-over the chamber volume (quadrature, and the hybrid model's vmapped public ``sweep``).
+work-precision curve (``common.time_at_error``). The headline (the target: >= 20x) is the
+public ``simulate(load_scene("gripper_90mL"))`` against the best scipy model at its loosest
+rtol with error <= 1e-6, in interleaved warm repeats, with the load average. Plus the
+256-design sweep of the opening time over the chamber volume (quadrature, and the hybrid
+model's vmapped public ``sweep``).
 
 Run:  python benchmarks/quasistatic_level.py [--quick]
 Writes results/quasistatic_level.json and results/quasistatic_level.png.
@@ -21,6 +24,8 @@ Writes results/quasistatic_level.json and results/quasistatic_level.png.
 from __future__ import annotations
 
 import argparse
+import os
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -30,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 import numpy as np
 from common import RESULTS, OurRunner, dump, median_time, time_at_error
 
+from metacap_sim import simulate
 from metacap_sim import sweep as sweep_designs
 from metacap_sim.levels.quasistatic import _Context, opening_times, simulate_quasistatic
 from metacap_sim.network.scene_file import load_scene
@@ -158,6 +164,8 @@ def main():
                             for k, v in matched.items()}
     out["best_scipy"] = best
     print("at 1e-6", out["at_error_1e-6"])
+    out["headline"] = headline(scene, ref, run, peers)
+    print("headline", out["headline"])
 
     # ---------------------------------------------------------------- 256-design sweep
     volumes = np.linspace(20e-6, 200e-6, 256)
@@ -185,6 +193,47 @@ def main():
     path = dump("quasistatic_level.json", out)
     plot(out)
     print("wrote", path)
+
+
+def headline(scene, ref, run, peers, repeat=11):
+    """The target's figure: the public ``simulate(load_scene("gripper_90mL"))`` (the level
+    ``auto`` picks, the quadrature, with its series) against the best scipy textbook model at
+    its loosest measured rtol with error <= 1e-6, interleaved warm repeats (every call sees
+    the same load), with the quadrature's ``opening_times`` and ``simulate_quasistatic``."""
+    best = None
+    for method, rows in peers.items():
+        ok = [r for r in rows if r.get("error") is not None and r["error"] <= TARGET]
+        if ok:
+            row = max(ok, key=lambda r: r["rtol"])
+            if best is None or row["seconds"] < best[2]:
+                best = (method, row["rtol"], row["seconds"])
+    calls = {"simulate": lambda: simulate(scene),
+             "opening_times": lambda: opening_times(scene),
+             "simulate_quasistatic": lambda: simulate_quasistatic(scene)}
+    if best is not None:
+        calls[f"scipy {best[0]}"] = lambda: run(best[0], best[1])
+    load = os.getloadavg()
+    runs = {name: [] for name in calls}
+    for name, call in calls.items():
+        call()
+    for _ in range(repeat):
+        for name, call in calls.items():
+            start = time.perf_counter()
+            call()
+            runs[name].append(time.perf_counter() - start)
+    median = {name: statistics.median(r) for name, r in runs.items()}
+    t_snap = simulate(scene).events[0]["t_s"]
+    out = {"simulate_s": median["simulate"], "simulate_error": abs(t_snap - ref) / ref,
+           "opening_times_s": median["opening_times"],
+           "simulate_quasistatic_s": median["simulate_quasistatic"], "target_ratio": 20.0,
+           "load_before": load, "load_after": os.getloadavg(), "repeats": repeat}
+    if best is not None:
+        out.update({"best_scipy": best[0], "best_scipy_rtol": best[1],
+                    "best_scipy_s": median[f"scipy {best[0]}"],
+                    "ratio_scipy_to_simulate": median[f"scipy {best[0]}"] / median["simulate"],
+                    "ratio_scipy_to_opening_times": median[f"scipy {best[0]}"]
+                    / median["opening_times"]})
+    return out
 
 
 def plot(out):
