@@ -12,7 +12,7 @@ On the slow manifold p_j follows its neighbours. To zeroth order in V_j it store
 
     sum_e q_e(P_j; p_k) = 0,        P_j in [min_k p_k, max_k p_k]
 
-(sum_e q_e decreases in p_j: a bracketed bisection, :func:`bisect`, then a Newton step), an
+(sum_e q_e decreases in p_j: a bracketed root, :func:`bracketed_root`, then a Newton step), an
 error O(V_j) in the neighbours: their capacities lose the node's (C_j / C_k = m_j / m_k, 4e-3 for
 0.02 mL beside 5 mL). The engine keeps the first-order term, the node's storage at the rate of
 the zeroth-order pressure along the slow flow (neighbours' rates dp_k/dt from the zeroth-order
@@ -53,7 +53,7 @@ import numpy as np
 TAU_FRACTION = 1e-4  # tau_j below this fraction of the output resolution: reducible in time
 CAPACITY_FRACTION = 5e-3  # the node's content below this fraction of each storing neighbour's
 UNRESOLVED = 2000  # without output times the resolution is t1 / UNRESOLVED
-BISECTIONS = 40  # halvings of the bracket: 5e-8 Pa of 50 kPa, then Newton's step squares it
+ROOT_STEPS = 12  # Illinois steps to x0 (then a Newton step): round-off on the chain's tubes
 
 
 def structural_reason(net, j):
@@ -140,19 +140,30 @@ def fast_nodes(net, jacobian, masses, times, t1):
                              "(reduce_fast_nodes=False keeps every node)"}
 
 
-def bisect(balance, lo, hi):
-    """x0 [Pa abs] within (hi - lo) 2^-BISECTIONS of the root of ``balance`` (decreasing,
-    its root in [lo, hi]: the neighbours' pressures), a constant for the derivatives (the
-    caller's Newton step from x0 carries them): a fixed number of halvings, so it vmaps."""
+def bracketed_root(balance, lo, hi):
+    """x0 [Pa abs] near the root of ``balance`` (decreasing, its root in [lo, hi]: the
+    neighbours' pressures), a constant for the derivatives (the caller's Newton step from x0
+    carries them): ROOT_STEPS steps of the Illinois method (regula falsi that halves the
+    value kept at an end twice in a row; the root stays bracketed, superlinear), a fixed
+    count so that it vmaps."""
     from .._jax import jax_module, jax_numpy
 
     jax, jnp = jax_module(), jax_numpy()
+    lo, hi = jax.lax.stop_gradient((lo, hi))
 
-    def halve(_, bounds):
-        a, b = bounds
-        mid = 0.5 * (a + b)
-        above = balance(mid) < 0  # past the root
-        return jnp.where(above, a, mid), jnp.where(above, mid, b)
+    def step(_, carry):
+        a, b, fa, fb, side = carry
+        gap = fb - fa
+        c = jnp.where(gap != 0, (a * fb - b * fa) / jnp.where(gap != 0, gap, 1.0), a)
+        c = jnp.clip(c, jnp.minimum(a, b), jnp.maximum(a, b))
+        fc = balance(c)
+        low = fc > 0  # the root lies above c: c replaces the low end a
+        fb = jnp.where(low & (side > 0), 0.5 * fb, fb)
+        fa = jnp.where(~low & (side < 0), 0.5 * fa, fa)
+        a, fa = jnp.where(low, c, a), jnp.where(low, fc, fa)
+        b, fb = jnp.where(low, b, c), jnp.where(low, fb, fc)
+        return a, b, fa, fb, jnp.where(low, 1.0, -1.0)
 
-    a, b = jax.lax.fori_loop(0, BISECTIONS, halve, jax.lax.stop_gradient((lo, hi)))
-    return jax.lax.stop_gradient(0.5 * (a + b))
+    start = (lo, hi, balance(lo), balance(hi), 0.0 * lo)
+    a, b, fa, fb, _ = jax.lax.fori_loop(0, ROOT_STEPS, step, jax.lax.stop_gradient(start))
+    return jax.lax.stop_gradient(jnp.where(jnp.abs(fa) < jnp.abs(fb), a, b))

@@ -600,7 +600,7 @@ class NetworkModel:
     def reduced_pressures(self, t, y, prm, tab, branch, gate, st):
         """(``st`` with each reduced node's pressure and mass, the flows of its edges [kg/s])
         from its first-order mass balance (:mod:`~metacap_sim.levels.fast_nodes`): P_j the root
-        of sum_e q_e(P_j) = 0 (bisection to x0, then one Newton step, whose derivative is the
+        of sum_e q_e(P_j) = 0 (a bracketed root x0, then one Newton step, whose derivative is the
         implicit-function one), then one Newton step on the storage term,
 
             p_j = P_j + (V_j / (R T_j)) (dP_j/dt) / (d(sum q)/dp_j),   m_j = p_j V_j / (R T_j),
@@ -609,7 +609,7 @@ class NetworkModel:
         dp_k/dt of the zeroth-order field (a ``jax.jvp`` of their pressures along it). The
         edge laws are evaluated once, at x0, with both partial derivatives; the flows at p_j
         are q_e(x0) + (dq_e/dp_j)(p_j - x0) (the step is a few Pa at most: round-off)."""
-        from .fast_nodes import bisect
+        from .fast_nodes import bracketed_root
 
         jax, jnp = jax_module(), jax_numpy()
         gas_of = self.gases(st)
@@ -618,7 +618,7 @@ class NetworkModel:
         for j in self.reduced:
             ambient = prm["p0"] + 0.0 * st["p"][0]
             around = jnp.stack([ambient if k < 0 else frozen[k] for k in self.around[j]])
-            x0 = x0.at[j].set(bisect(
+            x0 = x0.at[j].set(bracketed_root(
                 lambda q, j=j: sum(self.edge_flow(e, q, frozen, prm, gas_of, gate)[0] * sign
                                    for e, sign in self.incident[j]),
                 jnp.min(around), jnp.max(around)))
