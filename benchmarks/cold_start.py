@@ -7,6 +7,10 @@ time. The CPU time of each run is recorded beside its wall time (on a loaded mac
 wall time is mostly waiting). The quasi-static commands import no JAX, which is also
 recorded.
 
+The phases of a warm-cache network run (import jax, import diffrax, import metacap_sim,
+load, simulate) are timed inside fresh processes (word ``phases``), with and without the
+explicit diffrax import, recording whether the run imports diffrax and equinox anyway.
+
 Run:  python benchmarks/cold_start.py [WORD ...]   (results/cold_start.json; about 2-5
 minutes; with words, only the commands whose name holds one of them, into
 results/cold_start_WORD.json)
@@ -33,6 +37,7 @@ VOLUMES = ",".join(f"{v:.4g}" for v in [5 + 2 * i for i in range(100)])
 COMMANDS = {  # the first three are this machine's floor: Python, numpy, JAX with diffrax
     "python -c pass": [sys.executable, "-c", "pass"],
     "import numpy": [sys.executable, "-c", "import numpy"],
+    "import jax": [sys.executable, "-c", "import jax"],
     "import jax, diffrax": [sys.executable, "-c", "import jax, diffrax"],
     "import metacap_sim": [sys.executable, "-c", "import metacap_sim"],
     "simulate gripper_90mL --json (quasistatic)": [CLI, "simulate", "gripper_90mL", "--json"],
@@ -44,6 +49,48 @@ COMMANDS = {  # the first three are this machine's floor: Python, numpy, JAX wit
     "simulate swimmer_channel --dt 10ms --json (network, warm caches)":
         [CLI, "simulate", "swimmer_channel", "--dt", "10ms", "--json"],
 }
+
+
+# the phases of a warm-cache network run in one fresh process: import jax, import diffrax
+# (with equinox and optimistix), import metacap_sim, load the scene, simulate; and the same
+# without the explicit diffrax import, recording whether the run imports it anyway
+PHASES = """
+import json, sys, time
+marks = [("start", time.perf_counter())]
+import jax
+marks.append(("import jax", time.perf_counter()))
+if {diffrax}:
+    import diffrax
+    marks.append(("import diffrax", time.perf_counter()))
+import metacap_sim
+marks.append(("import metacap_sim", time.perf_counter()))
+scene = metacap_sim.load_scene("swimmer_channel")
+marks.append(("load_scene", time.perf_counter()))
+metacap_sim.simulate(scene)
+marks.append(("simulate", time.perf_counter()))
+print(json.dumps({{"phases": {{b[0]: b[1] - a[1] for a, b in zip(marks, marks[1:])}},
+                  "diffrax_loaded": "diffrax" in sys.modules,
+                  "equinox_loaded": "equinox" in sys.modules}}))
+"""
+
+
+def phases():
+    """Median seconds of each phase of :data:`PHASES` over REPEATS fresh processes (after one
+    that fills the caches), with and without the explicit diffrax import."""
+    import json
+
+    out = {}
+    for label, explicit in (("with import diffrax", True), ("without", False)):
+        code = PHASES.format(diffrax=explicit)
+        subprocess.run([sys.executable, "-c", code], capture_output=True, check=True)
+        runs = [json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True,
+                                          text=True, check=True).stdout)
+                for _ in range(REPEATS)]
+        out[label] = {"median_s": {k: statistics.median(r["phases"][k] for r in runs)
+                                   for k in runs[0]["phases"]},
+                      "diffrax_loaded": runs[0]["diffrax_loaded"],
+                      "equinox_loaded": runs[0]["equinox_loaded"]}
+    return out
 
 
 LANDSCAPE_LAWS, LANDSCAPE_V0 = 10, 1000  # 10,000 (law, V0) snap points
@@ -107,6 +154,9 @@ def main(words=(), log=print):
         log(f"{name}: median {statistics.median(runs):.3f} s "
             f"({min(runs):.3f}-{max(runs):.3f}), CPU {statistics.median(cpu):.3f} s, "
             f"first {first:.2f} s")
+    if not words or "phases" in words:
+        out["phases"] = phases()
+        log(f"phases: {out['phases']}")
     out["conditions"]["load_after"] = os.getloadavg()
     dump(f"cold_start_{'_'.join(words)}.json" if words else "cold_start.json", out)
     return out
