@@ -33,7 +33,7 @@ then on from it (and back from it to where its branch goes unstable, for the val
 question whether a stable state at negative pressure exists), up to ``--max-jumps`` jumps.
 
 Run:  python benchmarks/metacap_reading.py [--parts readings,full,variants,plain,convergence,
-      landing]
+      landing,zero]
       [--n-phi 12 --n-theta 3] [--only NAMES] [--max-steps 200]
       (results/metacap_reading.json; resumable: cases already in
       the JSON at the same mesh are kept)
@@ -145,21 +145,31 @@ def _segment(path, kind):
             "solve_s": round(path.solve_s, 1)}
 
 
+def _finite(x):
+    return x if math.isfinite(x) else None
+
+
 def landings(geometry, rib_span, mesh, sector, start, max_steps, max_jumps, store):
     """The quasi-static inflation of one reading with its jumps (see the module docstring),
     written into ``store`` (segments, jumps, and the summary) as it goes."""
-    options = dict(stop_when_unstable=True, max_steps=max_steps)
+    options = dict(stop_when_unstable=True, max_steps=max_steps, branch_switching=False)
     path = solve_cap_3d(geometry, NeoHookean(), rib_span=rib_span, sector=sector, start=start,
-                        branch_switching=False, **mesh, **options)
+                        **mesh, **options)
     store.update(segments=[_segment(path, "inflation")], jumps=[])
     yield
-    while path.stop_reason == "unstable" and len(store["jumps"]) < max_jumps:
+    dv_max = 2.4 * geometry.cap_volume  # the paths' default range
+    while (path.stop_reason in ("unstable", "volume_fold") and len(store["jumps"]) < max_jumps
+           and path.dv.max() < dv_max):
         t0 = time.perf_counter()
-        found = land(path.model, path.state)
-        far = [x for x in found if x.energy_drop_j > 1e-6 * abs(x.energy_j)]
+        if path.stop_reason == "unstable":  # at the same volume, not back where it was
+            found = land(path.model, path.state)
+            far = [x for x in found if x.energy_drop_j > 1e-6 * abs(x.energy_j)]
+        else:  # a stable branch's volume maximum: 1 % past it
+            far = found = land(path.model, path.state, dv_m3=1.01 * float(path.dv.max()))
         jump = {"from_dv_m3": float(path.dv[-1]), "from_p_pa": float(path.p[-1]),
+                "kind": "jump" if path.stop_reason == "unstable" else "past a volume maximum",
                 "landing_s": round(time.perf_counter() - t0, 1),
-                "sides": [{"p_pa": x.p_pa, "energy_drop_j": x.energy_drop_j,
+                "sides": [{"p_pa": x.p_pa, "energy_drop_j": _finite(x.energy_drop_j),
                            "negative": x.negative, "iterations": x.iterations}
                           for x in found]}
         store["jumps"].append(jump)
@@ -167,10 +177,10 @@ def landings(geometry, rib_span, mesh, sector, start, max_steps, max_jumps, stor
             jump["landing"] = None  # every side came back to the path it left
             break
         x = far[0]
-        jump.update(dv_m3=x.dv_m3, p_pa=x.p_pa, energy_drop_j=x.energy_drop_j,
+        jump.update(dv_m3=x.dv_m3, p_pa=x.p_pa, energy_drop_j=_finite(x.energy_drop_j),
                     negative=x.negative, mode_eigenvalue=x.mode_eigenvalue)
         yield
-        back = solve_cap_3d(initial=x, direction=-1, **options)
+        back = solve_cap_3d(initial=x, direction=-1, dv_min=-0.25 * dv_max, **options)
         store["segments"].append(_segment(back, f"back from landing {len(store['jumps'])}"))
         yield
         path = solve_cap_3d(initial=x, direction=1, **options)
@@ -178,25 +188,80 @@ def landings(geometry, rib_span, mesh, sector, start, max_steps, max_jumps, stor
         yield
 
 
+def zero_pressure_check(geometry, rib_span, mesh, sector, start, max_steps):
+    """The stable state at zero pressure of a reading's first landing branch, checked: the
+    inflation to its first instability and the landing again, the landing's branch traced
+    back one step at a time until P < 0, the state at the crossing's volume minimised at
+    that volume (:func:`land` with ``dv_m3``), its stability also under pressure control
+    (P = 0, no volume constraint: the inertia of K in each class), its largest
+    displacement; then the branch traced on to smaller volume until it goes unstable (the
+    suction that returns the cap)."""
+    from metacap_sim.laws.cap_3d import _negative_pivots
+
+    options = dict(stop_when_unstable=True, branch_switching=False)
+    dv_max = 2.4 * geometry.cap_volume
+    path = solve_cap_3d(geometry, NeoHookean(), rib_span=rib_span, sector=sector, start=start,
+                        max_steps=max_steps, **mesh, **options)
+    x = land(path.model, path.state)[0]
+    prev, seg = x, None
+    for _ in range(max_steps):
+        seg = solve_cap_3d(initial=prev, direction=-1, max_steps=1, dv_min=-0.25 * dv_max,
+                           **options)
+        if seg.stop_reason != "max_steps" or seg.p[-1] < 0:
+            break
+        prev = seg
+    if not (seg.p[-1] < 0 <= seg.p[0]):
+        return {"error": f"no zero-pressure crossing (stop: {seg.stop_reason})"}
+    u = seg.p[0] / (seg.p[0] - seg.p[-1])
+    dv0 = float(seg.dv[0] + u * (seg.dv[-1] - seg.dv[0]))
+    z = land(seg.model, prev.state, dv_m3=dv0)[0]
+    fe, q = z.model, z.state[:-1]
+    Ks, _ = fe.stiffness_classes(q, z.state[-1])
+    disp = np.abs(fe.positions(q) - fe.mesh_data.X).max() * geometry.radius
+    on = solve_cap_3d(initial=z, direction=-1, max_steps=max_steps, dv_min=-0.25 * dv_max,
+                      **options)
+    return {"dv_m3": z.dv_m3, "p_pa": z.p_pa, "energy_j": z.energy_j,
+            "negative_fixed_volume": z.negative,
+            "negative_pressure_control": {c: _negative_pivots(K)[0] for c, K in Ks.items()},
+            "max_displacement_m": float(disp),
+            "on_to_smaller_volume": _segment(on, "on from the zero-pressure state")}
+
+
 def landing_summary(store):
     """Peak (the stable inflation's pressure maximum before the first jump), valley (the
-    lowest pressure of the stable states after it) and whether a stable state (all four
-    classes) at negative pressure exists: bistable."""
-    stable = []
+    lowest pressure of the stable states after it), the stable states after it at zero
+    pressure (linear between two stable points of one segment on either side of P = 0: dV,
+    strain energy, and whether every class is stable there), and the class: bistable when
+    one of them is not the undeformed state (strain energy above 1e-3 of the energy at the
+    first jump), i.e. the cap stays deformed when the pressure is removed."""
+    first_stable, later, zeros = [], [], []
     for seg in store.get("segments", []):
         n = seg["negative_eigenvalues"]
-        for i, (v, p) in enumerate(zip(seg["dv_m3"], seg["p_pa"])):
-            stable.append((seg["kind"], v, p, n["SS"][i] == 0,
-                           all(n[c][i] == 0 for c in n)))
-    first = [p for k, _, p, ok, _ in stable if k == "inflation" and ok]
-    later = [(v, p) for k, v, p, ok, _ in stable if k != "inflation" and ok]
-    later_all = [(v, p) for k, v, p, _, ok in stable if k != "inflation" and ok]
-    out = {"peak_pa": max(first) if first else None,
+        ss = [k == 0 for k in n["SS"]]
+        every = [all(n[c][i] == 0 for c in n) for i in range(len(ss))]
+        v, p, e = seg["dv_m3"], seg["p_pa"], seg["energy_j"]
+        if seg["kind"] == "inflation":
+            first_stable += [p[i] for i in range(len(p)) if ss[i]]
+            continue
+        later += [(v[i], p[i]) for i in range(len(p)) if ss[i]]
+        for i in range(len(p) - 1):
+            if ss[i] and ss[i + 1] and p[i] * p[i + 1] <= 0 and p[i] != p[i + 1]:
+                u = p[i] / (p[i] - p[i + 1])
+                zeros.append({"segment": seg["kind"], "dv_m3": v[i] + u * (v[i + 1] - v[i]),
+                              "energy_j": e[i] + u * (e[i + 1] - e[i]),
+                              "all_classes_stable": every[i] and every[i + 1]})
+    jumps = [j for j in store.get("jumps", []) if "p_pa" in j]
+    scale = 0.0
+    for seg in store.get("segments", [])[:1]:
+        scale = seg["energy_j"][-1]
+    out = {"peak_pa": max(first_stable) if first_stable else None,
            "valley": dict(zip(("dv_m3", "p_pa"), min(later, key=lambda t: t[1])))
            if later else None,
            "negative_pressure_stable_ss": any(p < 0 for _, p in later),
-           "negative_pressure_stable_all_classes": any(p < 0 for _, p in later_all)}
-    out["class"] = "bistable" if out["negative_pressure_stable_ss"] else "monostable"
+           "negative_pressure_positive_volume_stable_ss": any(p < 0 < v for v, p in later),
+           "zero_pressure_states": zeros}
+    deformed = [z for z in zeros if z["energy_j"] > 1e-3 * scale]
+    out["class"] = ("bistable" if deformed else "monostable") if jumps else None
     return out
 
 
@@ -212,11 +277,17 @@ def statements(res):
         if full.get("class") is not None:
             case = full  # the larger sector admits the rib-alternating branch
         valley = case["valleys"][0]["p_pa"] if case.get("valleys") else None
+        drop = case.get("drop_after_peak") or 0
+        jumps = res.get("landings", {}).get(name, {})
+        if jumps.get("complete") and jumps.get("peak_pa"):
+            case = jumps  # the inflation the cap follows, with its jumps
+            valley = case["valley"]["p_pa"] if case.get("valley") else None
+            drop = 0 if valley is None else (case["peak_pa"] - valley) / case["peak_pa"]
         var = res.get("variants", {}).get(name, {})
         out[name] = {
             "metacap_bistable": case.get("class") == "bistable",
             "negative_valley": valley is not None and valley < 0,
-            "sharp_drop": (case.get("drop_after_peak") or 0) > 0.5,
+            "sharp_drop": drop > 0.5,
             "thin_monostable": thin_ok, "thick_no_fold": thick_ok,
             "tc_0.25_monostable": var.get("tc_0.25", {}).get("class") in ("monostable",
                                                                           "softening",
@@ -331,6 +402,19 @@ def main(argv=None):
                               "bulk_ratio_1e4_n_phi_24_pa": stiff.peaks[0][1]}
         save(res)
         print(res["convergence"], flush=True)
+    if "zero" in parts:
+        for name in names:
+            store = res.get("landings", {}).get(name, {})
+            if not store.get("segments") or not landing_summary(store)["class"] == "bistable":
+                continue
+            g, span = reading_geometry(*name.split("/"))
+            t0 = time.perf_counter()
+            store["zero_pressure_check"] = dict(
+                zero_pressure_check(g, span, mesh, 2 * math.pi / g.ribs, store["start"],
+                                    args.max_steps), wall_s=round(time.perf_counter() - t0, 1))
+            save(res)
+            print(name, {k: v for k, v in store["zero_pressure_check"].items()
+                         if k != "on_to_smaller_volume"}, flush=True)
     if "landing" in parts:
         done = res.setdefault("landings", {})
         for name in names:

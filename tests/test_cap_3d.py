@@ -208,7 +208,7 @@ def test_landing_after_a_volume_fold_lies_on_the_far_branch(fold_landing):
     assert 0 < far.p_pa < 0.5 * path.p[-1]
     assert far.energy_drop_j > 0.1 * path.energy[-1]
     back = solve_cap_3d(initial=far, direction=-1, max_steps=120)
-    assert back.stop_reason == "undeformed"
+    assert back.stop_reason == "dv_min"
     unstable = np.flatnonzero(back.negative["SS"] == 1)
     middle = slice(unstable[0], unstable[-1] + 1)
     dv, p, e = back.dv[middle], back.p[middle], back.energy[middle]

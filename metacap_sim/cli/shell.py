@@ -138,6 +138,10 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
               help="With --model solid: check the Fourier modes n = 2..N at every step and "
                    "report the first load where one becomes unstable (non-axisymmetric "
                    "onset).")
+@click.option("--no-stability", is_flag=True,
+              help="With --model 3d: skip the count of the tangent's negative eigenvalues at "
+                   "every point (four sparse factorisations a point), so no bifurcation is "
+                   "found or followed: the symmetric path only, in about half the time.")
 @click.option("--load", type=click.Choice(["volume", "apex"]), default="volume",
               show_default=True,
               help="'volume': the P-V law under volume control; 'apex': the force law F(delta) "
@@ -163,7 +167,8 @@ CHARACTERIZE_KEYS = ("law", "class", "peaks", "valleys", "zeros_m3", "everted_dv
 def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, rib_thickness,
         rib_angle, rib_width, ribs_inside, plain, material_name, shear_modulus, mooney_ratio,
         gent_jm, youngs_modulus, poisson, level, rib_model, elements, dv_max, normalised, full_path,
-        output, as_json, plot, plot_geometry, max_mode, load, delta_max, load_radius):
+        output, as_json, plot, plot_geometry, max_mode, no_stability, load, delta_max,
+        load_radius):
     """Compute the P-V law of a clamped, ribbed spherical cap (the metacap of Fig. 1c by
     default) with the axisymmetric shell model of metacap_sim.laws.shell, under volume control
     with arc-length continuation, and write it as a law CSV (`shell` is the same command).
@@ -212,6 +217,9 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
     if max_mode is not None and level != "solid":
         raise click.UsageError("--modes needs --model solid (the shell level is axisymmetric "
                                "only)")
+    if no_stability and (level != "3d" or load != "volume"):
+        raise click.UsageError("--no-stability needs --model 3d under volume control (the "
+                               "other levels count no eigenvalues unless --modes)")
     if plot_geometry:
         draw_geometry(geometry, plot_geometry)
     modes = range(2, max_mode + 1) if max_mode is not None else None
@@ -223,7 +231,8 @@ def cap(radius, angle, thickness, ring_thickness, ring_start, ring_angle, ribs, 
     if level == "3d":
         from ..laws.cap_3d import solve_cap_3d
 
-        path = solve_cap_3d(geometry, material, n_phi=elements, n_theta=2, dv_max=dv_max)
+        path = solve_cap_3d(geometry, material, n_phi=elements, n_theta=2, dv_max=dv_max,
+                            stability=not no_stability)
     else:
         path = solve_cap(geometry, material, elements=elements, dv_max=dv_max, model=level,
                          rib_model=rib_model, modes=modes)

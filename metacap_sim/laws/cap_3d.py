@@ -394,12 +394,13 @@ def unstable_mode(fe, q, P):
     """(lambda, phi): the most negative of the eigenpairs nearest zero of the fixed-volume
     tangent of class SS at (q, P), by the Rayleigh quotient lambda = phi . K phi / phi . phi
     of the bordered stiffness' three eigenvectors nearest zero (shift-invert Lanczos), each
-    made volume-preserving (g . phi = 0) and normalised (max |phi| = 1)."""
+    made volume-preserving (g . phi = 0) and normalised (max |phi| = 1; the Lanczos start
+    vector fixed, so the sign is reproducible)."""
     Ks, gv = fe.stiffness_classes(q, P)
     K, g = Ks["SS"], sp.csc_matrix(gv[:, None])
     B = sp.bmat([[K, g], [g.T, None]], format="csc")
     best = None
-    for v in eigsh(B, k=3, sigma=0.0, which="LM")[1].T:
+    for v in eigsh(B, k=3, sigma=0.0, which="LM", v0=np.ones(B.shape[0]))[1].T:
         phi = v[:-1] - (gv @ v[:-1]) / (gv @ gv) * gv
         lam = float(phi @ (K @ phi) / (phi @ phi))
         if best is None or lam < best[0]:
@@ -429,6 +430,12 @@ class Landing:
     sign: float
     mode_eigenvalue: float
     iterations: int
+
+
+def _pull_direction(fe, q):
+    """grad V / |grad V|^2: the step that changes V by one to first order."""
+    g = fe.volume(q, derivatives=True)[1]
+    return g / (g @ g)
 
 
 def minimise_at_volume(fe, q, V, *, tol=1e-9, max_iter=300, max_move=0.1):
@@ -487,10 +494,12 @@ def minimise_at_volume(fe, q, V, *, tol=1e-9, max_iter=300, max_move=0.1):
                     return q, P, it  # at the float resolution of U
                 raise SolverError("3-D cap landing: the line search stalled")
         q, U = qn, Un
+        log.debug("landing iteration %d: U = %.12g, sigma = %.3g, max |dq| = %.3g, step %.3g",
+                  it, U, sigma, np.abs(dq).max(), step)
     raise SolverError(f"3-D cap landing: no minimum in {max_iter} iterations")
 
 
-def land(fe, state, *, amplitude=0.02, tol=1e-9, max_iter=300):
+def land(fe, state, *, dv_m3=None, amplitude=0.02, tol=1e-9, max_iter=300):
     """The landings of the volume-controlled cap from an unstable equilibrium ``state``
     (dimensionless q, P / mu of the model ``fe``; class SS unstable at fixed volume, past a
     volume fold or a subcritical bifurcation): at the same volume the cap jumps, and where
@@ -498,14 +507,18 @@ def land(fe, state, *, amplitude=0.02, tol=1e-9, max_iter=300):
     (phi the unstable mode, :func:`unstable_mode`, max |phi| = 1 in R), each side minimised
     by :func:`minimise_at_volume`: the list of :class:`Landing` (one a side that converges),
     lowest energy first. Only fields of class SS move: a landing may still be unstable in the
-    other classes (``negative``)."""
+    other classes (``negative``). ``dv_m3``: land at that volume instead (past a volume
+    maximum of a stable branch, which has no state there): the start is first moved onto
+    that volume along grad V, a stable start is minimised as it is (one side, ``sign`` 0),
+    and ``energy_drop_j`` is nan (the states differ in volume)."""
     q0, P0 = state[:-1], state[-1]
     R, Ms = fe.g.radius, fe.mat.scale
-    V = fe.volume(q0)[0]
+    V = fe.volume(q0)[0] if dv_m3 is None else fe.V0 + dv_m3 / R ** 3
+    q0 = q0 + (V - fe.volume(q0)[0]) * _pull_direction(fe, q0)
     U0 = fe.energy(q0, False)[0]
     lam, phi = unstable_mode(fe, q0, P0)
     out = []
-    for sign in (1.0, -1.0):
+    for sign in ((1.0, -1.0) if lam < 0 else (0.0,)):
         try:
             q, P, it = minimise_at_volume(fe, q0 + sign * amplitude * phi, V, tol=tol,
                                           max_iter=max_iter)
@@ -516,7 +529,8 @@ def land(fe, state, *, amplitude=0.02, tol=1e-9, max_iter=300):
         out.append(Landing(model=fe, state=np.concatenate([q, [P]]),
                            dv_m3=float((V - fe.V0) * R ** 3), p_pa=float(P * Ms),
                            energy_j=float(U * Ms * R ** 3),
-                           energy_drop_j=float((U0 - U) * Ms * R ** 3),
+                           energy_drop_j=float((U0 - U) * Ms * R ** 3) if dv_m3 is None
+                           else math.nan,
                            start_p_pa=float(P0 * Ms), negative=negative_eigenvalues(fe, q, P),
                            sign=sign, mode_eigenvalue=lam, iterations=it))
     return sorted(out, key=lambda x: x.energy_j)
@@ -579,7 +593,8 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
                  points: int = 40, tol: float = 1e-7, sector=None, start: str = "rib",
                  stability: bool = True, branch_switching: bool = True,
                  max_switches: int = 3, stop_when_unstable: bool = False,
-                 initial: Landing | None = None, direction: int = 1) -> Cap3DPath:
+                 initial: Landing | Cap3DPath | None = None, direction: int = 1,
+                 dv_min: float = 0.0) -> Cap3DPath:
     """Trace the volume-controlled equilibrium path of a clamped (ribbed) cap with the 3-D
     sector model (:class:`Cap3DModel`; mesh options of :func:`metacap_sim.laws.cap_sector.
     sector_mesh`). The path runs from the undeformed state until dV reaches ``dv_max``
@@ -607,11 +622,12 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
 
     ``stop_when_unstable``: stop at the first point that a continuation step (not a branch
     switch) reaches unstable at fixed volume in class SS from a stable one: past a volume
-    fold or a bifurcation not switched onto, where the cap jumps (:func:`land`); traced
-    toward smaller volume (``direction`` = -1), also at the first volume fold.
-    ``initial``: start from a :class:`Landing` (its model and state; the mesh options are
-    not used) and trace toward larger (``direction`` = 1) or smaller (-1) volume; the path
-    then stops also when dV drops to 0."""
+    fold or a bifurcation not switched onto, where the cap jumps (:func:`land`); also at
+    the first volume fold that keeps the count (as where a branch passes through a pitchfork
+    onto its mirror image).
+    ``initial``: start from a :class:`Landing` or the end of a :class:`Cap3DPath` (its model
+    and state; the mesh options are not used) and trace toward larger (``direction`` = 1)
+    or smaller (-1) volume; the path then stops also when dV drops to ``dv_min`` [m^3]."""
     geometry = geometry or CapGeometry()
     material = material or NeoHookean()
     t_start = time.perf_counter()
@@ -755,12 +771,12 @@ def solve_cap_3d(geometry: CapGeometry | None = None, material=None, *, n_phi: i
             break
         if V - fe.V0 >= dv_target:
             break
-        if direction < 0 and V <= fe.V0:
-            stop = "undeformed"
+        if direction < 0 and V - fe.V0 <= dv_min / R ** 3:
+            stop = "dv_min"
             break
-        if direction < 0 and stop_when_unstable and dVds[-1] > 0:
-            stop = "volume_fold"  # e.g. the branch's own turn at the pitchfork it left
-            break
+        if stop_when_unstable and direction * dVds[-1] < 0:
+            stop = "volume_fold"  # stable on both sides: e.g. through a pitchfork onto the
+            break  # mirror image of its branch; past it the cap goes elsewhere
         if progress[-1] < max(progress) - 0.25 * dv_target:
             stop = "turned_back"  # back by a quarter of the range: another branch
             break
