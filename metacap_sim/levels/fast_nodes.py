@@ -88,6 +88,13 @@ def neighbours(net, j):
     return out
 
 
+def content_ratio(net, j, masses):
+    """C_j / C_k: the largest ratio of node ``j``'s start mass to a neighbour's that stores gas
+    (not held, not ambient; ``masses`` [kg] per node); 0 with none."""
+    storing = [k for k in neighbours(net, j) if k >= 0 and not net.nodes[k].held]
+    return max((masses[j] / masses[k] for k in storing), default=0.0)
+
+
 def resolution(times, t1):
     """The output resolution [s]: the smallest spacing of the output times ``times`` (None or
     fewer than two: t1 / UNRESOLVED)."""
@@ -102,7 +109,7 @@ def fast_nodes(net, jacobian, masses, times, t1):
     """(reduced node indices, stats entry) of the network ``net`` from the Jacobian
     ``jacobian`` [1/s] of its full model at the start (flattened scaled state: the contents
     first, so entry (j, j) is d(dc_j/dt)/dc_j = -1 / tau_j; None when no node is
-    structurally reducible), the nodes' start masses
+    structurally reducible and small beside its neighbours), the nodes' start masses
     ``masses`` [kg] and the output times ``times`` (None) up to ``t1`` [s]. The stats entry
     names each reduced node with its tau_j [s], capacity ratio and the thresholds, and each
     plain node kept with its reason (module docstring)."""
@@ -111,19 +118,17 @@ def fast_nodes(net, jacobian, masses, times, t1):
     for j, node in enumerate(net.nodes):
         if node.caps or node.actuators or node.held or node.rate is not None:
             continue  # not a plain chamber: nothing to say
-        reason = structural_reason(net, j)
-        rate = np.nan
+        reason, rate = structural_reason(net, j), np.nan
+        ratio = content_ratio(net, j, masses)
+        if reason is None and ratio >= CAPACITY_FRACTION:
+            reason = f"content {ratio:.3g} of a neighbour's >= {CAPACITY_FRACTION:g}"
         if reason is None and np.all(np.isfinite(jacobian)):  # read for these nodes only
             rate = abs(float(jacobian[j, j]))
         tau = 1.0 / rate if rate > 0 else np.inf
-        storing = [k for k in neighbours(net, j) if k >= 0 and not net.nodes[k].held]
-        ratio = max((masses[j] / masses[k] for k in storing), default=0.0)
         if reason is None and np.isnan(rate):
             reason = "the Jacobian is not finite at the start"
         if reason is None and tau >= threshold:
             reason = f"time constant {tau:.3g} s >= {threshold:.3g} s"
-        if reason is None and ratio >= CAPACITY_FRACTION:
-            reason = f"content {ratio:.3g} of a neighbour's >= {CAPACITY_FRACTION:g}"
         if reason is None and any(k in reduced for k in neighbours(net, j)):
             reason = "next to a reduced node"
         row = {"node": node.name, "time_constant_s": float(tau) if np.isfinite(tau) else None,

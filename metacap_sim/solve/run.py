@@ -36,7 +36,7 @@ from ..inputs import NETWORK_POINTS, as_choice, as_count, as_number, as_positive
 from ..network.description import Network
 from ..levels.network_model import NetworkModel
 from .results import NetworkResult
-from ..levels.fast_nodes import fast_nodes, structural_reason
+from ..levels.fast_nodes import CAPACITY_FRACTION, content_ratio, fast_nodes, structural_reason
 from .stiffness import choose_solver, jacobian_function, slow_jacobian
 
 SOLVERS = ("tsit5", "dopri5", "dopri8", "kvaerno5")
@@ -501,8 +501,8 @@ class _Choice:
 def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, atol=None,
                      max_steps=None, save_at=None, params=None, max_events=100_000,
                      limit=NETWORK_POINTS, reduce_fast_nodes=True) -> NetworkResult:
-    """Simulate the network ``net`` (:class:`~metacap_sim.network.description.Network`) from 0 to ``t1``
-    [s]. ``model``: ``hybrid`` (caps quasi-static on their laws, snapping at their stability
+    """Simulate the network ``net`` (:class:`~metacap_sim.network.description.Network`) from 0
+    to ``t1`` [s]. ``model``: ``hybrid`` (caps quasi-static on their laws, snapping at their stability
     limits) or ``inertial`` (each cap with its inertance and damping, for snap durations and
     overshoot; see :class:`~metacap_sim.network.scene.Cap`); ``solver``: one of :data:`SOLVERS` or
     ``auto`` (the hybrid level's default; the inertial level's is Kvaerno5): per segment
@@ -562,14 +562,15 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
 def _fast_nodes(net, mdl, fns, prm, tab, y, gate, times, t1):
     """(model, ``stats["fast_nodes"]``) of a run of ``net``: the model ``mdl`` with its fast
     nodes algebraic (:func:`~metacap_sim.levels.fast_nodes.fast_nodes` on the full model's
-    Jacobian at the start, computed only when a node is structurally reducible)."""
-    candidates = [j for j in range(len(net.nodes)) if structural_reason(net, j) is None]
+    Jacobian at the start, computed only when a node is structurally reducible and small
+    beside its neighbours)."""
+    masses = [float(np.sum(tab["nodes"][j]["m0"])) for j in range(len(net.nodes))]
     jac = None
-    if candidates:
+    if any(structural_reason(net, j) is None and content_ratio(net, j, masses)
+           < CAPACITY_FRACTION for j in range(len(net.nodes))):
         state = {k: np.asarray(v, np.float64) for k, v in y.items()}
         jac = fns.jacobian(prm, tab, np.float64(0.0), state,
                            np.zeros(len(mdl.caps), np.int64), gate)
-    masses = [float(np.sum(tab["nodes"][j]["m0"])) for j in range(len(net.nodes))]
     reduced, fast = fast_nodes(net, jac, masses, times, t1)
     return (NetworkModel(net, mdl.level, reduced) if reduced else mdl), fast
 
