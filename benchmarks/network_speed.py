@@ -205,7 +205,7 @@ class Textbook:
         m1, m2 = s[0] * self.m1_0, s[1] * self.m2_0
         p1 = self.p0 + float(self.law_c.pressure(self.cap_x(m1, branch)))
         p2 = self.fin_pressure(m2)
-        q_pump = float(self.pump.mass_flow(p1, self.temp, 0.0))
+        q_pump = float(self.pump.mass_flow(p1, self.temp, 0.0, self.p0))
         q_tube = float(self.tube.edge_flow(p1, p2, self.gas, self.gas))
         return np.array([(q_pump - q_tube) / self.m1_0, q_tube / self.m2_0])
 

@@ -59,15 +59,15 @@ def test_flow_reverses_with_the_pressure_difference():
 
 def test_standard_flow_and_constant_mass_flow():
     standard = ConstantMassFlow.from_standard_flow(1e-3 / 60)  # 1 L/min
-    assert standard.mass_flow(2e5, T0, 0.0) == pytest.approx(1.975e-5, rel=1e-12)
-    assert ConstantMassFlow(2e-6).mass_flow(5e5, T0, 1.0) == 2e-6
+    assert standard.mass_flow(2e5, T0, 0.0, 101325.0) == pytest.approx(1.975e-5, rel=1e-12)
+    assert ConstantMassFlow(2e-6).mass_flow(5e5, T0, 1.0, 101325.0) == 2e-6
 
 
 def test_pump_curve_is_linear_between_free_flow_and_stall():
-    pump = Pump(free_flow=1.5e-3 / 60, stall_pressure=70e3, p0=101325.0)
+    pump = Pump(free_flow=1.5e-3 / 60, stall_pressure=70e3)
     free = RHO0 * 1.5e-3 / 60
     gauge = np.array([0.0, 35e3, 70e3, 90e3])
-    q = pump.mass_flow(101325.0 + gauge, T0, 0.0)
+    q = pump.mass_flow(101325.0 + gauge, T0, 0.0, 101325.0)
     assert q == pytest.approx([free, free / 2, 0.0, 0.0], rel=1e-12, abs=1e-20)
     with pytest.raises(SceneError, match="stall_pressure"):
         Pump(free_flow=1e-5, stall_pressure=-1.0)
@@ -76,22 +76,22 @@ def test_pump_curve_is_linear_between_free_flow_and_stall():
 def test_regulated_supply_flows_both_ways_through_its_orifice():
     supply = RegulatedSupply(pressure=50e3, orifice=Orifice(C, b=0.5, laminar_ratio=None))
     p_set = 101325.0 + 50e3
-    assert supply.mass_flow(p_set, T0, 0.0) == 0.0
-    assert supply.mass_flow(101325.0, T0, 0.0) == pytest.approx(
+    assert supply.mass_flow(p_set, T0, 0.0, 101325.0) == 0.0
+    assert supply.mass_flow(101325.0, T0, 0.0, 101325.0) == pytest.approx(
         iso6358_mass_flow(p_set, 101325.0, C, laminar_ratio=None), rel=1e-14)
-    assert supply.mass_flow(p_set + 20e3, T0, 0.0) < 0  # a relieving regulator
+    assert supply.mass_flow(p_set + 20e3, T0, 0.0, 101325.0) < 0  # a relieving regulator
 
 
 def test_co2_canister_saturation_and_finite_content():
     p_sat = co2_saturation_pressure(T0)
     assert p_sat == pytest.approx(5.73e6, rel=5e-3)  # CO2 vapour pressure at 20 C
     can = CO2Canister(pressure=50e3, orifice=Orifice(C), mass=0.016)
-    q0 = can.mass_flow(101325.0, T0, 0.0)
+    q0 = can.mass_flow(101325.0, T0, 0.0, 101325.0)
     assert q0 > 0
-    assert can.mass_flow(101325.0, T0, 0.016) == 0.0
-    assert can.mass_flow(101325.0, T0, 0.016 * 0.995) == pytest.approx(q0 / 2, rel=1e-9)
+    assert can.mass_flow(101325.0, T0, 0.016, 101325.0) == 0.0
+    assert can.mass_flow(101325.0, T0, 0.016 * 0.995, 101325.0) == pytest.approx(q0 / 2, rel=1e-9)
     wide_open = CO2Canister(pressure=10e6, orifice=Orifice(C), mass=0.016)
-    assert wide_open.supply_pressure(0.0) == pytest.approx(p_sat)
+    assert wide_open.supply_pressure(0.0, 101325.0) == pytest.approx(p_sat)
     with pytest.raises(SceneError, match="critical point"):
         co2_saturation_pressure(310.0)
 

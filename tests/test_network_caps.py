@@ -73,7 +73,7 @@ def test_pump_fed_snaps_at_the_quadrature_times(laws):
     net = Network(nodes=(Node("ch", 50e-6, caps=(("thin", Cap(thin)), ("fig1", Cap(fig1)))),),
                   sources=(Feed("pump", "ch", pump),), t1=12.0)
     got = snaps(simulate_network(net, **TIGHT))
-    ref = fill_node(list(laws), 50e-6, lambda p: pump.mass_flow(p, T_REF, 0.0), 12.0).snaps
+    ref = fill_node(list(laws), 50e-6, lambda p: pump.mass_flow(p, T_REF, 0.0, P_ATM), 12.0).snaps
     assert [e["element"] for e in got] == [("thin", "fig1")[s.element] for s in ref] \
         == ["thin", "fig1"]
     for e, s in zip(got, ref):
@@ -263,3 +263,50 @@ def test_two_caps_and_an_actuator_on_one_node(laws):
     assert len(got) == 2
     for e, s in zip(got, ref):
         assert e["t_s"] == pytest.approx(s.t_s, rel=1e-6)
+
+
+def test_an_actuator_with_a_peak_snaps_as_an_element(laws):
+    """An actuator whose law has a pressure peak (here thin_cap's law, given as a bending
+    actuator) is a snapping element of the node, quasi-static on its law: beside metacap_fig1
+    on 50 mL it snaps first, at the time and landing of the quadrature of the same two laws,
+    and its column is an actuator's."""
+    from metacap_sim.network.scene import Actuator
+
+    thin, fig1 = laws
+    net = Network(nodes=(Node("ch", 50e-6, caps=(("fig1", Cap(fig1)),),
+                              actuators=(("fin", Actuator(thin)),)),),
+                  sources=(Feed("feed", "ch", ConstantMassFlow(Q)),), t1=7.0)
+    result = simulate_network(net, **TIGHT)
+    got = snaps(result)
+    ref = fill_node([fig1, thin], 50e-6, Q, 7.0).snaps
+    assert [e["element"] for e in got] == [("fig1", "fin")[s.element] for s in ref] \
+        == ["fin", "fig1"]
+    for e, s in zip(got, ref):
+        assert e["t_s"] == pytest.approx(s.t_s, rel=1e-6)
+        assert e["dv_after_m3"] == pytest.approx(s.dv_after[s.element],
+                                                 abs=1e-6 * laws[1 - s.element].dv_max)
+    assert result.elements["fin"]["kind"] == "actuator"
+    assert result.elements["fig1"]["kind"] == "cap"
+
+
+def test_an_actuator_with_a_peak_is_refused_where_it_cannot_run(laws):
+    """The inertial level (an actuator has no mass) and the quadrature (a monotone actuator
+    only) refuse a snapping actuator in one line; ``auto`` picks the hybrid level."""
+    from metacap_sim import simulate
+    from metacap_sim.errors import MetacapError
+    from metacap_sim.network.scene import Actuator, Chamber, Scene
+    from metacap_sim.solve.simulation import choose_model
+
+    thin, fig1 = laws
+    net = Network(nodes=(Node("ch", 50e-6, caps=(("fig1", Cap(fig1)),),
+                              actuators=(("fin", Actuator(thin)),)),), t1=1.0)
+    with pytest.raises(SceneError, match=r"\[components.fin\].*pressure peak.*inertial"):
+        simulate_network(net, model="inertial")
+    scene = Scene(chamber=Chamber(volume=50e-6), cap=Cap(fig1), actuator=Actuator(thin),
+                  sources={"feed": ConstantMassFlow(Q)}, t1=7.0)
+    with pytest.raises(MetacapError, match="actuator law 'thin_cap' has a pressure peak"):
+        simulate(scene, model="quasistatic")
+    level, reason = choose_model(scene, "auto", False)
+    assert level == "hybrid" and "pressure peak" in reason
+    with pytest.raises(SceneError, match="below the actuator 'fin''s first peak"):
+        Node("ch", 50e-6, pressure=30e3, actuators=(("fin", Actuator(thin)),))

@@ -421,8 +421,8 @@ def test_flow_at_without_waveform_is_mass_flow():
     p = np.array([P0, 1.2e5, 1.6e5])
     for source in sources():
         for delivered in (0.0, 0.9995e-3):
-            np.testing.assert_array_equal(source.flow_at(3.0, p, 300.0, delivered),
-                                          source.mass_flow(p, 300.0, delivered))
+            np.testing.assert_array_equal(source.flow_at(3.0, p, 300.0, delivered, P0),
+                                          source.mass_flow(p, 300.0, delivered, P0))
 
 
 def test_flow_at_with_factor():
@@ -430,25 +430,25 @@ def test_flow_at_with_factor():
     p, d = 1.2e5, 0.9995e-3
     for t, f in ((0.2, 1.0), (0.7, 0.25)):
         mf, pump, supply, can = sources(w)
-        assert mf.flow_at(t, p, T_REF, d) == approx(2e-6 * f, rel=1e-15)
-        assert pump.flow_at(t, p, T_REF, d) == approx(pump.mass_flow(p, T_REF, d) * f,
+        assert mf.flow_at(t, p, T_REF, d, P0) == approx(2e-6 * f, rel=1e-15)
+        assert pump.flow_at(t, p, T_REF, d, P0) == approx(pump.mass_flow(p, T_REF, d, P0) * f,
                                                              rel=1e-15)
-        assert supply.flow_at(t, p, T_REF, d) == approx(
-            RegulatedSupply(5e4 * f, ORIFICE).mass_flow(p, T_REF, d), rel=1e-15)
-        assert can.flow_at(t, p, T_REF, d) == approx(
+        assert supply.flow_at(t, p, T_REF, d, P0) == approx(
+            RegulatedSupply(5e4 * f, ORIFICE).mass_flow(p, T_REF, d, P0), rel=1e-15)
+        assert can.flow_at(t, p, T_REF, d, P0) == approx(
             CO2Canister(5e4 * f, ORIFICE, mass=1e-3, saturation_pressure=5.7e6)
-            .mass_flow(p, T_REF, d), rel=1e-15)
+            .mass_flow(p, T_REF, d, P0), rel=1e-15)
 
 
 def test_flow_at_with_tables():
     rate = TableWaveform([0.0, 1.0], [1e-6, 3e-6], "mass_flow")
-    assert ConstantMassFlow(2e-6, waveform=rate).flow_at(0.5, P0, T_REF, 0.0) == approx(
+    assert ConstantMassFlow(2e-6, waveform=rate).flow_at(0.5, P0, T_REF, 0.0, P0) == approx(
         2e-6, rel=1e-15)
     pressure = TableWaveform([0.0, 1.0], [0.0, 4e4], "pressure")
     supply = RegulatedSupply(5e4, ORIFICE, waveform=pressure)
     assert supply.set_pressure(0.5) == 2e4
-    assert supply.flow_at(0.5, 1.1e5, T_REF, 0.0) == approx(
-        RegulatedSupply(2e4, ORIFICE).mass_flow(1.1e5, T_REF, 0.0), rel=1e-15)
+    assert supply.flow_at(0.5, 1.1e5, T_REF, 0.0, P0) == approx(
+        RegulatedSupply(2e4, ORIFICE).mass_flow(1.1e5, T_REF, 0.0, P0), rel=1e-15)
     with pytest.raises(SceneError, match="pump waveform: a table of mass_flow cannot drive a "
                                          "pump \\(use a table of factor\\)"):
         Pump(2e-5, 7e4, waveform=rate)
@@ -472,10 +472,10 @@ def test_flow_at_under_jit():
     jax, jnp = jax_jnp()
     w = Waveform("sine", period=1.0)
     for source in sources(w):
-        f = jax.jit(lambda t, p, s=source: s.flow_at(t, p, T_REF, 0.0))
+        f = jax.jit(lambda t, p, s=source: s.flow_at(t, p, T_REF, 0.0, P0))
         for t in (0.1, 0.5):
             assert float(f(jnp.asarray(t), jnp.asarray(1.2e5))) == approx(
-                source.flow_at(t, 1.2e5, T_REF, 0.0), rel=1e-12, abs=1e-20)
+                source.flow_at(t, 1.2e5, T_REF, 0.0, P0), rel=1e-12, abs=1e-20)
 
 
 def test_iso6358_gradient_finite_at_equal_pressures():

@@ -119,15 +119,18 @@ def test_cli_errors_are_one_line_exit_2(capsys):
 
 
 def test_ambient_is_one_reservoir_for_every_device():
-    """A change of p0 moves the pump's reference too (it was left at the old ambient), in a
-    scene and in a network; a network lists no per-device copy of p0 to set apart."""
+    """p0 is the network's alone: no device holds a copy, a network lists one path, and a
+    pump under another ambient stalls at its stall pressure over that ambient (its flow
+    takes the network's p0). The run at p0 = 90 kPa fills to the pump's stall."""
     from metacap_sim.network.description import Network
 
     scene = load_scene("gripper_90mL").with_parameter("p0", 9.0e4)
-    assert scene.sources["pump"].p0 == 9.0e4
-    net = Network.from_scene(load_scene("gripper_90mL"))
+    assert not any(hasattr(d, "p0") for _, _, d in scene.devices())
+    net = Network.from_scene(scene)
     assert [k for k in net.parameters() if k.endswith("p0")] == ["p0"]
-    assert net.with_parameter("p0", 9.0e4).sources[0].device.p0 == 9.0e4
+    pump = scene.sources["pump"]
+    assert pump.mass_flow(9.0e4 + pump.stall_pressure, 293.15, 0.0, net.p0) == 0.0
+    assert pump.mass_flow(9.0e4, 293.15, 0.0, net.p0) > 0.0
 
 
 # ---------------------------------------------------------------- one name per number

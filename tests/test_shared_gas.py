@@ -306,7 +306,7 @@ def test_a_pump_times_the_same_path():
     pump = Pump(free_flow=1.5 / 60e3, stall_pressure=70e3)
 
     def flow(p):
-        return pump.mass_flow(p, T_REF, 0.0)
+        return pump.mass_flow(p, T_REF, 0.0, P_ATM)
 
     law, v0 = get_law("metacap_fig1"), 90e-6
     scene = Scene(chamber=Chamber(volume=v0), cap=Cap(law), sources={"pump": pump}, t1=3.0,

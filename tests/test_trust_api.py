@@ -145,8 +145,9 @@ def test_valve_dynamic_entry_points_check_their_options(valve):
     raises(InputTypeError, lambda: dynamic_runs("valve", 1e-5), "Valve")
     raises(InputTypeError, lambda: valve_scene(valve, "1e-5"), "inflow", "string")
     raises(InputTypeError, lambda: quasistatic_cycle(valve, "1e-5"), "inflow", "string")
-    supply = RegulatedSupply(50e3, Orifice(1e-10), p0=90e3)
-    raises(SceneError, lambda: quasistatic_cycle(valve, supply), "p0 = 90000 Pa", "ambient")
+    vacuum = RegulatedSupply(-2e5, Orifice(1e-10))
+    raises(SceneError, lambda: quasistatic_cycle(valve, vacuum), "pressure = -200000 Pa",
+           "above vacuum")
     co2 = RegulatedSupply(50e3, Orifice(1e-10), species="co2")
     raises(SceneError, lambda: quasistatic_cycle(valve, co2), "delivers co2", "valve's gas")
 
@@ -200,7 +201,8 @@ def test_components_take_names_and_numpy_numbers(fig1):
     (lambda law: Chamber([1e-5]), InputTypeError, ["[chamber] volume", "one number"]),
     (lambda law: Chamber(None), InputTypeError, ["[chamber] volume"]),
     (lambda law: Orifice("2e-9"), InputTypeError, ["conductance", "string"]),
-    (lambda law: Pump(2e-5, 7e4, p0=0.0), SceneError, ["p0", "> 0"]),
+    (lambda law: RegulatedSupply(float("nan"), Orifice(2e-9)), SceneError,
+     ["supply pressure", "finite"]),
     (lambda law: Valve(law, 100e-6, 2e-9), InputTypeError, ["orifice", "Orifice"]),
     (lambda law: Valve(get_law("valve_cap"), "100 mL", Orifice(2e-9)), InputTypeError,
      ["chamber", "string"]),

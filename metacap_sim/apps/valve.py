@@ -48,7 +48,7 @@ import numpy as np
 from ..physics.content import (actuator_volume, content_slope, gas_content, landing, stability,
                                unstable_interval)
 from ..errors import SceneError, SolverError
-from ..physics.flow import Orifice, RegulatedSupply, iso6358_mass_flow
+from ..physics.flow import Orifice, RegulatedSupply, check_ambient, iso6358_mass_flow
 from ..inputs import as_array, as_choice, as_count, as_instance, as_number, as_positive, show
 from ..laws.library import as_law
 from ..numerics import jax_root
@@ -110,16 +110,17 @@ class _Inflows:
         each source's own ``mass_flow`` law (a supply's ISO 6358 inlet, scaled by the gas
         factor of the valve's gas)."""
         p = np.atleast_1d(np.asarray(p, float))
-        return np.array([np.broadcast_to(s.mass_flow(p, valve.temperature, 0.0), p.shape)
+        return np.array([np.broadcast_to(s.mass_flow(p, valve.temperature, 0.0, valve.p0),
+                                         p.shape)
                          for s in self.sources]).reshape(self.size, p.size)
 
 
 def valve_inflows(valve, inflow) -> _Inflows:
     """The inflows of ``valve`` from ``inflow``: mass flows [kg/s] (a number or an array of
     them), one flow source (``ConstantMassFlow`` or ``RegulatedSupply``), or a sequence of
-    sources of one kind. A supply keeps its pressure and inlet orifice; its ambient, delivery
-    temperature and species must be the valve's (one ambient, one isothermal gas), else a
-    one-line SceneError."""
+    sources of one kind. A supply keeps its pressure and inlet orifice, over the valve's
+    ambient; its delivery temperature and species must be the valve's (one isothermal gas),
+    else a one-line SceneError."""
     from ..physics.flow import ConstantMassFlow
 
     if isinstance(inflow, _Inflows):
@@ -133,15 +134,13 @@ def valve_inflows(valve, inflow) -> _Inflows:
                              "supplies), not both")
         for k, s in enumerate(items):
             where = f"valve inflow #{k + 1}"
-            if getattr(s, "p0", valve.p0) != valve.p0:
-                raise SceneError(f"{where} p0 = {s.p0:.6g} Pa: must be the valve's ambient "
-                                 f"p0 = {valve.p0:.6g} Pa")
+            check_ambient(s, valve.p0, where)
             if s.species != gas or s.temperature != t:
                 raise SceneError(f"{where}: delivers {s.species} at {s.temperature:.6g} K; the "
                                  f"valve's gas is {gas} at {t:.6g} K (one isothermal gas)")
         if kinds == {True}:
-            return _Inflows(tuple(RegulatedSupply(s.pressure, s.orifice, p0=valve.p0,
-                                                  temperature=t, gas_constant=r, species=gas)
+            return _Inflows(tuple(RegulatedSupply(s.pressure, s.orifice, temperature=t,
+                                                  gas_constant=r, species=gas)
                                   for s in items), True)
         inflow = [s.rate for s in items]
     rate = np.atleast_1d(as_array(inflow, "inflow", "kg/s"))
@@ -325,7 +324,7 @@ class Valve:
         q_out = float(self.outflow(p_min))
 
         def excess(ps):
-            supply = RegulatedSupply(ps, inlet, p0=self.p0, temperature=self.temperature,
+            supply = RegulatedSupply(ps, inlet, temperature=self.temperature,
                                      gas_constant=self.gas_constant, species=self.gas)
             return float(valve_inflows(self, supply).mass_flow(p_min, self)[0, 0]) - q_out
 

@@ -99,7 +99,7 @@ def valve(law, read_law, chamber, inflow, supply, inlet_c, inlet_b, orifice_c, o
     else:
         inlet = Orifice(inlet_c, b=inlet_b)
         source = valve_inflows(the_valve, [
-            RegulatedSupply(p, inlet, p0=p0, species=gas, temperature=the_valve.temperature)
+            RegulatedSupply(p, inlet, species=gas, temperature=the_valve.temperature)
             for p in supply])
     if model == "quasistatic":
         result = quasistatic_cycle(the_valve, source.sources, canister=canister)

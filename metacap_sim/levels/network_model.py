@@ -92,14 +92,28 @@ class NetworkModel:
         self.species = SPECIES
         self.R, self.gamma_i, self.cp, self.mu = species_arrays()
         self.names = [n.name for n in net.nodes]
-        self.caps = []  # (node index, name, law)
-        self.act_tables = {}  # actuator name -> y(P) table
+        self.caps = []  # (node index, name, law): the snapping elements
+        self.snapping_actuators = set()  # names of the actuators among them
+        self.actuators = []  # per node: its monotone actuators (name, Actuator)
+        self.act_tables = {}  # monotone actuator name -> y(P) table
         for j, node in enumerate(net.nodes):
             for name, cap in node.caps:
                 _one_peak(cap.law)
                 self.caps.append((j, name, cap.law))
+            self.actuators.append([])
             for name, act in node.actuators:
-                self.act_tables[name] = actuator_inverse(act.law)
+                if not act.law.features().peaks:
+                    self.actuators[j].append((name, act))
+                    self.act_tables[name] = actuator_inverse(act.law)
+                    continue
+                if level == "inertial":  # a law with a peak snaps: its motion needs a mass
+                    raise SceneError(f"[components.{name}]: actuator law '{act.law.name}' "
+                                     "has a pressure peak, so the actuator snaps; the inertial "
+                                     "level needs its inertance: give it as a cap, or run "
+                                     "model = 'hybrid'")
+                _one_peak(act.law)
+                self.caps.append((j, name, act.law))  # quasi-static on its law, as a cap
+                self.snapping_actuators.add(name)
         on_node = {}
         for k, (j, _, _) in enumerate(self.caps):
             on_node.setdefault(j, []).append(k)
@@ -153,10 +167,9 @@ class NetworkModel:
         found by :func:`~metacap_sim.numerics.jax_root` (its derivative the implicit one)."""
         n = self.exponent(j, prm)
         v_cap = prm[f"{self.names[j]}.volume"] + x
-        node = self.net.nodes[j]
-        if not node.actuators:
+        if not self.actuators[j]:
             return c / v_cap ** n, v_cap
-        y_max = sum(act.law.dv_max for _, act in node.actuators)
+        y_max = sum(act.law.dv_max for _, act in self.actuators[j])
 
         def excess(p):
             return gas_content(p, v_cap + self.actuator_volume(j, p - prm["p0"], xp), n) - c
@@ -175,7 +188,7 @@ class NetworkModel:
         """Sum of the actuator volumes y_k(P) [m^3] of node j at gauge pressure P (0 for
         P < 0; at P = 0 the table's branch, so that dy/dP there is 1/P_a'(0))."""
         total = 0.0 * p_gauge
-        for name, _ in self.net.nodes[j].actuators:
+        for name, _ in self.actuators[j]:
             table = HermiteTable(*(xp.asarray(a) for a in self.act_tables[name]))
             total = total + xp.where(p_gauge >= 0, hermite(table, p_gauge, xp), 0.0)
         return total
@@ -311,7 +324,7 @@ class NetworkModel:
         inertance = prm.get(f"{name}.inertance", cap.default_inertance())
         # the gas (bulk modulus n p) and the actuators are compliances in parallel behind it
         compliance = ref["v0"] / (self.exponent(j, prm) * ref["p0"])
-        if self.net.nodes[j].actuators:
+        if self.actuators[j]:
             compliance = compliance + self.actuator_compliance(j, ref["p0"] - prm["p0"])
         stiffness = law.stiffness(x0) + 1.0 / compliance
         stiffness = jnp.maximum(stiffness, 1e-30)
@@ -338,9 +351,9 @@ class NetworkModel:
         else:
             volume, c0 = self.pressure_curve(j, prm, p_init, jnp)
             p = prm["p0"] + p_init
-            if node.actuators:
-                first = self.net.nodes[j].actuators[0][0]
-                top = float(np.min([self.act_tables[a][0][-1] for a, _ in node.actuators]))
+            if self.actuators[j]:
+                first = self.actuators[j][0][0]
+                top = float(np.min([self.act_tables[a][0][-1] for a, _ in self.actuators[j]]))
                 pg = np.unique(np.concatenate([np.asarray(self.act_tables[first][0]),
                                                np.linspace(0.0, top, BRANCH_POINTS)]))
                 pg = jnp.asarray(pg[pg <= top])
@@ -583,7 +596,7 @@ class NetworkModel:
                 v0 = (self.syringe(j, prm, t, jnp)[0] if node.rate is not None
                       else prm[f"{node.name}.volume"])
                 rigid = c / v0 ** n
-                if node.actuators:
+                if self.actuators[j]:
                     pg = hermite_uniform(ref["table"], c, jnp)
                     pj = jnp.where(c > ref["table"].u[0], prm["p0"] + pg, rigid)
                     vj = self.pressure_curve(j, prm, pj - prm["p0"], jnp)[0]
@@ -746,7 +759,7 @@ class NetworkModel:
         for s, (feed, j, i) in enumerate(self.feeds):
             device = with_numbers(feed.device, feed.name, prm)
             delivered = y["d"][s] * tab["nodes"][j]["m0"]
-            q = device.flow_at(t, p[j], temp[j], delivered)
+            q = device.flow_at(t, p[j], temp[j], delivered, prm["p0"])
             own = jnp.zeros(len(self.species)).at[i].set(1.0)
             inflow = q > 0
             q_feeds.append(q)
@@ -816,7 +829,7 @@ class NetworkModel:
                 if node.rate is not None:
                     volume_rate = self.syringe(j, prm, t, jnp)[1]
                 args = (j, ob["p"][j], ob["volume"][j], ob["masses"][j], dm[j], heat[j] + wall)
-                if volume_rate is not None and node.actuators:
+                if volume_rate is not None and self.actuators[j]:
                     volume_rate = self.inertial_volume_rate(args, volume_rate,
                                                             ob["p"][j] - prm["p0"], r, cv)
                 rate = self.content_rate(*args, volume_rate, r, cv)

@@ -137,6 +137,10 @@ def quasistatic_eligible(scene) -> tuple[bool, str]:
     if scene.chamber.gas != "isothermal":
         return False, (f"chamber gas '{scene.chamber.gas}': the quasi-static level takes an "
                        "isothermal gas (use the hybrid model)")
+    if scene.actuator is not None and scene.actuator.law.features().peaks:
+        return False, (f"actuator law '{scene.actuator.law.name}' has a pressure peak (the "
+                       "actuator snaps too): the quasi-static level takes a monotone actuator "
+                       "(use the hybrid model)")
     for name, kind, device in scene.devices():
         if getattr(device, "waveform", None) is not None:
             return False, (f"source '{name}' has a waveform (a time-dependent flow): use the "
@@ -301,7 +305,7 @@ class _Context:
                 if k in self.gate_index:
                     q = q * gate[self.gate_index.index(k)]
             else:
-                q = device.mass_flow(p, temp, 0.0 * p)
+                q = device.mass_flow(p, temp, 0.0 * p, self.p0)
             out.append(q)
         if not out:
             return np.zeros(np.shape(p) + (0,))
@@ -321,11 +325,11 @@ class _Context:
         out = [0.0] if self.act is not None else []
         for kind, device in zip(self.kinds, self.live):
             if isinstance(device, Pump):
-                out.append(device.p0 + device.stall_pressure - self.p0)
+                out.append(device.stall_pressure)
             orifice = device if isinstance(device, Orifice) else getattr(device, "orifice", None)
             if not isinstance(orifice, Orifice):
                 continue
-            up = self.p0 if kind == "vent" else device.supply_pressure(0.0)
+            up = self.p0 if kind == "vent" else device.supply_pressure(0.0, self.p0)
             for r in (orifice.b, orifice.laminar_ratio):
                 if np.any(np.asarray(r) > 0):
                     with np.errstate(divide="ignore"):

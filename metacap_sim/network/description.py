@@ -113,12 +113,14 @@ class Node:
                           or self.rate is not None):
             raise SceneError(f"{where} held: a pressure source is a rigid isothermal chamber "
                              "(gas = 'isothermal', no cap, actuator or rate)")
-        for _, cap in self.caps:
-            peaks = cap.law.features().peaks
-            limit = peaks[0].p if peaks else float(cap.law.pressure(cap.law.dv_max))
+        snapping = [("cap", c) for _, c in self.caps] + [
+            (f"actuator '{name}'", a) for name, a in self.actuators if a.law.features().peaks]
+        for kind, element in snapping:
+            peaks = element.law.features().peaks
+            limit = peaks[0].p if peaks else float(element.law.pressure(element.law.dv_max))
             if self.pressure >= limit:
                 raise SceneError(f"{where} pressure = {self.pressure / 1e3:.6g} kPa: must lie "
-                                 f"below the cap's first peak ({limit / 1e3:.6g} kPa)")
+                                 f"below the {kind}'s first peak ({limit / 1e3:.6g} kPa)")
         self._check_syringe(where)
         if self.waveform is not None and (not self.held or getattr(
                 self.waveform, "kind", None) not in ("factor", "pressure")):
@@ -211,6 +213,7 @@ class Network:
             Pump,
             RegulatedSupply,
             Tube,
+            check_ambient,
         )
 
         object.__setattr__(self, "nodes", tuple(self.nodes))
@@ -266,6 +269,8 @@ class Network:
                 raise SceneError(f"[components.{feed.name}]: no chamber '{feed.node}'; "
                                  f"chambers: {', '.join(names)}")
         object.__setattr__(self, "p0", as_positive(self.p0, "[scene] p0", "Pa"))
+        for feed in self.sources:
+            check_ambient(feed.device, self.p0, f"[components.{feed.name}]")
         object.__setattr__(self, "t1", as_positive(self.t1, "[scene] t1", "s"))
         as_choice(self.model, NETWORK_MODELS + ("auto",), "[scene] model")
 
@@ -290,9 +295,9 @@ class Network:
             prm.update(_numbers(edge.device, edge.name))
             if edge.gate is not None:
                 prm[f"{edge.name}.opens_above"] = edge.gate[1]
-        for feed in self.sources:  # a source's ambient reference is the network's p0, its
-            # gas constant that of its species: neither is a number of the scene file
-            prm.update(_numbers(feed.device, feed.name, skip=("p0", "gas_constant")))
+        for feed in self.sources:  # a source's gas constant is that of its species, not a
+            # number of the scene file
+            prm.update(_numbers(feed.device, feed.name, skip=("gas_constant",)))
         return {k: float(v) for k, v in prm.items()}
 
     def with_parameter(self, path, value):
@@ -306,10 +311,8 @@ class Network:
             close = difflib.get_close_matches(path, list(keys), n=1, cutoff=0.5)
             hint = f" (did you mean '{close[0]}'?)" if close else ""
             raise SceneError(f"parameter '{path}'{hint}: valid names: {', '.join(keys)}")
-        if path == "p0":  # ambient is one reservoir: the sources' references move with it
-            feeds = tuple(dataclasses.replace(f, device=dataclasses.replace(f.device, p0=value))
-                          if hasattr(f.device, "p0") else f for f in self.sources)
-            return dataclasses.replace(self, p0=value, sources=feeds)
+        if path == "p0":
+            return dataclasses.replace(self, p0=value)
         head, _, field = path.partition(".")
         if field == "opens_above":
             edges = tuple(dataclasses.replace(e, gate=(e.gate[0], value)) if e.name == head
@@ -427,12 +430,10 @@ def _static(obj):
 
 def with_numbers(obj, prefix, prm):
     """A copy of the device ``obj`` with its numbers taken from ``prm`` (traced values are
-    set without re-validation); a source's ambient reference is the network's ``p0``."""
+    set without re-validation)."""
     import copy
 
     new = copy.copy(obj)
-    if hasattr(obj, "p0") and "p0" in prm:
-        object.__setattr__(new, "p0", prm["p0"])
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         key = f"{prefix}.{f.name}"

@@ -48,7 +48,7 @@ from pathlib import Path
 
 from ..errors import InputTypeError, MetacapError, SceneError
 from ..physics.flow import (CheckValve, CO2Canister, ConstantMassFlow, Orifice, Pump,
-                            RegulatedSupply, Tube)
+                            RegulatedSupply, Tube, check_ambient)
 from ..inputs import as_array, as_choice, as_instance, as_number, as_positive
 from ..laws.library import as_law, get_law, shipped_law_names
 from ..units import _UNITS as UNIT_TABLES
@@ -147,15 +147,15 @@ class Cap:
 
 @dataclass(frozen=True)
 class Actuator:
-    """A bending actuator with a monotone P-V law, on the chamber's gas."""
+    """A bending actuator with its P-V law, on the chamber's gas: monotone (quasi-static at
+    the chamber's pressure, y = P_a^-1(P), resting on its stop y = 0 below ambient) or with
+    at most one pressure peak (it snaps like a cap, quasi-static on its law at the hybrid
+    level; the inertial level needs a mass and takes it as a cap)."""
 
     law: object
 
     def __post_init__(self):
         object.__setattr__(self, "law", as_law(self.law, "[actuator] law"))
-        if self.law.features().peaks:
-            raise SceneError(f"[actuator] law '{self.law.name}' has a pressure peak; an "
-                             "actuator law must be monotone")
 
 
 @dataclass(frozen=True)
@@ -197,6 +197,8 @@ class Scene:
         as_choice(self.model, SCENE_MODELS, "[scene] model")
         _number(self, "scene", "p0", "Pa", positive=True)
         _number(self, "scene", "t1", "s", positive=True)
+        for name, device in self.sources.items():
+            check_ambient(device, self.p0, f"[components.{name}]")
         if self.chamber.pressure > 0:  # the default start (x = 0 at P = 0) is always valid
             peaks = self.cap.law.features().peaks
             limit = peaks[0].p if peaks else float(self.cap.law.pressure(self.cap.law.dv_max))
@@ -233,8 +235,7 @@ class Scene:
         ``aperture.conductance``, ``supply.orifice.conductance``, ``aperture.opens_above``) or
         ``p0``: the names of sweeps, fits and :meth:`with_parameter`. ``cap.inertance`` is the
         default one when the cap has none, ``cap.damping`` -1 for "from damping_ratio". The
-        gas's R and gamma and a source's ambient reference are not listed: they follow the
-        gas and ``p0``."""
+        gas's R and gamma are not listed: they follow the gas."""
         prm = {"p0": self.p0}
         prm.update({f"chamber.{k}": getattr(self.chamber, k) for k in CHAMBER_NUMBERS})
         cap = self.cap
@@ -252,9 +253,8 @@ class Scene:
         :meth:`parameters`) set to ``value``, rebuilt through the components' constructors:
         validated like a new scene, so a sweep's values pass the checks of a single scene."""
         check_path(name, self.parameters())
-        if name == "p0":  # ambient is one reservoir: every device's reference moves too
-            sources = {n: _with_ambient(d, value) for n, d in self.sources.items()}
-            return dataclasses.replace(self, p0=value, sources=sources)
+        if name == "p0":
+            return dataclasses.replace(self, p0=value)
         part, _, path = name.partition(".")
         if part in ("chamber", "cap"):
             return dataclasses.replace(self, **{part: _replaced(getattr(self, part), path,
@@ -275,10 +275,7 @@ class Scene:
 
     def device_with(self, name, prm):
         """The device ``name`` with its numbers taken from ``prm`` (which may be traced)."""
-        device = _with_numbers(self.sources.get(name) or self.vents[name], name, prm)
-        if hasattr(device, "p0"):  # the scene's ambient, also when a sweep traces it
-            object.__setattr__(device, "p0", prm["p0"])
-        return device
+        return _with_numbers(self.sources.get(name) or self.vents[name], name, prm)
 
     def structure_key(self):
         """What the compiled solver depends on besides ``prm`` (hashable)."""
@@ -318,12 +315,6 @@ def check_path(path, keys):
     if path not in keys:
         raise SceneError(f"parameter '{path}'{_closest(path, keys)}: valid names: "
                          f"{', '.join(keys)}")
-
-
-def _with_ambient(device, p0):
-    """The source ``device`` with its ambient reference ``p0`` [Pa] (if it has one),
-    through its constructor."""
-    return dataclasses.replace(device, p0=p0) if hasattr(device, "p0") else device
 
 
 def _numbers(obj, prefix):
@@ -726,21 +717,21 @@ def modulation(v, where, folder=None):
     return {"waveform": waveform_from_toml({"table": v["table"]}, where, folder)}
 
 
-def _source(ctype, v, p0, where, folder=None):
+def _source(ctype, v, where, folder=None):
     """The source of type ``ctype`` from its parsed table ``v``, with its waveform or time
     table if one is given (:func:`modulation`)."""
     extra = modulation(v, where, folder)
     try:
         if ctype == "pump":
             return Pump(free_flow=v["free_flow"],
-                        stall_pressure=v["stall_pressure"], p0=p0, temperature=v["temperature"],
+                        stall_pressure=v["stall_pressure"], temperature=v["temperature"],
                         **extra)
         if ctype == "mass_flow":
             return ConstantMassFlow(rate=v["rate"], temperature=v["temperature"], **extra)
         if ctype == "supply":
-            return RegulatedSupply(pressure=v["pressure"], orifice=_orifice(v, where), p0=p0,
+            return RegulatedSupply(pressure=v["pressure"], orifice=_orifice(v, where),
                                    temperature=v["temperature"], **extra)
-        return CO2Canister(pressure=v["pressure"], orifice=_orifice(v, where), p0=p0,
+        return CO2Canister(pressure=v["pressure"], orifice=_orifice(v, where),
                            temperature=v["temperature"], mass=v["mass"],
                            saturation_pressure=v["saturation_pressure"], **extra)
     except SceneError as err:
@@ -812,7 +803,7 @@ def chamber_scene_from_dict(data, name, folder, p0, t1, model):
     for cw, src, dst, via in read_connections(data, types, where):
         kind_src = types.get(src, "ambient")
         if dst == chamber_name and kind_src in SOURCE_TYPES and via is None:
-            sources[src] = _source(kind_src, parsed[src], p0, f"[components.{src}]", folder)
+            sources[src] = _source(kind_src, parsed[src], f"[components.{src}]", folder)
         elif dst == chamber_name and kind_src in ("cap", "actuator") and via is None:
             attached.add(src)
         elif src == chamber_name and dst == "ambient" and types.get(via) == "orifice":

@@ -126,7 +126,7 @@ def network_from_dict(data, name, folder, p0, t1, model):
         elif via is None and kdst in NODE_TYPES and ksrc in SOURCE_TYPES:
             if src in used:
                 raise SceneError(f"{cw}: source '{src}' already feeds a chamber")
-            feeds.append(Feed(src, dst, _source(ksrc, parsed[src], p0, f"[components.{src}]",
+            feeds.append(Feed(src, dst, _source(ksrc, parsed[src], f"[components.{src}]",
                                                 folder)))
         elif (via is not None and types.get(via) in EDGE_TYPES and src != dst
               and ksrc in NODE_TYPES + (AMBIENT,) and kdst in NODE_TYPES + (AMBIENT,)):

@@ -532,14 +532,14 @@ class ConstantMassFlow:
         q_standard = as_number(q_standard, "standard flow", "m^3/s")
         return cls(RHO_ISO8778 * q_standard, **kw)
 
-    def mass_flow(self, p, temperature, delivered):
+    def mass_flow(self, p, temperature, delivered, p0):
         """q_m [kg/s], whatever the pressures."""
         return self.rate + 0.0 * p
 
-    def flow_at(self, t, p, temperature, delivered):
+    def flow_at(self, t, p, temperature, delivered, p0):
         """q_m w(t), or the table's mass flow at ``t`` [kg/s]."""
         if self.waveform is None:
-            return self.mass_flow(p, temperature, delivered)
+            return self.mass_flow(p, temperature, delivered, p0)
         return _modulated(self.waveform, self.rate, t) + 0.0 * p
 
 
@@ -560,12 +560,12 @@ class Pump:
         q = rho0 Q_free max(0, 1 - (p - P0)/P_stall)   [kg/s]
 
     Q_free [m^3/s] is the free (standard, ISO 8778) flow at zero gauge pressure, P_stall [Pa]
-    the gauge pressure at which the flow stops; the pump does not run backwards.
+    the gauge pressure at which the flow stops; the pump does not run backwards. P0 [Pa] is
+    the ambient of the network it feeds (an argument of the flow, not a number of the pump).
     """
 
     free_flow: float
     stall_pressure: float
-    p0: float = 101325.0
     temperature: float = T_REF
     gas_constant: float | None = None
     waveform: object = None
@@ -574,17 +574,17 @@ class Pump:
     def __post_init__(self):
         _check(self, "free_flow", "pump free_flow", lambda v: v > 0, "must be > 0 m^3/s")
         _check(self, "stall_pressure", "pump stall_pressure", lambda v: v > 0, "must be > 0 Pa")
-        _check(self, "p0", "pump p0", lambda v: v > 0, "must be > 0 Pa (absolute ambient)")
         _check_gas(self, "pump")
 
-    def mass_flow(self, p, temperature, delivered):
+    def mass_flow(self, p, temperature, delivered, p0):
+        """q [kg/s] into a chamber at absolute pressure ``p`` [Pa], ambient ``p0`` [Pa]."""
         xp = _xp(p, self.free_flow, self.stall_pressure)
         return RHO_ISO8778 * self.free_flow * xp.maximum(
-            0.0, 1.0 - (p - self.p0) / self.stall_pressure)
+            0.0, 1.0 - (p - p0) / self.stall_pressure)
 
-    def flow_at(self, t, p, temperature, delivered):
+    def flow_at(self, t, p, temperature, delivered, p0):
         """The pump's flow with its free flow scaled by the factor w(t) [kg/s]."""
-        q = self.mass_flow(p, temperature, delivered)
+        q = self.mass_flow(p, temperature, delivered, p0)
         return q if self.waveform is None else q * self.waveform.value(t)
 
 
@@ -597,12 +597,12 @@ class RegulatedSupply:
 
     with T_up the supply temperature for inflow and the chamber's for backflow (the relieving
     regulator takes gas back when the chamber is above the set pressure). Inflow of a gas
-    other than air is scaled by :func:`gas_factor` (the conductance is an air figure).
+    other than air is scaled by :func:`gas_factor` (the conductance is an air figure). P0
+    [Pa] is the ambient of the network it feeds (an argument, not a number of the supply).
     """
 
     pressure: float
     orifice: Orifice
-    p0: float = 101325.0
     temperature: float = T_REF
     gas_constant: float | None = None
     waveform: object = None
@@ -612,9 +612,8 @@ class RegulatedSupply:
         if not isinstance(self.orifice, Orifice):
             raise InputTypeError(f"supply orifice = {show(self.orifice)}: expected an Orifice, "
                                  f"got {type(self.orifice).__name__}")
-        _check(self, "p0", "supply p0", lambda v: v > 0, "must be > 0 Pa (absolute ambient)")
-        _check(self, "pressure", "supply pressure", lambda v: v > -self.p0,
-               "must be above vacuum (gauge Pa)")
+        _check(self, "pressure", "supply pressure", lambda v: True,
+               "must be a finite gauge pressure in Pa")
         _check_gas(self, "supply", ("factor", "pressure"))
 
     def set_pressure(self, t):
@@ -622,19 +621,19 @@ class RegulatedSupply:
         table's (gauge) pressure."""
         return _modulated(self.waveform, self.pressure, t)
 
-    def supply_pressure(self, delivered, gauge=None):
+    def supply_pressure(self, delivered, p0, gauge=None):
         """Absolute pressure upstream of the orifice [Pa] for the set gauge pressure ``gauge``
-        (None: ``pressure``)."""
-        return self.p0 + (self.pressure if gauge is None else gauge)
+        (None: ``pressure``) over the ambient ``p0`` [Pa]."""
+        return p0 + (self.pressure if gauge is None else gauge)
 
-    def mass_flow(self, p, temperature, delivered):
-        return self._flow(p, temperature, delivered, self.supply_pressure(delivered))
+    def mass_flow(self, p, temperature, delivered, p0):
+        return self._flow(p, temperature, delivered, self.supply_pressure(delivered, p0))
 
-    def flow_at(self, t, p, temperature, delivered):
+    def flow_at(self, t, p, temperature, delivered, p0):
         """The flow [kg/s] with the set pressure of :meth:`set_pressure` at ``t``."""
         if self.waveform is None:
-            return self.mass_flow(p, temperature, delivered)
-        p_up = self.supply_pressure(delivered, self.set_pressure(t))
+            return self.mass_flow(p, temperature, delivered, p0)
+        p_up = self.supply_pressure(delivered, p0, self.set_pressure(t))
         return self._flow(p, temperature, delivered, p_up)
 
     def _flow(self, p, temperature, delivered, p_up):
@@ -674,14 +673,23 @@ class CO2Canister(RegulatedSupply):
         _check(self, "saturation_pressure", "canister saturation_pressure", lambda v: v > 0,
                "must be > 0 Pa")
 
-    def supply_pressure(self, delivered, gauge=None):
+    def supply_pressure(self, delivered, p0, gauge=None):
         xp = _xp(delivered, self.pressure, gauge)
-        return xp.minimum(super().supply_pressure(delivered, gauge), self.saturation_pressure)
+        return xp.minimum(super().supply_pressure(delivered, p0, gauge),
+                          self.saturation_pressure)
 
     def _flow(self, p, temperature, delivered, p_up):
         xp = _xp(p, delivered)
         left = xp.clip((self.mass - delivered) / (0.01 * self.mass), 0.0, 1.0)
         return super()._flow(p, temperature, delivered, p_up) * left
+
+
+def check_ambient(device, p0, where):
+    """SceneError unless the source ``device``'s set pressure lies above vacuum at the
+    network's ambient ``p0`` [Pa]: P_set > -P0 (a regulated supply or canister)."""
+    if isinstance(device, RegulatedSupply) and not device.pressure > -p0:
+        raise SceneError(f"{where} pressure = {device.pressure:.6g} Pa: a set gauge pressure "
+                         f"must lie above vacuum, > -p0 = {-p0:.6g} Pa")
 
 
 def co2_saturation_pressure(temperature=T_REF):

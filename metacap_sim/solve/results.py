@@ -57,10 +57,11 @@ class NetworkResult(TableResult):
                  for j, node in enumerate(net.nodes)}
         elements, element_nodes = {}, {}
         for k, (j, name, _) in enumerate(mdl.caps):
-            elements[name] = {"dv": ob["x"][:, k], "kind": "cap"}
+            elements[name] = {"dv": ob["x"][:, k],
+                              "kind": "actuator" if name in mdl.snapping_actuators else "cap"}
             element_nodes[name] = net.nodes[j].name
         for j, node in enumerate(net.nodes):
-            for name, _ in node.actuators:
+            for name, _ in mdl.actuators[j]:
                 table = mdl.act_tables[name]
                 pg = nodes[node.name]["p_gauge"]
                 elements[name] = {"dv": np.where(pg > 0, hermite(table, pg, np), 0.0),
