@@ -188,43 +188,209 @@ def landings(geometry, rib_span, mesh, sector, start, max_steps, max_jumps, stor
         yield
 
 
-def zero_pressure_check(geometry, rib_span, mesh, sector, start, max_steps):
+def _mirror_pairs(X, alpha):
+    """For each node, the node at its mirror image about the plane theta = alpha / 2 (the
+    middle of the full pitch), and that reflection's matrix."""
+    from scipy.spatial import cKDTree
+
+    c, s = math.cos(alpha), math.sin(alpha)
+    M = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, 1.0]])
+    dist, j = cKDTree(X).query(X @ M.T)
+    return j, M, float(dist.max())
+
+
+def shape_descriptors(fe, q, mode=None):
+    """Numbers that say what shape the displacement field u = x - X of the state q is (SI,
+    on the model ``fe``): the largest displacement and where (polar angle, azimuth), the
+    apex's axial displacement (the mid-surface node on the axis; > 0 outward), the volume
+    change carried by the mid-surface faces of the inner (phi < Phi / 2) and the outer half
+    of the cap (each face's own share of the dome volume, summed: they add up to dV), with
+    the sums of its positive and negative parts, the share of |u|^2 that alternates from
+    rib to rib (the part antisymmetric about the full pitch's middle plane: the Fourier
+    modes n = N/2, 3 N/2, ... of the cap; the rest is the same at every rib), and, given
+    ``mode`` (q of a mode), the cosine between u and that mode's displacement field."""
+    from metacap_sim.laws.cap_3d import _face_basis
+
+    m, g = fe.mesh_data, fe.g
+    R, Phi = g.radius, g.angle
+    X = m.X
+    u = (fe.T @ q).reshape(-1, 3)
+    mag = np.linalg.norm(u, axis=1)
+    i = int(np.argmax(mag))
+    Xc = X + np.array([0.0, 0.0, math.cos(Phi)])
+    ph = np.arctan2(np.hypot(Xc[:, 0], Xc[:, 1]), Xc[:, 2])
+    th = np.arctan2(Xc[:, 1], Xc[:, 0])
+    apex = m.meridian[0]
+    Nf, dNf, Wf = _face_basis()
+    factor = 2 * math.pi / m.alpha / 3.0
+
+    def face_volumes(x):
+        xf = x[m.faces]
+        xs = np.einsum("gk,fka->fga", Nf, xf)
+        t1 = np.einsum("gk,fka->fga", dNf[:, :, 0], xf)
+        t2 = np.einsum("gk,fka->fga", dNf[:, :, 1], xf)
+        return -factor * np.einsum("g,fg->f", Wf, np.sum(xs * np.cross(t1, t2), axis=2))
+
+    dvf = (face_volumes(X + u) - face_volumes(X)) * R ** 3
+    inner = ph[m.faces[:, 4]] < Phi / 2
+    j, M, mismatch = _mirror_pairs(X, m.alpha)
+    alt = 0.5 * (u - u[j] @ M.T)
+    out = {"max_displacement_m": float(mag[i] * R),
+           "max_displacement_at_deg": {"phi": math.degrees(ph[i]), "theta": math.degrees(th[i])},
+           "apex_uz_m": float(u[apex, 2] * R),
+           "dv_faces_m3": float(dvf.sum()),
+           "dv_inner_half_m3": float(dvf[inner].sum()),
+           "dv_outer_half_m3": float(dvf[~inner].sum()),
+           "dv_positive_inner_outer_m3": [float(dvf[inner & (dvf > 0)].sum()),
+                                          float(dvf[~inner & (dvf > 0)].sum())],
+           "dv_negative_inner_outer_m3": [float(dvf[inner & (dvf < 0)].sum()),
+                                          float(dvf[~inner & (dvf < 0)].sum())],
+           "rib_alternating_share": float(np.sum(alt ** 2) / max(np.sum(u ** 2), 1e-300)),
+           "mirror_mismatch": mismatch,
+           "cap_rise_m": float(g.rise), "thickness_m": float(g.thickness)}
+    # the mid-surface's normal displacement along the meridians through the two ribs
+    # (theta = 0, alpha) and the gap between them (theta = alpha / 2), every other node
+    normal = Xc / np.linalg.norm(Xc, axis=1)[:, None]
+    un = np.sum(u * normal, axis=1) * R
+    mid = np.unique(m.faces.ravel())
+    prof = {}
+    for key, t0 in (("rib_0", 0.0), ("gap", m.alpha / 2), ("rib_1", m.alpha)):
+        sel = mid[np.abs(th[mid] - t0) < 1e-9]
+        sel = sel[np.argsort(ph[sel])]
+        if sel.size:
+            sel = np.concatenate([[apex], sel]) if ph[sel[0]] > 1e-9 else sel
+            prof[key] = {"phi_deg": [round(math.degrees(ph[k]), 2) for k in sel[::2]],
+                         "u_normal_mm": [round(float(un[k]) * 1e3, 4) for k in sel[::2]]}
+    out["normal_displacement_profiles"] = prof
+    # where the strain energy is: each element's (the same quadrature as the model's)
+    from metacap_sim.laws.cap_3d import _hex_basis
+
+    dNX, wd, Minv = (np.asarray(a) for a in fe._args)
+    Pl = _hex_basis()[2]
+    F = np.einsum("eka,egkb->egab", (X + u)[m.hexes], dNX)
+    C = np.einsum("egka,egkb->egab", F, F)
+    I1 = np.trace(C, axis1=2, axis2=3)
+    I2 = 0.5 * (I1 ** 2 - np.sum(C * C, axis=(2, 3)))
+    J = np.linalg.det(F)
+    iso = np.sum(wd * np.asarray(fe.mat.solid_energy(I1, I2, J, 0.0, xp=np)), axis=1)
+    Jb = np.einsum("ga,ea->eg", Pl,
+                   np.einsum("eab,eb->ea", Minv, np.einsum("ga,eg->ea", Pl, wd * J)))
+    ee = iso + 0.5 * fe.bulk_ratio * np.sum(wd * (Jb - 1.0) ** 2, axis=1)
+    order = np.argsort(-ee)
+    share = np.cumsum(ee[order]) / ee.sum()
+    top = order[0]
+    cen = X[m.hexes[top, 13]] + np.array([0.0, 0.0, math.cos(Phi)])
+    lam = np.sqrt(np.clip(np.linalg.eigvalsh(C[top]), 0.0, None))
+    out["strain_energy_elements"] = {
+        "elements": int(ee.size), "share_largest_1_2_4": [float(share[k]) for k in (0, 1, 3)],
+        "largest": {"kind": ["shell", "ring", "rib"][int(m.kinds[top])],
+                    "phi_deg": math.degrees(math.acos(cen[2] / np.linalg.norm(cen))),
+                    "theta_deg": math.degrees(math.atan2(cen[1], cen[0])),
+                    "height_above_mid_surface_m": float((np.linalg.norm(cen) - 1.0) * R),
+                    "min_gauss_point_J": float(J[top].min()),
+                    "stretch_range": [float(lam.min()), float(lam.max())]}}
+    if mode is not None:
+        v = (fe.T @ mode).reshape(-1, 3)
+        out["cosine_with_mode"] = float(np.sum(u * v) / np.sqrt(np.sum(u * u) * np.sum(v * v)))
+        va = 0.5 * (v - v[j] @ M.T)
+        out["mode_rib_alternating_share"] = float(np.sum(va ** 2) / np.sum(v ** 2))
+    return out
+
+
+def _minimum_at(fe, state, dv_m3):
+    """The local minimum of the strain energy at the volume dV = ``dv_m3`` from the
+    equilibrium ``state`` (moved onto that volume along grad V, then
+    :func:`metacap_sim.laws.cap_3d.minimise_at_volume`), as a :class:`Landing` (sign 0, no
+    energy drop). Not :func:`land` with ``dv_m3``: that decides from the unstable mode at the
+    moved start, which is no equilibrium, so a stable state several 0.1 mL away comes out
+    "unstable" and is kicked by 0.02 R along a spurious mode (non-finite energy)."""
+    from metacap_sim.laws.cap_3d import (Landing, _pull_direction, minimise_at_volume,
+                                         negative_eigenvalues)
+
+    R, Ms = fe.g.radius, fe.mat.scale
+    q0, V = state[:-1], fe.V0 + dv_m3 / R ** 3
+    q0 = q0 + (V - fe.volume(q0)[0]) * _pull_direction(fe, q0)
+    q, P, it = minimise_at_volume(fe, q0, V)
+    return Landing(model=fe, state=np.concatenate([q, [P]]), dv_m3=float(dv_m3),
+                   p_pa=float(P * Ms), energy_j=float(fe.energy(q, False)[0] * Ms * R ** 3),
+                   energy_drop_j=math.nan, start_p_pa=float(state[-1] * Ms),
+                   negative=negative_eigenvalues(fe, q, P), sign=0.0, mode_eigenvalue=math.nan,
+                   iterations=it)
+
+
+def zero_pressure_check(geometry, rib_span, mesh, sector, start, max_steps, on_steps=60):
     """The stable state at zero pressure of a reading's first landing branch, checked: the
     inflation to its first instability and the landing again, the landing's branch traced
-    back one step at a time until P < 0, the state at the crossing's volume minimised at
-    that volume (:func:`land` with ``dv_m3``), its stability also under pressure control
-    (P = 0, no volume constraint: the inertia of K in each class), its largest
-    displacement; then the branch traced on to smaller volume until it goes unstable (the
-    suction that returns the cap)."""
-    from metacap_sim.laws.cap_3d import _negative_pivots
+    back (arc length) to dV = 0.3 mL, then the strain energy minimised at fixed volumes
+    (:func:`land` with ``dv_m3``, each from the last minimum) on a secant in dV toward P = 0
+    (|P| < 1 Pa); at that state its counts at fixed volume, its stability also under
+    pressure control (P ~ 0, no volume constraint: the inertia of K in each class), its
+    shape (:func:`shape_descriptors`, against the unstable mode the cap jumped along, and
+    the same for the landing); then the branch traced on to smaller volume until it goes
+    unstable (the suction that returns the cap), at most ``on_steps`` steps."""
+    from metacap_sim.laws.cap_3d import _negative_pivots, unstable_mode
 
     options = dict(stop_when_unstable=True, branch_switching=False)
     dv_max = 2.4 * geometry.cap_volume
+    walls, t0 = {}, time.perf_counter()
     path = solve_cap_3d(geometry, NeoHookean(), rib_span=rib_span, sector=sector, start=start,
                         max_steps=max_steps, **mesh, **options)
-    x = land(path.model, path.state)[0]
-    prev, seg = x, None
-    for _ in range(max_steps):
-        seg = solve_cap_3d(initial=prev, direction=-1, max_steps=1, dv_min=-0.25 * dv_max,
-                           **options)
-        if seg.stop_reason != "max_steps" or seg.p[-1] < 0:
+    walls["inflation_s"], t0 = round(time.perf_counter() - t0, 1), time.perf_counter()
+    fe = path.model
+    if path.stop_reason != "unstable":
+        return {"error": f"the inflation did not go unstable (stop: {path.stop_reason})"}
+    lam, mode = unstable_mode(fe, path.state[:-1], path.state[-1])
+    found = land(fe, path.state)
+    far = [x for x in found if x.energy_drop_j > 1e-6 * abs(x.energy_j)]
+    walls["landing_s"], t0 = round(time.perf_counter() - t0, 1), time.perf_counter()
+    if not far:
+        return {"error": "no landing away from the path", "wall": walls}
+    x = far[0]
+    inflation = {"end_dv_m3": float(path.dv[-1]), "end_p_pa": float(path.p[-1]),
+                 "end_energy_j": float(path.energy[-1]),
+                 "peak": path.peaks[0] if path.peaks else None,
+                 "jump_mode_eigenvalue": lam,
+                 "negative_at_end": {c: int(v[-1]) for c, v in path.negative.items()}}
+    landing = {"dv_m3": x.dv_m3, "p_pa": x.p_pa, "energy_j": x.energy_j,
+               "energy_drop_j": x.energy_drop_j, "negative": x.negative,
+               "shape": shape_descriptors(fe, x.state[:-1], mode)}
+    back = solve_cap_3d(initial=x, direction=-1, max_steps=max_steps, dv_min=0.3e-6,
+                        **options)
+    walls["back_s"], t0 = round(time.perf_counter() - t0, 1), time.perf_counter()
+    out = {"inflation": inflation, "landing": landing, "back": _segment(back, "back to 0.3 mL")}
+    if back.stop_reason != "dv_min":
+        out.update(error=f"the landing's branch did not reach 0.3 mL (stop: "
+                         f"{back.stop_reason})", wall=walls)
+        return out
+    # secant in dV on P toward P = 0, minimising at each volume from the last minimum
+    Ms, R = fe.mat.scale, geometry.radius
+    state, v1, p1 = back.state, float(back.dv[-1]), float(back.p[-1])
+    v0, p0 = float(back.dv[-2]), float(back.p[-2])
+    secant, z = [], None
+    for _ in range(8):
+        v = v1 - p1 * (v1 - v0) / (p1 - p0)
+        z = _minimum_at(fe, state, v)
+        secant.append({"dv_m3": z.dv_m3, "p_pa": z.p_pa, "energy_j": z.energy_j,
+                       "negative": z.negative, "iterations": z.iterations})
+        print("  secant", secant[-1], flush=True)
+        state, (v0, p0), (v1, p1) = z.state, (v1, p1), (z.dv_m3, z.p_pa)
+        if abs(z.p_pa) < 1.0:
             break
-        prev = seg
-    if not (seg.p[-1] < 0 <= seg.p[0]):
-        return {"error": f"no zero-pressure crossing (stop: {seg.stop_reason})"}
-    u = seg.p[0] / (seg.p[0] - seg.p[-1])
-    dv0 = float(seg.dv[0] + u * (seg.dv[-1] - seg.dv[0]))
-    z = land(seg.model, prev.state, dv_m3=dv0)[0]
-    fe, q = z.model, z.state[:-1]
-    Ks, _ = fe.stiffness_classes(q, z.state[-1])
-    disp = np.abs(fe.positions(q) - fe.mesh_data.X).max() * geometry.radius
-    on = solve_cap_3d(initial=z, direction=-1, max_steps=max_steps, dv_min=-0.25 * dv_max,
+    walls["secant_s"], t0 = round(time.perf_counter() - t0, 1), time.perf_counter()
+    q, P = z.state[:-1], z.state[-1]
+    Ks, _ = fe.stiffness_classes(q, P)
+    out.update(dv_m3=z.dv_m3, p_pa=z.p_pa, energy_j=z.energy_j,
+               energy_over_jump_energy=z.energy_j / inflation["end_energy_j"],
+               negative_fixed_volume=z.negative,
+               negative_pressure_control={c: _negative_pivots(K)[0] for c, K in Ks.items()},
+               shape=shape_descriptors(fe, q, mode), secant=secant)
+    out["max_displacement_m"] = out["shape"]["max_displacement_m"]
+    on = solve_cap_3d(initial=z, direction=-1, max_steps=on_steps, dv_min=-0.25 * dv_max,
                       **options)
-    return {"dv_m3": z.dv_m3, "p_pa": z.p_pa, "energy_j": z.energy_j,
-            "negative_fixed_volume": z.negative,
-            "negative_pressure_control": {c: _negative_pivots(K)[0] for c, K in Ks.items()},
-            "max_displacement_m": float(disp),
-            "on_to_smaller_volume": _segment(on, "on from the zero-pressure state")}
+    walls["on_s"] = round(time.perf_counter() - t0, 1)
+    out.update(on_to_smaller_volume=_segment(on, "on from the zero-pressure state"),
+               wall=walls)
+    return out
 
 
 def landing_summary(store):
@@ -407,14 +573,19 @@ def main(argv=None):
             store = res.get("landings", {}).get(name, {})
             if not store.get("segments") or not landing_summary(store)["class"] == "bistable":
                 continue
+            key = ("zero_pressure_check" if mesh == store.get("mesh_options")
+                   else f"zero_pressure_check_n_phi_{args.n_phi}_n_theta_{args.n_theta}")
+            if store.get(key) and "error" not in store[key]:
+                continue
             g, span = reading_geometry(*name.split("/"))
             t0 = time.perf_counter()
-            store["zero_pressure_check"] = dict(
+            store[key] = dict(
                 zero_pressure_check(g, span, mesh, 2 * math.pi / g.ribs, store["start"],
-                                    args.max_steps), wall_s=round(time.perf_counter() - t0, 1))
+                                    args.max_steps), mesh_options=mesh,
+                wall_s=round(time.perf_counter() - t0, 1))
             save(res)
-            print(name, {k: v for k, v in store["zero_pressure_check"].items()
-                         if k != "on_to_smaller_volume"}, flush=True)
+            print(name, key, {k: v for k, v in store[key].items()
+                              if k not in ("on_to_smaller_volume", "back")}, flush=True)
     if "landing" in parts:
         done = res.setdefault("landings", {})
         for name in names:
