@@ -295,8 +295,8 @@ class NetworkModel:
                              limit)
 
         m = slopes(w, cp)
-        if sign < 0:
-            x, w, m = x[::-1], w[::-1], m[::-1]
+        down = jnp.asarray(sign) < 0  # (sign may be traced: a batch of stretches)
+        x, w, m = (jnp.where(down, a[::-1], a) for a in (x, w, m))
 
         def polish(w, x):  # Newton on C(x) = C_fold + sign w^2 C_ref, steps below a knot
             target, width = c_fold + sign * w**2 * c_ref, (hi - lo) / BRANCH_POINTS
@@ -453,26 +453,25 @@ class NetworkModel:
             return self._w_table(content, slope_fn, curvature, lo, hi, fold_end, sign, c_ref,
                                  s_end, keep_fold=True)
 
-        folds = {}
-        for i, k in enumerate(ks):
-            leg = curve.falling[i]
-            if leg is None:
-                folds[k] = (s_end + 0.0 * c_ref, s_end + 0.0 * c_ref, jnp.asarray(False))
-                continue
-            grid = jnp.asarray(np.linspace(leg[0], leg[1], 1024))
-            s_a, s_b, has, _ = unstable_interval(slope_fn, grid, leg[1], jnp)
-            folds[k] = (s_a, s_b, has)
+        folds = {k: (s_end + 0.0 * c_ref, s_end + 0.0 * c_ref, jnp.asarray(False))
+                 for k in ks}  # a cap without a falling leg
+        legs = [(k, leg) for k, leg in zip(ks, curve.falling) if leg is not None]
+        if legs:  # the falling legs' unstable intervals in one batch
+            grids = jnp.asarray(np.stack([np.linspace(a, b, 1024) for _, (a, b) in legs]))
+            ends = jnp.asarray([b for _, (_, b) in legs])
+            found = jax.vmap(lambda g, e: unstable_interval(slope_fn, g, e, jnp))(grids, ends)
+            for i, (k, _) in enumerate(legs):
+                folds[k] = tuple(f[i] for f in found[:3])
         top_s, top_c = s_end + 0.0 * c_ref, content(s_end + 0.0 * c_ref)
         knots, held = jnp.asarray(curve.table.u), jnp.asarray(curve.held)
         c_knots = jax.vmap(content)(knots)
-        out = {"after": {}, "c_ref": c_ref}
+        out, specs, mids = {"after": {}, "c_ref": c_ref}, [], {}
         for k in reversed(self.curve_caps[j]):  # each stretch's top: the next fold, or the end
             s_a, s_b, has = folds[k]
             c_fold, c_bottom = content(s_a), content(s_b)
             mid = 0.5 * (s_b + top_s)
-            out["after"][str(k)] = {"lower": table(s_b, mid, s_b, 1.0),
-                                    "upper": table(mid, top_s, top_s, -1.0),
-                                    "c_mid": content(mid)}
+            specs += [(s_b, mid, s_b, 1.0), (mid, top_s, top_s, -1.0)]
+            mids[k] = content(mid)
             # the landing: the first knot beyond the minimum back at C_fold, before the next
             # fold, and an equilibrium (no element held off its piece: else a cascade)
             back = (knots > s_b) & (knots <= top_s) & (c_knots >= c_fold)
@@ -480,7 +479,16 @@ class NetworkModel:
             caps[k] = {"fold": has, "lands": lands, "c_top": c_fold,
                        "c_bottom": c_bottom, "c_end": top_c, "c_ref": c_ref}
             top_s, top_c = jnp.where(has, s_a, top_s), jnp.where(has, c_fold, top_c)
-        out["start"] = table(0.0 * c_ref, top_s, top_s, -1.0)
+        specs.append((0.0 * c_ref, top_s, top_s, -1.0))
+        # every stretch's table in one batch: one copy of the table code to compile, not
+        # 2 K + 1 (K caps)
+        stretches = list(zip(*_unstack(jax.vmap(table)(*(
+            jnp.stack([jnp.asarray(spec[i]) + 0.0 * c_ref for spec in specs])
+            for i in range(4))), len(specs), jax)))
+        for n, k in enumerate(reversed(self.curve_caps[j])):
+            out["after"][str(k)] = {"lower": stretches[2 * n],
+                                    "upper": stretches[2 * n + 1], "c_mid": mids[k]}
+        out["start"] = stretches[-1]
         # the start: every cap rising, at the initial gauge pressure
         p_init = prm[f"{self.names[j]}.pressure"]
         out["s0"] = jax_root(lambda s: self.curve_state(j, prm, s, jnp)[0] - prm["p0"] - p_init,
@@ -962,6 +970,13 @@ def _stack(items, jnp, width=None):
     if items:
         return jnp.stack(items)
     return jnp.zeros((0, width) if width else 0)
+
+
+def _unstack(batch, n, jax):
+    """The ``n`` items of a batched pytree (leading axis n), as a tuple per leaf of the
+    top level: (tables, contents) of a batch of (table, content) pairs."""
+    return tuple(tuple(jax.tree_util.tree_map(lambda a: a[i], part) for i in range(n))
+                 for part in batch)
 
 
 def _one_peak(law):
