@@ -310,3 +310,42 @@ def test_an_actuator_with_a_peak_is_refused_where_it_cannot_run(laws):
     assert level == "hybrid" and "pressure peak" in reason
     with pytest.raises(SceneError, match="below the actuator 'fin''s first peak"):
         Node("ch", 50e-6, pressure=30e3, actuators=(("fin", Actuator(thin)),))
+
+
+def test_a_cascade_is_refused_in_one_line():
+    """A snap whose landing pulls the other cap off its branch (below its valley: it would
+    snap back too) is a cascade: the quadrature and the network engine both refuse it, in one
+    line naming the two caps, rather than hold that cap at its valley off equilibrium (the
+    network engine did: swimmer_cap landed at -7.13 kPa beside thin_cap at its 7.92 kPa
+    valley)."""
+    from metacap_sim.errors import SolverError
+
+    laws, v0 = [get_law("swimmer_cap"), get_law("thin_cap")], 12e-6
+    with pytest.raises(SolverError, match="cascades, and landings"):
+        fill_node(laws, v0, Q, 8.0)
+    net = Network(nodes=(Node("ch", v0, caps=(("a", Cap(laws[0])), ("b", Cap(laws[1])))),),
+                  sources=(Feed("feed", "ch", ConstantMassFlow(Q)),), t1=8.0)
+    with pytest.raises(SolverError, match="pulled off its branch.*cascade") as err:
+        simulate_network(net)
+    assert len(str(err.value).splitlines()) == 1
+
+
+def test_a_landing_on_a_falling_stretch_is_an_equilibrium():
+    """valve_cap beside metacap_fig1 on 12 mL snaps first and lands on its falling stretch
+    (11.03 mL, before its valley at 11.48 mL), held stable by the gas; the network engine
+    follows it there (every element at the node's pressure along the whole run) where the
+    quadrature refuses the leg in one line (its elements sit on their laws' pieces only)."""
+    from metacap_sim.errors import SolverError
+
+    fig1, valve = get_law("metacap_fig1"), get_law("valve_cap")
+    with pytest.raises(SolverError, match="not modelled"):
+        fill_node([fig1, valve], 12e-6, Q, 8.0)
+    net = Network(nodes=(Node("ch", 12e-6, caps=(("fig1", Cap(fig1)), ("valve", Cap(valve)))),),
+                  sources=(Feed("feed", "ch", ConstantMassFlow(Q)),), t1=8.0)
+    r = simulate_network(net)
+    first = snaps(r)[0]
+    assert first["element"] == "valve"
+    assert first["dv_after_m3"] < valve.features().valleys[0].dv
+    p = r.nodes["ch"]["p_gauge"]
+    for name, law in (("fig1", fig1), ("valve", valve)):
+        assert np.allclose(law.pressure(r.elements[name]["dv"]), p, rtol=0, atol=1e-3)

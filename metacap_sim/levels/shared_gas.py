@@ -257,6 +257,8 @@ class _Leg:
             off = np.isnan(self.content(grid))
         if off.any():  # an element leaves its branch at grid[i]: fine if the leg ends before
             i = int(np.argmax(off))
+            if i == 0:  # off its branch from the leg's start (a landing): a cascade at once
+                _cascade(node, k, branches, lo)
             grid, hi = grid[:i], grid[i - 1]
         x_a, _, has_fold, _ = unstable_interval(self.slope, grid, hi)
         x_end = x_a if has_fold else hi
@@ -365,7 +367,9 @@ def _cascade(node, k, branches, x):
     gone = [e.index for e in node.el if e.index != k
             and np.isnan(e.volume(np.array(p), branches[e.index]))]
     raise SolverError(f"element {k} at dV = {x:.6g} m^3 pushes element(s) {gone} off their "
-                      f"branch (P = {float(p):.6g} Pa): cascades are not modelled")
+                      f"branch (P = {float(p):.6g} Pa): cascades, and landings on a "
+                      "falling stretch that the gas holds stable, are not modelled here "
+                      "(the network engine follows the latter)")
 
 
 def fill_node(laws, v0, mass_flow, t1, *, temperature=T_REF, gas_constant=R_AIR, p0=P_ATM,

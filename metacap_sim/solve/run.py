@@ -693,6 +693,7 @@ def _after_event(net, mdl, fns, prm, tab, t_end, last, mask, branch, gate):
         branch = branch.copy()
         branch[k] = 1 - branch[k]
         x_after = np.asarray(fns.cap_volumes(prm, tab, last, branch, gate))
+        _check_cascade(net, mdl, j, k, x_after, t_end)
         events.append({"t_s": t_end, "kind": "snap" if branch[k] else "snap_back",
                        "element": cap, "node": net.nodes[j].name,
                        "dv_before_m3": float(x_before[k]), "dv_after_m3": float(x_after[k])})
@@ -706,6 +707,26 @@ def _after_event(net, mdl, fns, prm, tab, t_end, last, mask, branch, gate):
                        "node": edge.a if edge.a != "ambient" else edge.b,
                        "dv_m3": float(x_before[mdl.gates[g][1]])})
     return branch, gate, events
+
+
+def _check_cascade(net, mdl, j, k, xs, t):
+    """SolverError unless the landing ``xs`` [m^3] of cap k's snap at ``t`` [s] is an
+    equilibrium of node j: every element on it at one pressure, P_i(x_i) = P_k(x_k) (to
+    1e-6 of the laws' pressure scale). Elsewhere an element was pulled off its branch and
+    would snap too: a cascade, which the hybrid level does not follow."""
+    on_node = [i for i, c in enumerate(mdl.caps) if c[0] == j]
+    if len(on_node) < 2:
+        return
+    p = {i: float(mdl.caps[i][2].pressure(xs[i])) for i in on_node}
+    scale = max(float(np.max(np.abs(mdl.caps[i][2].p))) for i in on_node)
+    off = [i for i in on_node if abs(p[i] - p[k]) > 1e-6 * scale]
+    if off:
+        i = off[0]
+        raise SolverError(f"network '{net.name}': at t = {t:.6g} s the snap of "
+                          f"'{mdl.caps[k][1]}' on chamber '{net.nodes[j].name}' lands at {p[k] / 1e3:.6g} kPa, "
+                          f"where '{mdl.caps[i][1]}' is pulled off its branch (its law gives "
+                          f"{p[i] / 1e3:.6g} kPa there): it would snap too, a cascade the "
+                          "hybrid level does not follow; change the chamber volume or the laws")
 
 
 def _saved(ts, ys, times, t_start, landing, event):
