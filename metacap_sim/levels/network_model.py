@@ -432,8 +432,9 @@ class NetworkModel:
 
         (:func:`~metacap_sim.physics.content.node_stability`), and it is that cap k that snaps: at
         fixed content to the first s beyond where C returns to C_fold rising
-        (:func:`~metacap_sim.physics.content.node_landing` on the curve), i.e. onto the stable stretch
-        after the minimum of C in k's leg. A leg whose C keeps rising (a stiff gas) is passed
+        (:func:`~metacap_sim.physics.content.node_landing` on the curve), i.e. onto the stable
+        stretch after the minimum of C in k's leg. A leg whose C keeps rising (a stiff gas) is
+        passed
         without a snap. Fills ``caps`` (per cap: fold, lands, c_top, c_bottom, c_ref, x0) and
         returns the node's stretch tables: ``start`` (s from 0 to the first fold) and per cap
         its stretch after the landing, split at its middle into a table from the minimum

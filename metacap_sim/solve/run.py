@@ -502,10 +502,11 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
                      max_steps=None, save_at=None, params=None, max_events=100_000,
                      limit=NETWORK_POINTS, reduce_fast_nodes=True) -> NetworkResult:
     """Simulate the network ``net`` (:class:`~metacap_sim.network.description.Network`) from 0
-    to ``t1`` [s]. ``model``: ``hybrid`` (caps quasi-static on their laws, snapping at their stability
-    limits) or ``inertial`` (each cap with its inertance and damping, for snap durations and
-    overshoot; see :class:`~metacap_sim.network.scene.Cap`); ``solver``: one of :data:`SOLVERS` or
-    ``auto`` (the hybrid level's default; the inertial level's is Kvaerno5): per segment
+    to ``t1`` [s]. ``model``: ``hybrid`` (caps quasi-static on their laws, snapping at their
+    stability limits) or ``inertial`` (each cap with its inertance and damping, for snap
+    durations and overshoot; see :class:`~metacap_sim.network.scene.Cap`); ``solver``: one of
+    :data:`SOLVERS` or ``auto`` (the hybrid level's default; the inertial level's is Kvaerno5):
+    per segment
     Tsit5, or Kvaerno5 where an explicit solver would need more than ``max_steps`` steps for
     stability alone (:mod:`~metacap_sim.solve.stiffness`), the choice and its reason in
     ``stats["solver_choice"]``; ``save_at``: output times [s] (dense
@@ -578,8 +579,9 @@ def _fast_nodes(net, mdl, fns, prm, tab, y, gate, times, t1):
 def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol=None,
                   max_steps=None, save_at=None, max_events=100_000,
                   limit=NETWORK_POINTS, reduce_fast_nodes=True) -> list:
-    """Simulate the networks ``nets`` (:class:`~metacap_sim.network.description.Network`, the designs of
-    one sweep: the same structure, other numbers) from 0 to ``t1`` [s] (None: the first's),
+    """Simulate the networks ``nets`` (:class:`~metacap_sim.network.description.Network`,
+    the designs of one sweep: the same structure, other numbers) from 0 to ``t1`` [s] (None:
+    the first's),
     all in one ``jax.vmap`` over their parameters: every segment is one batched solve of
     the runs not yet at t1 (the finished ones take empty solves, t0 = t1), and the events
     are handled per run between segments, as :func:`simulate_network` does. Compiled once per
@@ -723,7 +725,8 @@ def _check_cascade(net, mdl, j, k, xs, t):
     if off:
         i = off[0]
         raise SolverError(f"network '{net.name}': at t = {t:.6g} s the snap of "
-                          f"'{mdl.caps[k][1]}' on chamber '{net.nodes[j].name}' lands at {p[k] / 1e3:.6g} kPa, "
+                          f"'{mdl.caps[k][1]}' on chamber '{net.nodes[j].name}' lands at "
+                          f"{p[k] / 1e3:.6g} kPa, "
                           f"where '{mdl.caps[i][1]}' is pulled off its branch (its law gives "
                           f"{p[i] / 1e3:.6g} kPa there): it would snap too, a cascade the "
                           "hybrid level does not follow; change the chamber volume or the laws")
