@@ -61,7 +61,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._jax import jax_module, jax_numpy
-from ..physics.content import gas_content, unstable_interval
+from ..physics.content import content_pressure, gas_content, unstable_interval
 from ..errors import SceneError
 from ..numerics import jax_root, law_grid
 from ..units import T_REF
@@ -168,13 +168,14 @@ class NetworkModel:
         n = self.exponent(j, prm)
         v_cap = prm[f"{self.names[j]}.volume"] + x
         if not self.actuators[j]:
-            return c / v_cap ** n, v_cap
+            return content_pressure(c, v_cap, n), v_cap
         y_max = sum(act.law.dv_max for _, act in self.actuators[j])
 
         def excess(p):
             return gas_content(p, v_cap + self.actuator_volume(j, p - prm["p0"], xp), n) - c
 
-        p = jax_root(excess, c / (v_cap + y_max) ** n, c / v_cap ** n)
+        p = jax_root(excess, content_pressure(c, v_cap + y_max, n),
+                     content_pressure(c, v_cap, n))
         return p, v_cap + self.actuator_volume(j, p - prm["p0"], xp)
 
     def actuator_compliance(self, j, p_gauge):
@@ -604,7 +605,7 @@ class NetworkModel:
             else:
                 v0 = (self.syringe(j, prm, t, jnp)[0] if node.rate is not None
                       else prm[f"{node.name}.volume"])
-                rigid = c / v0 ** n
+                rigid = content_pressure(c, v0, n)
                 if self.actuators[j]:
                     pg = hermite_uniform(ref["table"], c, jnp)
                     pj = jnp.where(c > ref["table"].u[0], prm["p0"] + pg, rigid)

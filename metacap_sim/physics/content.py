@@ -80,6 +80,12 @@ def gas_content(p_abs, volume, n=1.0):
     return p_abs * volume ** n
 
 
+def content_pressure(content, volume, n=1.0):
+    """p = C / V^n [Pa absolute]: the pressure of the gas content ``content`` [Pa m^(3n)] in
+    ``volume`` [m^3] (the inverse of :func:`gas_content`)."""
+    return content / volume ** n
+
+
 def content_slope(p_abs, volume, p_slope, volume_slope, n=1.0):
     """dC/dx = V^(n-1) (P'(x) V + n p dV/dx) [Pa m^(3n-3)] along a path x, with
     ``p_slope`` = dp/dx [Pa/m^3] and ``volume_slope`` = dV/dx [-]."""
