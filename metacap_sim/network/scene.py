@@ -58,7 +58,7 @@ from ..units import (GAMMA_AIR, P_ATM, R_AIR, RHO_ISO8778, T_REF, parse_dv_offse
 GASES = ("isothermal", "polytropic", "energy")
 CHAMBER_NUMBERS = ("volume", "n", "temperature", "wall_temperature", "heat_transfer",
                    "pressure")  # the Chamber's numbers that are parameters (scene-file keys)
-DERIVED_FIELDS = ("p0", "gas_constant")  # device fields that copy a scene-wide number
+DERIVED_FIELDS = ("gas_constant",)  # device fields that follow another (R: the species)
 MODELS = ("hybrid", "inertial")  # the ODE levels (the network engine, metacap_sim.network)
 SCENE_MODELS = ("auto", "quasistatic") + MODELS  # what a scene may ask for
 
@@ -319,8 +319,7 @@ def check_path(path, keys):
 
 def _numbers(obj, prefix):
     """{path: value} of the numbers of the device ``obj`` named ``prefix`` (an orifice inside
-    it as ``prefix.orifice.<field>``), without the copies of scene-wide numbers (``p0``) and
-    the gas's R (which follows its species)."""
+    it as ``prefix.orifice.<field>``), without the gas's R (which follows its species)."""
     out = {}
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)

@@ -458,14 +458,16 @@ class CheckValve:
 
 # --------------------------------------------------------------------------- sources
 #
-# A source feeds a chamber. Its law gives the mass flow q [kg/s] into the chamber from the
-# chamber's absolute pressure p [Pa], the chamber temperature T [K] (for flow reversing through
-# an orifice) and the mass it has delivered so far [kg] (for sources of finite content). Numbers
+# A source feeds a chamber. Its law ``mass_flow(p, temperature, delivered, p0)`` gives the mass
+# flow q [kg/s] into the chamber from the chamber's absolute pressure p [Pa], the chamber
+# temperature T [K] (for flow reversing through an orifice), the mass it has delivered so far
+# [kg] (for sources of finite content) and the network's ambient p0 [Pa] (a source holds no
+# ambient of its own: set pressures and pump curves are gauge, over that p0). Numbers
 # may be floats or JAX values (so a sweep can vmap over them); checks skip traced values.
 # ``temperature`` is the temperature of the gas the source delivers (used by the energy
 # equation), ``gas_constant`` its R [J/(kg K)] (None: that of ``species``, one of
 # species.SPECIES). ``waveform`` (None, a Waveform or a TableWaveform) modulates the source in
-# time: ``flow_at(t, p, temperature, delivered)`` is ``mass_flow`` with the modulation applied
+# time: ``flow_at(t, p, temperature, delivered, p0)`` is ``mass_flow`` with the modulation applied
 # (equal to it without a waveform); ``waveform.jump_times`` gives the solver its stops.
 
 
