@@ -138,9 +138,9 @@ def quasistatic_eligible(scene) -> tuple[bool, str]:
         return False, (f"chamber gas '{scene.chamber.gas}': the quasi-static level takes an "
                        "isothermal gas (use the hybrid model)")
     if scene.actuator is not None and scene.actuator.law.features().peaks:
-        return False, (f"actuator law '{scene.actuator.law.name}' has a pressure peak (the "
-                       "actuator snaps too): the quasi-static level takes a monotone actuator "
-                       "(use the hybrid model)")
+        return False, (f"actuator law '{scene.actuator.law.name}' has a pressure peak, so "
+                       "the actuator snaps too: the quasi-static level takes a monotone "
+                       "actuator (use the hybrid model)")
     for name, kind, device in scene.devices():
         if getattr(device, "waveform", None) is not None:
             return False, (f"source '{name}' has a waveform (a time-dependent flow): use the "
