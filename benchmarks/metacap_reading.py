@@ -398,8 +398,10 @@ def landing_summary(store):
     lowest pressure of the stable states after it), the stable states after it at zero
     pressure (linear between two stable points of one segment on either side of P = 0: dV,
     strain energy, and whether every class is stable there), and the class: bistable when
-    one of them is not the undeformed state (strain energy above 1e-3 of the energy at the
-    first jump), i.e. the cap stays deformed when the pressure is removed."""
+    one of them is snapped through (its dV beyond the first jump's), i.e. the cap stays
+    snapped when the pressure is removed. A deformed zero-pressure state near the undeformed
+    volume does not count (clamp/width/convex/added at 10 x 2: one folded ring element,
+    see :func:`zero_pressure_check`); it is listed under ``zero_pressure_states``."""
     first_stable, later, zeros = [], [], []
     for seg in store.get("segments", []):
         n = seg["negative_eigenvalues"]
@@ -417,17 +419,14 @@ def landing_summary(store):
                               "energy_j": e[i] + u * (e[i + 1] - e[i]),
                               "all_classes_stable": every[i] and every[i + 1]})
     jumps = [j for j in store.get("jumps", []) if "p_pa" in j]
-    scale = 0.0
-    for seg in store.get("segments", [])[:1]:
-        scale = seg["energy_j"][-1]
     out = {"peak_pa": max(first_stable) if first_stable else None,
            "valley": dict(zip(("dv_m3", "p_pa"), min(later, key=lambda t: t[1])))
            if later else None,
            "negative_pressure_stable_ss": any(p < 0 for _, p in later),
            "negative_pressure_positive_volume_stable_ss": any(p < 0 < v for v, p in later),
            "zero_pressure_states": zeros}
-    deformed = [z for z in zeros if z["energy_j"] > 1e-3 * scale]
-    out["class"] = ("bistable" if deformed else "monostable") if jumps else None
+    snapped = [z for z in zeros if jumps and z["dv_m3"] > jumps[0]["from_dv_m3"]]
+    out["class"] = ("bistable" if snapped else "monostable") if jumps else None
     return out
 
 
@@ -571,7 +570,7 @@ def main(argv=None):
     if "zero" in parts:
         for name in names:
             store = res.get("landings", {}).get(name, {})
-            if not store.get("segments") or not landing_summary(store)["class"] == "bistable":
+            if not store.get("segments") or not landing_summary(store)["zero_pressure_states"]:
                 continue
             key = ("zero_pressure_check" if mesh == store.get("mesh_options")
                    else f"zero_pressure_check_n_phi_{args.n_phi}_n_theta_{args.n_theta}")
