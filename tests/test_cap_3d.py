@@ -192,6 +192,21 @@ def fold_landing():
     return path, land(path.model, path.state)
 
 
+def test_landing_past_a_volume_maximum_is_a_minimum_at_that_volume(fold_landing):
+    """Landed 1 % past the stable branch's volume maximum (no state of that branch there),
+    from the state past the fold moved onto that volume without a kick: one minimum, at that
+    volume, stable in every class and on the far branch the jump lands on (its pressure a
+    few per cent above the jump's landing, a little further along that branch)."""
+    path, found = fold_landing
+    target = 1.01 * float(path.dv.max())
+    (past,) = land(path.model, path.state, dv_m3=target)
+    assert past.sign == 0 and math.isnan(past.mode_eigenvalue)
+    assert math.isnan(past.energy_drop_j) and math.isfinite(past.energy_j)
+    assert past.dv_m3 == pytest.approx(target, rel=1e-9)
+    assert all(n == 0 for n in past.negative.values())
+    assert past.p_pa == pytest.approx(found[0].p_pa, rel=0.1)
+
+
 def test_landing_after_a_volume_fold_lies_on_the_far_branch(fold_landing):
     """Past the fold the cap jumps at fixed volume. Its landing (the lowest of the sides of
     the unstable mode) keeps the volume, is stable in every class and has less energy; and

@@ -507,16 +507,21 @@ def land(fe, state, *, dv_m3=None, amplitude=0.02, tol=1e-9, max_iter=300):
     (phi the unstable mode, :func:`unstable_mode`, max |phi| = 1 in R), each side minimised
     by :func:`minimise_at_volume`: the list of :class:`Landing` (one a side that converges),
     lowest energy first. Only fields of class SS move: a landing may still be unstable in the
-    other classes (``negative``). ``dv_m3``: land at that volume instead (past a volume
-    maximum of a stable branch, which has no state there): the start is first moved onto
-    that volume along grad V, a stable start is minimised as it is (one side, ``sign`` 0),
-    and ``energy_drop_j`` is nan (the states differ in volume)."""
+    other classes (``negative``); a stable start is minimised as it is (one side, ``sign``
+    0). ``dv_m3``: land at that volume instead (past a volume maximum of a stable branch,
+    which has no state there): the start is moved onto that volume along grad V and
+    minimised from there, without a kick (the moved start is no equilibrium, so its tangent
+    names no unstable mode: ``mode_eigenvalue`` nan), and ``energy_drop_j`` is nan (the
+    states differ in volume)."""
     q0, P0 = state[:-1], state[-1]
     R, Ms = fe.g.radius, fe.mat.scale
     V = fe.volume(q0)[0] if dv_m3 is None else fe.V0 + dv_m3 / R ** 3
     q0 = q0 + (V - fe.volume(q0)[0]) * _pull_direction(fe, q0)
     U0 = fe.energy(q0, False)[0]
-    lam, phi = unstable_mode(fe, q0, P0)
+    if dv_m3 is None:
+        lam, phi = unstable_mode(fe, q0, P0)
+    else:
+        lam, phi = math.nan, np.zeros_like(q0)
     out = []
     for sign in ((1.0, -1.0) if lam < 0 else (0.0,)):
         try:
