@@ -95,6 +95,17 @@ def content_ratio(net, j, masses):
     return max((masses[j] / masses[k] for k in storing), default=0.0)
 
 
+def static_reason(net, j, masses):
+    """Why node ``j`` cannot be an algebraic node before its time constant is known (its
+    structure, :func:`structural_reason`, or its start content, ``masses`` [kg] per node, not
+    below CAPACITY_FRACTION of a storing neighbour's): a one-line reason, or None."""
+    reason = structural_reason(net, j)
+    ratio = content_ratio(net, j, masses)
+    if reason is None and ratio >= CAPACITY_FRACTION:
+        reason = f"content {ratio:.3g} of a neighbour's >= {CAPACITY_FRACTION:g}"
+    return reason
+
+
 def resolution(times, t1):
     """The output resolution [s]: the smallest spacing of the output times ``times`` (None or
     fewer than two: t1 / UNRESOLVED)."""
@@ -118,10 +129,8 @@ def fast_nodes(net, jacobian, masses, times, t1):
     for j, node in enumerate(net.nodes):
         if node.caps or node.actuators or node.held or node.rate is not None:
             continue  # not a plain chamber: nothing to say
-        reason, rate = structural_reason(net, j), np.nan
+        reason, rate = static_reason(net, j, masses), np.nan
         ratio = content_ratio(net, j, masses)
-        if reason is None and ratio >= CAPACITY_FRACTION:
-            reason = f"content {ratio:.3g} of a neighbour's >= {CAPACITY_FRACTION:g}"
         if reason is None and np.all(np.isfinite(jacobian)):  # read for these nodes only
             rate = abs(float(jacobian[j, j]))
         tau = 1.0 / rate if rate > 0 else np.inf

@@ -36,7 +36,7 @@ from ..inputs import NETWORK_POINTS, as_choice, as_count, as_number, as_positive
 from ..network.description import Network
 from ..levels.network_model import NetworkModel
 from .results import NetworkResult
-from ..levels.fast_nodes import CAPACITY_FRACTION, content_ratio, fast_nodes, structural_reason
+from ..levels.fast_nodes import fast_nodes, static_reason
 from .stiffness import choose_solver, jacobian_function, slow_jacobian
 
 SOLVERS = ("tsit5", "dopri5", "dopri8", "kvaerno5")
@@ -567,8 +567,7 @@ def _fast_nodes(net, mdl, fns, prm, tab, y, gate, times, t1):
     beside its neighbours)."""
     masses = [float(np.sum(tab["nodes"][j]["m0"])) for j in range(len(net.nodes))]
     jac = None
-    if any(structural_reason(net, j) is None and content_ratio(net, j, masses)
-           < CAPACITY_FRACTION for j in range(len(net.nodes))):
+    if any(static_reason(net, j, masses) is None for j in range(len(net.nodes))):
         state = {k: np.asarray(v, np.float64) for k, v in y.items()}
         jac = fns.jacobian(prm, tab, np.float64(0.0), state,
                            np.zeros(len(mdl.caps), np.int64), gate)
