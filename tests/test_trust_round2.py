@@ -331,6 +331,7 @@ def cap_argv(draw):
 @example(argv=["--plain", "--elements", "8", "--radius", "1e300m"])
 @example(argv=["--plain", "--elements", "8", "--angle", "0.01deg", "--json"])
 @example(argv=["--plain", "--elements", "20000"])
+@example(argv=["--plain", "--elements", "8", "--angle", "0\r0"])  # echoed: still one line
 def test_random_cap_options_succeed_or_fail_in_one_line(argv):
     code, _, err = cli("cap", *argv)
     assert "Traceback" not in err

@@ -32,8 +32,11 @@ def _register():
 
 
 def fail(message):
-    """Print one error line and exit with status 2."""
-    click.echo(f"metacap-sim: error: {message}", err=True)
+    """Print one error line and exit with status 2: a control character in the message (a
+    line break or carriage return inside a value the user typed, which it echoes) is written
+    as its escape, so the line stays one."""
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(message).strip())
+    click.echo(f"metacap-sim: error: {text}", err=True)
     sys.exit(2)
 
 
