@@ -6,6 +6,12 @@
   solver (auto) and with Tsit5 on both sides; the largest difference of the snap times at
   the default tolerances and at converged ones (rtol 1e-11: target 1e-8 relative), and the
   load average;
+- ceiling: what one ``jax.vmap`` can give on this machine, on the engine's own compiled
+  segment (swimmer_channel, Tsit5, 0 to 0.7 s, before the snap): the warm time of one lane
+  against 32 identical lanes in one batch, so every lane takes the same steps (no lane waits
+  for a slower one, no events apart). ``ideal_ratio`` = batch / (32 x one lane) is the best a
+  32-design sweep's solve can reach against 32 single solves; the setup, the events between
+  segments and the spread of the lanes' step counts only add to it;
 - dense output: swimmer_channel with 2,001 output times against the run without (target
   <= 2x), warm medians, compile separate;
 - quadrature: 256 gripper_90mL designs over ``chamber.volume`` through the public ``sweep``
@@ -15,7 +21,7 @@
   mostly waiting) with the first calls separate, the largest difference of the snap times
   and final states against ``simulate``, and the load average.
 
-Run:  python benchmarks/one_engine.py [sweep|dense|quadrature]   (results/one_engine.json;
+Run:  python benchmarks/one_engine.py [sweep|ceiling|dense|quadrature]   (results/one_engine.json;
 one case: results/one_engine_CASE.json)
 """
 
@@ -96,6 +102,58 @@ def _snap_diff(results, singles):
                 for a, b in zip(r.snap_times, s.snap_times)), default=0.0)
 
 
+def ceiling_case(t_end=0.7, repeat=7):
+    import jax
+
+    from metacap_sim import load_scene
+    from metacap_sim.solve.run import _plan, _options
+
+    net = load_scene("swimmer_channel")
+    solver, rtol, atol, max_steps = _options("hybrid", "tsit5", None, None, None, net.t1)
+    prm = {k: np.asarray(v, np.float64) for k, v in net.parameters().items()}
+    one = _plan(net, net.t1, "hybrid", solver, max_steps, None)[1]
+    many = _plan(net, net.t1, "hybrid", solver, max_steps, None, batch=DESIGNS)[1]
+    tab, y0, gate = one.setup(prm)
+    branch = np.zeros(len(one.mdl.caps), np.int64)
+
+    def lanes(tree):
+        return jax.tree_util.tree_map(
+            lambda a: np.broadcast_to(np.asarray(a), (DESIGNS,) + np.shape(a)).copy(), tree)
+
+    batch = tuple(lanes(a) for a in (prm, tab, y0, branch, gate))
+
+    def single():
+        return jax.block_until_ready(one.segment(prm, tab, rtol, atol, 0.0, t_end, y0, branch,
+                                                 gate, np.zeros(1), np.zeros(0)))
+
+    def batched():
+        p, tb, y, b, g = batch
+        return jax.block_until_ready(many.segment(p, tb, rtol, atol, np.zeros(DESIGNS), t_end,
+                                                  y, b, g, np.zeros((DESIGNS, 1)),
+                                                  np.zeros(0)))
+
+    load = os.getloadavg()
+    first_one, _, _, out_one = timed(single, 1)
+    first_many, _, _, out_many = timed(batched, 1)
+    runs = {"single": [], "batch": []}
+    for _ in range(repeat):  # interleaved, so that both see the same load
+        for name, call in (("single", single), ("batch", batched)):
+            start = time.perf_counter()
+            call()
+            runs[name].append(time.perf_counter() - start)
+    one_s, many_s = (statistics.median(runs[k]) for k in ("single", "batch"))
+    steps = int(out_one[4]) + int(out_one[5])
+    return {"scene": "swimmer_channel", "solver": solver, "t_end_s": t_end, "lanes": DESIGNS,
+            "steps_per_lane": steps, "same_steps_every_lane":
+            bool(np.all(np.asarray(out_many[4]) == int(out_one[4]))),
+            "single_s": one_s, "batch_s": many_s, "single_us_per_step": one_s / steps * 1e6,
+            "batch_us_per_step": many_s / steps * 1e6,
+            "lanes_per_step_speedup": DESIGNS * one_s / many_s,
+            "ideal_ratio": many_s / (DESIGNS * one_s), "target_ratio": 0.25,
+            "first_calls_s": {"single": first_one, "batch": first_many},
+            "runs_s": runs, "load_before": load, "load_after": os.getloadavg()}
+
+
 def dense_case():
     from metacap_sim import load_scene, simulate
 
@@ -157,7 +215,7 @@ def quadrature_case(repeat=7):
 
 
 def main():
-    cases = {"sweep": sweep_case, "dense": dense_case, "quadrature": quadrature_case}
+    cases = {"sweep": sweep_case, "ceiling": ceiling_case, "dense": dense_case, "quadrature": quadrature_case}
     chosen = sys.argv[1:] or list(cases)
     out = {name: cases[name]() for name in chosen}
     dump("one_engine.json" if len(chosen) == len(cases) else f"one_engine_{chosen[0]}.json",

@@ -63,6 +63,7 @@ SHARED_GAUSS = 4       # the same per law piece on the nodes all designs share (
                        # gripper_90mL its opening times are those of GAUSS to 5e-15
 TAIL_PANELS = 120      # intervals of the asymptotic stretch (in u)
 TAIL_END = 1e-12       # |x_e - x| / dV_max where the asymptotic stretch ends (then held)
+HERMITE_STEPS = 8      # safeguarded Newton steps inverting an interval's Hermite of t(s)
 MAX_LEGS = 20000       # branch pieces before giving up (no cycle found)
 BLOCK = 65536          # most values of one array in a sweep's evaluations over designs: large
                        # temporaries cost more than the work on them (memory traffic, and page
@@ -130,48 +131,57 @@ def quasistatic_eligible(scene) -> tuple[bool, str]:
     """(True, "") if the quadrature level can run ``scene``, else (False, the reason): one
     chamber with isothermal gas, sources whose flow depends only on the pressure (no finite
     content, no ``waveform``), a cap law with at most one unstable interval of its content."""
+    reason = _eligibility(scene)[0]
+    return not reason, reason
+
+
+def _eligibility(scene):
+    """(the reason ``scene`` is not eligible, "" if it is; its context, once built) of
+    :func:`quasistatic_eligible`."""
     from ..network.scene import Scene
 
     if not isinstance(scene, Scene):
-        return False, f"expected a Scene, got {type(scene).__name__}"
+        return f"expected a Scene, got {type(scene).__name__}", None
     if scene.chamber.gas != "isothermal":
-        return False, (f"chamber gas '{scene.chamber.gas}': the quasi-static level takes an "
-                       "isothermal gas (use the hybrid model)")
+        return (f"chamber gas '{scene.chamber.gas}': the quasi-static level takes an "
+                "isothermal gas (use the hybrid model)"), None
     if scene.actuator is not None and scene.actuator.law.features().peaks:
-        return False, (f"actuator law '{scene.actuator.law.name}' has a pressure peak, so "
-                       "the actuator snaps too: the quasi-static level takes a monotone "
-                       "actuator (use the hybrid model)")
+        return (f"actuator law '{scene.actuator.law.name}' has a pressure peak, so "
+                "the actuator snaps too: the quasi-static level takes a monotone "
+                "actuator (use the hybrid model)"), None
     for name, kind, device in scene.devices():
         if getattr(device, "waveform", None) is not None:
-            return False, (f"source '{name}' has a waveform (a time-dependent flow): use the "
-                           "hybrid model")
+            return (f"source '{name}' has a waveform (a time-dependent flow): use the "
+                    "hybrid model"), None
         if isinstance(device, CO2Canister):
-            return False, (f"source '{name}' is a CO2 canister, whose flow depends on the mass "
-                           "it has delivered: use the hybrid model")
+            return (f"source '{name}' is a CO2 canister, whose flow depends on the mass "
+                    "it has delivered: use the hybrid model"), None
         if not hasattr(device, "mass_flow"):
-            return False, f"device '{name}' has no mass_flow law"
+            return f"device '{name}' has no mass_flow law", None
         if getattr(device, "species", "air") != "air":
-            return False, (f"source '{name}' feeds {device.species}, and the quasi-static "
-                           "level holds air only: use the hybrid model")
+            return (f"source '{name}' feeds {device.species}, and the quasi-static "
+                    "level holds air only: use the hybrid model"), None
     if len(_peaks(scene.cap.law)) > 1:
-        return False, (f"cap law '{scene.cap.law.name}' has "
-                       f"{len(_peaks(scene.cap.law))} pressure peaks: the quasi-static "
-                       "level handles at most one unstable interval")
+        return (f"cap law '{scene.cap.law.name}' has "
+                f"{len(_peaks(scene.cap.law))} pressure peaks: the quasi-static "
+                "level handles at most one unstable interval"), None
     ctx = _Context(scene, scene.parameters())
     slope = ctx.slope(ctx.grid)
     falling = slope < 0
     runs = int(np.count_nonzero(falling[1:] & ~falling[:-1])) + int(falling[0])
     if runs > 1:
-        return False, (f"the gas content along law '{scene.cap.law.name}' has {runs} unstable "
-                       "intervals: the quasi-static level handles at most one")
-    return True, ""
+        return (f"the gas content along law '{scene.cap.law.name}' has {runs} unstable "
+                "intervals: the quasi-static level handles at most one"), None
+    return "", ctx
 
 
 def _require(scene):
-    ok, reason = quasistatic_eligible(scene)
-    if not ok:
+    """The context of an eligible ``scene`` (the one the check built), else SceneError."""
+    reason, ctx = _eligibility(scene)
+    if reason:
         name = getattr(scene, "name", "scene")
         raise SceneError(f"scene '{name}': not eligible for the quasi-static level: {reason}")
+    return ctx
 
 
 # ============================================================================ physics
@@ -676,14 +686,21 @@ class _Path:
         d0, d1 = tp[i] * h, tp[i + 1] * h
         d0 = np.where(np.isfinite(d0), d0, 0.0)
         d1 = np.where(np.isfinite(d1), d1, 0.0)
+        # the cubic Hermite H(m) of t on the interval, m in [0, 1], inverted by Newton steps
+        # kept inside the bracket (a bisection where a step leaves it), from the chord
         lo, hi = np.zeros(t.shape), np.ones(t.shape)
-        for _ in range(36):  # then one Newton step on the exact quadrature
-            m = 0.5 * (lo + hi)
-            herm = (t0_ * (1 + 2 * m) * (1 - m) ** 2 + d0 * m * (1 - m) ** 2
-                    + t1_ * m * m * (3 - 2 * m) - d1 * m * m * (1 - m))
-            below = herm < t
-            lo, hi = np.where(below, m, lo), np.where(below, hi, m)
-        s_star = s[i] + 0.5 * (lo + hi) * h
+        with np.errstate(divide="ignore", invalid="ignore"):
+            m = np.clip(np.nan_to_num((t - t0_) / (t1_ - t0_)), 0.0, 1.0)
+            for _ in range(HERMITE_STEPS):  # then one Newton step on the exact quadrature
+                u = 1.0 - m
+                herm = (t0_ * (1 + 2 * m) * u * u + d0 * m * u * u + t1_ * m * m * (3 - 2 * m)
+                        - d1 * m * m * u)
+                slope = 6 * m * u * (t1_ - t0_) + d0 * u * (1 - 3 * m) + d1 * m * (3 * m - 2)
+                below = herm < t
+                lo, hi = np.where(below, m, lo), np.where(below, hi, m)
+                step = m - (herm - t) / slope
+                m = np.where((step > lo) & (step < hi), step, 0.5 * (lo + hi))
+        s_star = s[i] + m * h
         # exact quadrature from the node, then one Newton step
         width = s_star - s[i]
         nodes = s[i][:, None] + width[:, None] * self.gx[None, :]
@@ -815,14 +832,13 @@ def simulate_quasistatic(scene, t1=None, save_at=None, *, points=POINTS, gauss=G
     per interval. Raises SceneError for an ineligible scene, SolverError if the cap leaves its
     table before t1.
     """
-    from ..result_table import SimulationResult
+    from ..result_table import LazyMapping, SimulationResult
 
     start = time.perf_counter()
-    _require(scene)
+    ctx = _require(scene)
     t1 = float(scene.t1 if t1 is None else as_positive(t1, "t1", "s"))
     points, gauss = as_count(points, "points"), as_count(gauss, "gauss")
     ts = None if save_at is None else as_times(save_at, t1)
-    ctx = _Context(scene, scene.parameters())
     path = _Path(ctx, t1, points, gauss)
     _check_rows(path, t1, per_cycle_nodes=ts is None)
     ev = path.event_rows()
@@ -846,7 +862,6 @@ def simulate_quasistatic(scene, t1=None, save_at=None, *, points=POINTS, gauss=G
     if t[-1] < t1:  # the output times stop short of t1: the state there for ``final``
         at_t1 = _series(path, np.array([t1]), *path.at_times(np.array([t1])))
     events = path.all_events()
-    fold = _folds(path)
     # with the ODE levels' cost keys: the quadrature intervals as its steps, nothing compiled
     stats = {"points": int(t.size), "run_s": time.perf_counter() - start,
              "legs": len(path.legs), "integrand_evaluations": int(path.nodes),
@@ -856,8 +871,9 @@ def simulate_quasistatic(scene, t1=None, save_at=None, *, points=POINTS, gauss=G
         stats.update(period_s=float(path.cycle[1]), cycle_closure_m3=float(path.cycle[3]),
                      cycle_start_s=float(path.cycle[4]))
     return SimulationResult(scene=scene.name, model="quasistatic", solver="quadrature", t1=t1,
-                            series=series, events=events, stats=stats, folds=fold,
-                            device_names=ctx.names, at_t1=at_t1)
+                            series=series, events=events, stats=stats,
+                            folds=LazyMapping(lambda: _folds(path)), device_names=ctx.names,
+                            at_t1=at_t1)
 
 
 def _series(path, t, x, D, kk):
