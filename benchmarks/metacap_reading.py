@@ -32,9 +32,21 @@ volume (metacap_sim.laws.cap_3d.land: a local minimum of the strain energy at th
 then on from it (and back from it to where its branch goes unstable, for the valley and the
 question whether a stable state at negative pressure exists), up to ``--max-jumps`` jumps.
 
+Part ``valley`` asks whether the positive valley of the two readings nearest the paper's sharp
+drop (``pole/gap/concave/total``, ``pole/width/concave/total``) is a property of the model or of
+the coarse mesh: each is traced on half a pitch, as in part ``readings``, on the meshes
+(n_phi, n_theta, shell_layers) = (10, 2, 1), (14, 3, 1), (20, 4, 1) and (14, 3, 2), up to 1.3 x
+the volume of its valley at the stored coarse mesh. For each mesh it stores the first peak, the
+valley (the lowest pressure after the peak among the points stable at fixed volume in class SS;
+see :func:`valley_features`), the drop, the class and the cost; from the first three meshes the
+observed orders of the peak and valley pressures (h = 1 / the elements from pole to edge as
+built: 10, 13, 20) and their Richardson values (key ``valley_convergence``). A mesh written
+``10x2x1h`` halves the continuation steps there (the step convergence at that mesh).
+
 Run:  python benchmarks/metacap_reading.py [--parts readings,full,variants,plain,convergence,
-      landing,zero]
+      landing,zero,valley]
       [--n-phi 12 --n-theta 3] [--only NAMES] [--max-steps 200]
+      [--valley-meshes 10x2x1,14x3x1,20x4x1,14x3x2]
       (results/metacap_reading.json; resumable: cases already in
       the JSON at the same mesh are kept)
 """
@@ -46,6 +58,7 @@ import itertools
 import json
 import math
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -363,7 +376,6 @@ def zero_pressure_check(geometry, rib_span, mesh, sector, start, max_steps, on_s
                          f"{back.stop_reason})", wall=walls)
         return out
     # secant in dV on P toward P = 0, minimising at each volume from the last minimum
-    Ms, R = fe.mat.scale, geometry.radius
     state, v1, p1 = back.state, float(back.dv[-1]), float(back.p[-1])
     v0, p0 = float(back.dv[-2]), float(back.p[-2])
     secant, z = [], None
@@ -430,6 +442,139 @@ def landing_summary(store):
     return out
 
 
+VALLEY_READINGS = ("pole/gap/concave/total", "pole/width/concave/total")
+VALLEY_MESHES = ((10, 2, 1), (14, 3, 1), (20, 4, 1), (14, 3, 2))
+
+
+def _lowest_after_peak(case):
+    """The first pressure maximum of a stored path and the point of lowest pressure after it
+    (the traced points with dV beyond the peak's and no negative eigenvalue in class SS:
+    stable at fixed volume in the traced class), as (peak, index of that point) or None."""
+    if not case.get("peaks") or "negative_eigenvalues" not in case:
+        return None
+    pk, ss = case["peaks"][0], case["negative_eigenvalues"]["SS"]
+    after = [i for i, v in enumerate(case["dv_m3"]) if v > pk["dv_m3"] and ss[i] == 0]
+    return (pk, min(after, key=lambda i: case["p_pa"][i])) if after else None
+
+
+def valley_features(case):
+    """Peak, valley and drop of a traced half-pitch path (a dict of :func:`summarise`).
+
+    peak: the first pressure maximum (``peaks[0]``, cubic Hermite along the path);
+    valley: the lowest pressure after it on the stable path: among the traced points with dV
+    beyond the peak's and stable at fixed volume in class SS, the one of lowest P, refined to
+    the path's interpolated pressure minimum (``valleys``) between its two neighbours when
+    there is one (else the point itself); this is the "lowest P after the peak" of
+    :func:`summarise` and of the notebook, restricted to the SS-stable points;
+    first_valley: the same for the first local pressure minimum along the path after the
+    peak (the bottom of the drop, before any volume fold further on);
+    lowest_any_point: the lowest P of every traced point beyond the peak's dV, stable or not
+    (exactly summarise's ``drop_after_peak`` definition); drop: (peak - valley) / peak."""
+    found = _lowest_after_peak(case)
+    if found is None:
+        return {"peak": None, "valley": None}
+    pk, low = found
+    dv, p, ss = case["dv_m3"], case["p_pa"], case["negative_eigenvalues"]["SS"]
+
+    def refined(i):
+        near = [v for v in case.get("valleys", []) if 0 < i < len(dv) - 1
+                and min(dv[i - 1], dv[i + 1]) <= v["dv_m3"] <= max(dv[i - 1], dv[i + 1])
+                and v["p_pa"] <= p[i]]
+        if near:
+            v = min(near, key=lambda v: abs(v["dv_m3"] - dv[i]))
+            return {"dv_m3": v["dv_m3"], "p_pa": v["p_pa"], "index": i, "refined": True}
+        return {"dv_m3": dv[i], "p_pa": p[i], "index": i, "refined": False}
+
+    first = next((i for i in range(1, len(p) - 1) if dv[i] > pk["dv_m3"] and ss[i] == 0
+                  and p[i - 1] > p[i] <= p[i + 1]), None)
+    anyp = [i for i in range(len(p)) if dv[i] > pk["dv_m3"]]
+    k = min(anyp, key=lambda i: p[i])
+    valley = refined(low)
+    return {"peak": {"dv_m3": pk["dv_m3"], "p_pa": pk["p_pa"]}, "valley": valley,
+            "first_valley": refined(first) if first is not None else None,
+            "lowest_any_point": {"dv_m3": dv[k], "p_pa": p[k], "index": k,
+                                 "ss_negative": int(ss[k])},
+            "drop": (pk["p_pa"] - valley["p_pa"]) / pk["p_pa"]}
+
+
+def _richardson(h, f):
+    """The three-point Richardson model f = f_inf + C h^p through (h_i, f_i), h decreasing:
+    (p, f_inf, C), p found by bisection on (f1 - f2) / (f2 - f3) = (h1^p - h2^p) /
+    (h2^p - h3^p) (unequal ratios), or (None, None, reason) when the differences are not
+    monotone (no order exists) or the order is outside (0.05, 12)."""
+    (h1, h2, h3), (f1, f2, f3) = h, f
+    if (f1 - f2) * (f2 - f3) <= 0:
+        return None, None, "not monotone: the differences change sign"
+    ratio = (f1 - f2) / (f2 - f3)
+
+    def g(q):
+        return (h1 ** q - h2 ** q) / (h2 ** q - h3 ** q) - ratio
+
+    lo, hi = 0.05, 12.0
+    if g(lo) * g(hi) > 0:
+        return None, None, f"no order in ({lo}, {hi}): difference ratio {ratio:.3g}"
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if g(lo) * g(mid) > 0 else (lo, mid)
+    q = 0.5 * (lo + hi)
+    c = (f2 - f3) / (h2 ** q - h3 ** q)
+    return q, f3 - c * h3 ** q, c
+
+
+def _built_n_phi(row):
+    """The number of elements from pole to edge the mesh was built with (the mesher puts
+    element edges at the ribs' and the ring's ends, so it can differ from the n_phi asked)."""
+    found = re.search(r"\((\d+) in phi", row.get("mesh", ""))
+    return int(found[1]) if found else row["n_phi"]
+
+
+def _orders(trio):
+    """The Richardson fits (:func:`_richardson`) of the peak, valley and first valley
+    pressures on three meshes (rows of part ``valley``, coarse to fine)."""
+    n_built = [_built_n_phi(r) for r in trio]
+    h = [1.0 / n for n in n_built]
+    out = {"meshes": [[r["n_phi"], r["n_theta"], r["shell_layers"]] for r in trio],
+           "n_phi_built": n_built, "h_values": h}
+    for key in ("peak", "valley", "first_valley"):
+        f = [(r.get(key) or {}).get("p_pa") for r in trio]
+        if any(v is None for v in f):
+            continue
+        q, f_inf, c = _richardson(h, f)
+        out[key] = {"p_pa": f, "differences_pa": [f[0] - f[1], f[1] - f[2]],
+                    "observed_order": q, "richardson_pa": f_inf}
+        if q is None:
+            out[key]["note"] = c
+        else:
+            out[key]["richardson_c_pa"] = c
+    return out
+
+
+def valley_convergence(rows):
+    """Observed orders and Richardson values of the peak and the valley pressures from the
+    meshes (10, 2, 1), (14, 3, 1), (20, 4, 1) of ``rows``, when all three are there; h = 1 /
+    the number of elements from pole to edge as built (10, 13, 20 for these readings).
+    Further one-layer meshes, finer than (20, 4, 1), give the same from each later three
+    (``further_triples``), to see whether the orders settle."""
+    by = {(r["n_phi"], r["n_theta"], r["shell_layers"]): r for r in rows
+          if "error" not in r and r.get("valley") is not None}
+    trio = [by.get(m) for m in VALLEY_MESHES[:3]]
+    if any(r is None for r in trio):
+        return None
+    out = dict(_orders(trio), h="1 / (elements from pole to edge, as built); n_theta "
+                                "refined with it, one element through the shell")
+    v = out.get("valley", {})
+    out["extrapolated_valley_positive"] = (None if v.get("richardson_pa") is None
+                                           else v["richardson_pa"] > 0)
+    out["finest_valley_positive"] = trio[2]["valley"]["p_pa"] > 0
+    finer = sorted((r for r in by.values() if r["shell_layers"] == 1
+                    and _built_n_phi(r) > _built_n_phi(trio[2])), key=_built_n_phi)
+    chain = trio + finer
+    if finer:
+        out["further_triples"] = [_orders(chain[i:i + 3]) for i in range(1, len(chain) - 2)]
+        out["finest_valley_positive"] = chain[-1]["valley"]["p_pa"] > 0
+    return out
+
+
 def statements(res):
     """Which of the paper's statements each reading makes true."""
     plain = res.get("plain", {})
@@ -465,6 +610,69 @@ def statements(res):
     return out
 
 
+def valley_part(res, args):
+    """Part ``valley``: each chosen reading traced on half a pitch (the options of part
+    ``readings``) on the meshes of ``--valley-meshes``, up to 1.3 x the volume of its lowest
+    stable point after the peak at the stored coarse mesh, ``points`` scaled with that range
+    so that the largest step in dV is the readings' one; saved after each mesh."""
+    names = args.only.split(",") if args.only else list(VALLEY_READINGS)
+    specs = []
+    for s in filter(None, args.valley_meshes.split(",")):
+        n_phi, n_theta, rest = s.split("x")
+        half = rest.endswith("h")  # steps halved: the step convergence at that mesh
+        specs.append((int(n_phi), int(n_theta), int(rest.rstrip("h")), half))
+    store = res.setdefault("valley_convergence", {})
+    for name in names:
+        coarse = res.get("readings", {}).get(name, {})
+        found = _lowest_after_peak(coarse)
+        if found is None:
+            print(name, "no stored half-pitch path with a peak and a valley", flush=True)
+            continue
+        g, span = reading_geometry(*name.split("/"))
+        dv_max = 1.3 * coarse["dv_m3"][found[1]]
+        points = 40 * dv_max / (2.4 * g.cap_volume)
+        entry = store.setdefault(name, {})
+        if entry.get("dv_max_m3") != dv_max:
+            entry.clear()
+        entry.update(dv_max_m3=dv_max, points=points, max_steps=args.max_steps,
+                     coarse_reading={"mesh": coarse.get("mesh"),
+                                     "valley": valley_features(coarse)["valley"]},
+                     definition=valley_features.__doc__.split("\n\n")[1].strip())
+        rows = entry.setdefault("meshes", [])
+        entry["convergence"] = valley_convergence([r for r in rows if r["step_factor"] == 1.0])
+        for n_phi, n_theta, layers, half in specs:
+            key = dict(n_phi=n_phi, n_theta=n_theta, shell_layers=layers,
+                       step_factor=0.5 if half else 1.0)
+            if any(all(r.get(k) == v for k, v in key.items()) and "error" not in r
+                   for r in rows):
+                continue
+            step = dict(step=0.025, max_step=0.25, points=2 * points) if half else \
+                dict(points=points)
+            t0 = time.perf_counter()
+            case = run(g, span, {"n_phi": n_phi, "n_theta": n_theta, "shell_layers": layers},
+                       max_steps=args.max_steps, dv_max=dv_max, **step)
+            row = dict(key, wall_s=round(time.perf_counter() - t0, 1))
+            if "error" in case:
+                row["error"] = case["error"]
+            else:
+                row.update(valley_features(case))
+                row.update({k: case[k] for k in ("class", "stop_reason", "steps", "solve_s",
+                                                 "mesh", "volume_folds", "bifurcations",
+                                                 "dv_m3", "p_pa", "negative_eigenvalues")})
+            rows[:] = [r for r in rows if not all(r.get(k) == v for k, v in key.items())]
+            rows.append(row)
+            entry["convergence"] = valley_convergence([r for r in rows
+                                                       if r["step_factor"] == 1.0])
+            save(res)
+            pk, va = row.get("peak") or {}, row.get("valley") or {}
+            print(name, key, row.get("mesh"), row.get("class"), row.get("stop_reason"),
+                  row.get("steps"), "peak", pk.get("p_pa"), pk.get("dv_m3"), "valley",
+                  va.get("p_pa"), va.get("dv_m3"), "drop", row.get("drop"),
+                  "solve_s", row.get("solve_s"), row.get("error", ""), flush=True)
+        if entry.get("convergence"):
+            print(name, "convergence", entry["convergence"], flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--parts", default="plain,readings,full,variants,convergence")
@@ -476,6 +684,10 @@ def main(argv=None):
                          "pitch's)")
     ap.add_argument("--max-jumps", type=int, default=3, help="jumps of a landing sequence")
     ap.add_argument("--verbose", action="store_true", help="every continuation step")
+    ap.add_argument("--valley-meshes", default=",".join("x".join(map(str, m))
+                                                        for m in VALLEY_MESHES),
+                    help="part valley: n_phi x n_theta x shell_layers, comma-separated; a "
+                         "trailing h halves the continuation steps (e.g. 10x2x1h)")
     args = ap.parse_args(argv)
     if args.verbose:
         import logging
@@ -486,11 +698,12 @@ def main(argv=None):
     parts = args.parts.split(",")
     mesh = {"n_phi": args.n_phi, "n_theta": args.n_theta}
     res = load()
-    res["conditions"] = {"material": "incompressible neo-Hookean, mu = 0.36 MPa",
-                         "bulk_ratio": 1000.0, "mesh": mesh,
-                         "sector": "half a rib pitch (readings); a full pitch from a rib's "
-                                   "or a gap's middle (readings_full_pitch)",
-                         "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}
+    if set(parts) - {"valley"}:  # (part valley sets its meshes itself)
+        res["conditions"] = {"material": "incompressible neo-Hookean, mu = 0.36 MPa",
+                             "bulk_ratio": 1000.0, "mesh": mesh,
+                             "sector": "half a rib pitch (readings); a full pitch from a rib's "
+                                       "or a gap's middle (readings_full_pitch)",
+                             "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}
     if "plain" in parts:
         plain = res.setdefault("plain", {})
         for name, tR in (("thin", 0.075), ("thick", 0.15)):
@@ -606,6 +819,8 @@ def main(argv=None):
             store.update(landing_summary(store), complete=True,
                          wall_s=round(time.perf_counter() - t0, 1))
             save(res)
+    if "valley" in parts:
+        valley_part(res, args)
     res["statements"] = statements(res)
     save(res)
     for name, st in res["statements"].items():
