@@ -133,3 +133,47 @@ def test_untethered_with_its_body_channel_runs_under_auto():
         "snap", "snap_back", "snap"]
     for (_, a), (_, b) in zip(snaps(res), snaps(tight)):
         assert a == pytest.approx(b, abs=1e-5)
+
+
+def test_a_borderline_estimate_tries_tsit5_and_hands_over_to_kvaerno5():
+    # a 5 uL node: the start's time constant asks ~1.2e4 explicit steps over 2 s, three step
+    # budgets: Tsit5 on trial. The tube's flow keeps that time constant (the pair relaxes
+    # at it to the end), so Tsit5 does run out of steps, and the segment is solved again
+    # with Kvaerno5 from the same start: the run is the Kvaerno5 run, number for number
+    net = pair(5e-3 * ML)
+    res = simulate_network(net, reduce_fast_nodes=False)
+    choice = res.stats["solver_choice"]
+    assert choice["solver"] == "tsit5" and choice["trial"]
+    assert 4096 < choice["explicit_steps"] < 10 * 4096
+    assert res.solver == "tsit5+kvaerno5"
+    assert [c["solver"] for c in choice["changes"]] == ["kvaerno5"]
+    assert "ran out of its 4096 steps" in choice["changes"][0]["reason"]
+    direct = simulate_network(net, solver="kvaerno5", reduce_fast_nodes=False)
+    assert res.t == pytest.approx(direct.t, rel=1e-12)
+    for node in ("a", "b"):
+        assert res.nodes[node]["p_gauge"] == pytest.approx(direct.nodes[node]["p_gauge"],
+                                                           rel=1e-12, abs=1e-9)
+    # a sweep with one lane on trial that fails and one clearly explicit: the failed lane
+    # alone is solved again, and each lane is its single run's
+    from metacap_sim.solve.run import sweep_network
+
+    lanes = sweep_network([pair(10 * ML), net], reduce_fast_nodes=False)
+    singles = [simulate_network(pair(10 * ML), reduce_fast_nodes=False), res]
+    for lane, single in zip(lanes, singles):
+        end = single.nodes["b"]["p_gauge"][-1]
+        assert lane.nodes["b"]["p_gauge"][-1] == pytest.approx(end, rel=1e-7, abs=1e-6)
+    assert lanes[1].stats["solver_choice"]["changes"][0]["solver"] == "kvaerno5"
+
+
+def test_swimmer_channel_wide_bores_run_tsit5_on_trial():
+    # 1.74-1.97 mm bores: the start's estimate (4.7e3-7.8e3 explicit steps) lies just above
+    # the budget, where Kvaerno5 was taken before; Tsit5 runs them within it
+    from metacap_sim import simulate
+
+    scene = load_scene("swimmer_channel").with_parameter("channel.diameter", 1.97e-3)
+    res = simulate(scene)
+    choice = res.stats["solver_choice"]
+    assert res.solver == "tsit5" and choice["trial"] and choice["explicit_steps"] > 4096
+    assert res.stats["steps"] < 4096
+    tight = simulate(scene, solver="kvaerno5", rtol=1e-10, atol=1e-12)
+    assert res.snap_times[0] == pytest.approx(tight.snap_times[0], rel=1e-6)

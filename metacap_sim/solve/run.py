@@ -417,7 +417,9 @@ class _Choice:
     cap branches and gate states that made it, so a valve cycling through the same states
     computes its Jacobian once per state, not once per event. Keeps the compiled functions
     of the solvers used, the seconds they spent compiling, and the choices for
-    ``stats["solver_choice"]``: the first, and each later one that changed the solver."""
+    ``stats["solver_choice"]``: the first, and each later one that changed the solver. A
+    lane whose Tsit5 segment on trial (:func:`~metacap_sim.solve.stiffness.choose_solver`)
+    ran out of steps solves it again with Kvaerno5 (:meth:`out_of_steps`)."""
 
     def __init__(self, mdl, fns, solver, model, max_steps, dense, n_jumps, batch=None):
         self.mdl, self.solver, self.max_steps = mdl, solver, max_steps
@@ -425,6 +427,7 @@ class _Choice:
         self.used, self.before = {fns.solver: fns}, {}
         self.watch(fns)
         self.names, self.choices, self.clear = [], [], {}
+        self.trials = {}  # lane -> its pick, for the lanes of the last segment on trial
         self.full = None  # the full model's compiled functions, once nodes are reduced
         if solver != AUTO:
             reason = "requested" if model != "inertial" or solver != "kvaerno5" else \
@@ -435,10 +438,12 @@ class _Choice:
         """The compiled functions for the next segment; ``single``: the unbatched compiled
         functions (their ``jacobian``), ``runs``: (lane, prm, tab, t, y, branch, gate) per
         active lane."""
-        name = self.solver
+        name, self.trials = self.solver, {}
         if name == AUTO:
-            picks = [self._pick(single, run, t_stop) for run in runs]
-            name, choice = max(picks, key=lambda pick: pick[1]["explicit_steps"])
+            picks = {run[0]: self._pick(single, run, t_stop) for run in runs}
+            name, choice = max(picks.values(), key=lambda pick: pick[1]["explicit_steps"])
+            if name == "tsit5":
+                self.trials = {lane: pick for lane, pick in picks.items() if pick[1]["trial"]}
             if not self.choices or self.choices[-1]["solver"] != name:
                 self.choices.append({**choice, "t_s": float(runs[0][3])})
         if name not in self.used:
@@ -453,7 +458,7 @@ class _Choice:
         """(solver, choice) of one lane's next segment: a kept clear choice for its branches
         and gates, or :func:`choose_solver` on the Jacobian at its start."""
         lane, prm, tab, t, y, branch, gate = run
-        key = (lane, np.asarray(branch).tobytes(), np.asarray(gate).tobytes())
+        key = self._key(run)
         if key in self.clear:
             return self.clear[key]
         # with algebraic nodes: the full model's Jacobian, their contents (the first entries
@@ -464,6 +469,29 @@ class _Choice:
         if not CLEAR_CHOICE * self.max_steps >= steps >= self.max_steps / CLEAR_CHOICE:
             self.clear[key] = pick
         return pick
+
+    @staticmethod
+    def _key(run):
+        lane, _, _, _, _, branch, gate = run
+        return lane, np.asarray(branch).tobytes(), np.asarray(gate).tobytes()
+
+    def out_of_steps(self, runs, codes):
+        """The lanes of ``runs`` (as for :meth:`segment`) whose Tsit5 segment on trial ended
+        with the result ``codes`` (per run) of running out of steps: each is to solve that
+        segment again, from the same start, with Kvaerno5 (kept for its branches and gates)."""
+        import diffrax as dfx
+
+        failed = set()
+        for run, code in zip(runs, codes):
+            if run[0] in self.trials and code == dfx.RESULTS.max_steps_reached._value:
+                _, choice = self.trials[run[0]]
+                reason = (f"Tsit5 on trial ran out of its {self.max_steps} steps from "
+                          f"t = {float(run[3]):.6g} s: the segment again with Kvaerno5 ("
+                          + choice["reason"] + ")")
+                self.clear[self._key(run)] = ("kvaerno5", {**choice, "solver": "kvaerno5",
+                                                           "trial": False, "reason": reason})
+                failed.add(run[0])
+        return failed
 
     def reduce(self, mdl, full):
         """Run the model ``mdl`` (the same network with algebraic nodes) from now on: the
@@ -543,9 +571,12 @@ def simulate_network(net, t1=None, *, model="hybrid", solver=None, rtol=None, at
     for _ in range(max_events):
         ts_arg = np.zeros(1) if times is None else np.clip(padded, lane.t, t_stop)
         y = {k: np.asarray(v, np.float64) for k, v in lane.y.items()}
-        seg = choice.segment(fns, [(0, prm, tab, lane.t, y, lane.branch, lane.gate)], t_stop)
+        run = (0, prm, tab, lane.t, y, lane.branch, lane.gate)
+        seg = choice.segment(fns, [run], t_stop)
         out = seg.segment(prm, tab, rtol, atol, np.float64(lane.t), t_stop, y, lane.branch,
                           lane.gate, ts_arg, jumps)
+        if choice.out_of_steps([run], [int(out[2])]):
+            continue
         lane.take(mdl, fns, prm, tab, out, times, t1, t_stop, (seg.solver, rtol, max_steps))
         if lane.y_end is not None:
             break
@@ -648,15 +679,16 @@ def sweep_network(nets, t1=None, *, model="hybrid", solver=None, rtol=None, atol
                   else np.clip(padded[None, :], t0[:, None], t_stop))
         y = {k: np.stack([np.asarray(lane.y[k], np.float64) for lane in lanes])
              for k in lanes[0].y}
-        seg = choice.segment(single, [(i, prms[i], tab_of[i], lane.t, lane_of(y, i),
-                                       lane.branch, lane.gate)
-                                      for i, lane in enumerate(lanes) if active[i]], t_stop)
+        runs = [(i, prms[i], tab_of[i], lane.t, lane_of(y, i), lane.branch, lane.gate)
+                for i, lane in enumerate(lanes) if active[i]]
+        seg = choice.segment(single, runs, t_stop)
         out = seg.segment(prm, tabs, rtol, atol, t0, t_stop, y,
                           np.stack([lane.branch for lane in lanes]),
                           np.stack([lane.gate for lane in lanes]), ts_arg, jumps)
         out = jax.tree_util.tree_map(np.asarray, out)
+        again = choice.out_of_steps(runs, [int(out[2][run[0]]) for run in runs])
         for i, lane in enumerate(lanes):
-            if active[i]:
+            if active[i] and i not in again:
                 lane.take(mdl, single, prms[i], tab_of[i], lane_of(out, i), times, t1,
                           t_stop, (seg.solver, rtol, max_steps))
         if all(lane.y_end is not None for lane in lanes):

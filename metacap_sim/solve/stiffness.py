@@ -18,12 +18,18 @@ horizon t1 - t0 it needs at least
 
 however smooth the solution is; an implicit, L-stable method (Kvaerno5 with a Newton
 iteration on the exact Jacobian) takes the steps the accuracy asks for, each about ten times
-dearer, and its first call compiles for ten times longer. :func:`choose_solver` takes
-Kvaerno5 when N_explicit exceeds the segment's step budget (the explicit solve would run out
-of steps: the failure of issue 20) and Tsit5 otherwise, and says why. The shipped scenes sit
-below it (swimmer_channel 2,600 and untethered 2,300 of 4,096 at their starts; Tsit5 runs
-them in 940 and 1,500 steps); a 2 mL dead node in the chain of
-``benchmarks/network_stiffness.py`` asks 2e5, a 0.02 mL one 2e7.
+dearer, and its first call compiles for ten times longer. :func:`choose_solver` takes Tsit5
+when N_explicit is within the segment's step budget, Kvaerno5 when it exceeds the budget
+TRIAL_BAND times or more (the explicit solve would run out of steps: the failure of issue
+20), and in between Tsit5 **on trial**: N_explicit holds tau_min of the start over the whole
+horizon, while the segment may end at an event first and the fastest mode may slow down, so
+an estimate near the budget overstates the need (swimmer_channel with a 2 mm bore: 7,800
+estimated at the start, 1,900 taken over the whole run). A trial that runs out of steps
+costs one budget of explicit steps; the run then solves that segment again with Kvaerno5
+(:mod:`metacap_sim.solve.run`). The shipped scenes sit below the budget (swimmer_channel
+2,600 and untethered 2,300 of 4,096 at their starts; Tsit5 runs them in 940 and 1,500
+steps); a 2 mL dead node in the chain of ``benchmarks/network_stiffness.py`` asks 2e5, a
+0.02 mL one 2e7, untethered_channel's CO2 body node 2.3e6.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from __future__ import annotations
 import numpy as np
 
 REAL_AXIS_STABILITY = 3.3  # |h lambda| at the edge of Tsit5's stability region (real axis)
+TRIAL_BAND = 10.0  # estimates up to this many step budgets try Tsit5 before Kvaerno5
 ZERO_RATE = 1e-9  # eigenvalues below this fraction of the largest: invariants, no time scale
 
 
@@ -91,29 +98,35 @@ def time_constants(jacobian):
 
 def choose_solver(jacobian, horizon, max_steps):
     """(solver name, choice) for a solve over ``horizon`` [s] from a state whose Jacobian is
-    ``jacobian`` [1/s]: ``kvaerno5`` when an explicit solver would need more than its step
-    budget ``max_steps`` for stability alone (N_explicit = horizon / (3.3 tau_min)), else
-    ``tsit5``. ``choice`` is a JSON-ready dict: the solver, the fastest
-    and slowest time constants [s], the stiffness ratio horizon / tau_min, N_explicit and a
-    one-line reason."""
+    ``jacobian`` [1/s]: ``tsit5`` when an explicit solver needs at most its step budget
+    ``max_steps`` for stability alone (N_explicit = horizon / (3.3 tau_min)), ``kvaerno5``
+    when it needs TRIAL_BAND budgets or more, and in between ``tsit5`` on trial (``trial``
+    True: Kvaerno5 takes over if it runs out of steps; module docstring). ``choice`` is a
+    JSON-ready dict: the solver, the fastest and slowest time constants [s], the stiffness
+    ratio horizon / tau_min, N_explicit, ``trial`` and a one-line reason."""
     tau_min, tau_max = time_constants(jacobian)
     if np.isnan(tau_min):
         return "tsit5", {"solver": "tsit5", "reason": "the Jacobian is not finite here (a law "
                          "with an infinite slope): the explicit solver, which needs none",
                          "fastest_time_constant_s": None, "slowest_time_constant_s": None,
-                         "stiffness_ratio": None, "explicit_steps": 0.0}
+                         "stiffness_ratio": None, "explicit_steps": 0.0, "trial": False}
     ratio = horizon / tau_min
     steps = ratio / REAL_AXIS_STABILITY
-    stiff = steps > max_steps
-    solver = "kvaerno5" if stiff else "tsit5"
+    trial = max_steps < steps < TRIAL_BAND * max_steps
+    solver = "kvaerno5" if steps >= TRIAL_BAND * max_steps else "tsit5"
     reason = (f"fastest time constant {tau_min:.3g} s against a horizon of {horizon:.3g} s "
               f"(ratio {ratio:.3g}): an explicit solver would need >= {steps:.3g} steps for "
-              f"stability, {'more' if stiff else 'not more'} than its budget of "
-              f"{max_steps} steps")
+              "stability if that time constant held throughout, " + (
+                  f"within {TRIAL_BAND:g} times its budget of {max_steps} steps: Tsit5 on "
+                  "trial (Kvaerno5 if it runs out of steps)" if trial else
+                  f"{'more' if solver == 'kvaerno5' else 'not more'} than "
+                  + (f"{TRIAL_BAND:g} times " if solver == "kvaerno5" else "")
+                  + f"its budget of {max_steps} steps"))
     return solver, {"solver": solver, "reason": reason,
                     "fastest_time_constant_s": _finite(tau_min),
                     "slowest_time_constant_s": _finite(tau_max),
-                    "stiffness_ratio": float(ratio), "explicit_steps": float(steps)}
+                    "stiffness_ratio": float(ratio), "explicit_steps": float(steps),
+                    "trial": trial}
 
 
 def _finite(value):
