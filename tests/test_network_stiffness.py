@@ -2,6 +2,8 @@
 the solver ``auto`` picks from them, a dead node's chain against scipy Radau (the node
 algebraic), and the untethered robot with its body channel as its own node."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -148,6 +150,7 @@ def test_a_borderline_estimate_tries_tsit5_and_hands_over_to_kvaerno5():
     assert res.solver == "tsit5+kvaerno5"
     assert [c["solver"] for c in choice["changes"]] == ["kvaerno5"]
     assert "ran out of its 4096 steps" in choice["changes"][0]["reason"]
+    json.dumps(choice)  # the stats stay JSON (--json prints them)
     direct = simulate_network(net, solver="kvaerno5", reduce_fast_nodes=False)
     assert res.t == pytest.approx(direct.t, rel=1e-12)
     for node in ("a", "b"):

@@ -112,7 +112,7 @@ def choose_solver(jacobian, horizon, max_steps):
                          "stiffness_ratio": None, "explicit_steps": 0.0, "trial": False}
     ratio = horizon / tau_min
     steps = ratio / REAL_AXIS_STABILITY
-    trial = max_steps < steps < TRIAL_BAND * max_steps
+    trial = bool(max_steps < steps < TRIAL_BAND * max_steps)
     solver = "kvaerno5" if steps >= TRIAL_BAND * max_steps else "tsit5"
     reason = (f"fastest time constant {tau_min:.3g} s against a horizon of {horizon:.3g} s "
               f"(ratio {ratio:.3g}): an explicit solver would need >= {steps:.3g} steps for "
