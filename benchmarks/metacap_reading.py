@@ -497,6 +497,32 @@ def valley_features(case):
             "drop": (pk["p_pa"] - valley["p_pa"]) / pk["p_pa"]}
 
 
+def _annotate(row):
+    """Add to a stored row of part ``valley`` the negative eigenvalues of each class at its
+    valley points, and ``valley_all_classes``: the lowest P after the peak among the traced
+    points stable in every class (SS, AA, SA, AS; the point itself, or the refined valley
+    when it is the same point), with the drop to it. Rows without a path are left alone."""
+    if not row.get("peak") or "negative_eigenvalues" not in row:
+        return row
+    n = row["negative_eigenvalues"]
+    for key in ("valley", "first_valley", "lowest_any_point"):
+        if row.get(key):
+            row[key]["negative"] = {c: int(v[row[key]["index"]]) for c, v in n.items()}
+    dv, p = row["dv_m3"], row["p_pa"]
+    every = [i for i in range(len(p)) if dv[i] > row["peak"]["dv_m3"]
+             and all(v[i] == 0 for v in n.values())]
+    if not every:
+        row["valley_all_classes"] = None
+        return row
+    i = min(every, key=lambda i: p[i])
+    same = [row[k] for k in ("valley", "first_valley") if row.get(k) and row[k]["index"] == i]
+    low = dict(same[0]) if same else {"dv_m3": dv[i], "p_pa": p[i], "index": i,
+                                       "refined": False}
+    low["drop"] = (row["peak"]["p_pa"] - low["p_pa"]) / row["peak"]["p_pa"]
+    row["valley_all_classes"] = low
+    return row
+
+
 def _richardson(h, f):
     """The three-point Richardson model f = f_inf + C h^p through (h_i, f_i), h decreasing:
     (p, f_inf, C), p found by bisection on (f1 - f2) / (f2 - f3) = (h1^p - h2^p) /
@@ -639,6 +665,8 @@ def valley_part(res, args):
                                      "valley": valley_features(coarse)["valley"]},
                      definition=valley_features.__doc__.split("\n\n")[1].strip())
         rows = entry.setdefault("meshes", [])
+        for r in rows:
+            _annotate(r)
         entry["convergence"] = valley_convergence([r for r in rows if r["step_factor"] == 1.0])
         for n_phi, n_theta, layers, half in specs:
             key = dict(n_phi=n_phi, n_theta=n_theta, shell_layers=layers,
@@ -657,8 +685,10 @@ def valley_part(res, args):
             else:
                 row.update(valley_features(case))
                 row.update({k: case[k] for k in ("class", "stop_reason", "steps", "solve_s",
-                                                 "mesh", "volume_folds", "bifurcations",
-                                                 "dv_m3", "p_pa", "negative_eigenvalues")})
+                                                 "mesh", "peaks", "valleys", "volume_folds",
+                                                 "bifurcations", "dv_m3", "p_pa",
+                                                 "negative_eigenvalues")})
+                _annotate(row)
             rows[:] = [r for r in rows if not all(r.get(k) == v for k, v in key.items())]
             rows.append(row)
             entry["convergence"] = valley_convergence([r for r in rows
