@@ -37,13 +37,14 @@ from ..network.description import Network
 from ..levels.network_model import NetworkModel
 from .results import NetworkResult
 from ..levels.fast_nodes import fast_nodes, static_reason
-from .stiffness import choose_solver, jacobian_function, slow_jacobian
+from .stiffness import TRIAL_BAND, choose_solver, jacobian_function, slow_jacobian
 
 SOLVERS = ("tsit5", "dopri5", "dopri8", "kvaerno5")
 AUTO = "auto"  # Tsit5 or Kvaerno5 per segment, from the Jacobian's time constants
 LEVELS = ("hybrid", "inertial")
 DEFAULT_SOLVER = {"hybrid": AUTO, "inertial": "kvaerno5"}
-CLEAR_CHOICE = 10.0  # auto keeps a choice this far from the step budget for its branches and gates
+CLEAR_CHOICE = TRIAL_BAND  # auto keeps a choice this far from the step budget for its branches
+# and gates: beyond the band of Tsit5 on trial, whose picks are made again every segment
 FOLD_MARGIN = 1e-10  # an implicit solve's fold event fires this far from the fold [C_ref]
 DEFAULT_TOL = {"hybrid": (1e-8, 1e-10), "inertial": (1e-7, 1e-9)}
 _COMPILED: dict = {}

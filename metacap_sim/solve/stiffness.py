@@ -114,14 +114,16 @@ def choose_solver(jacobian, horizon, max_steps):
     steps = ratio / REAL_AXIS_STABILITY
     trial = bool(max_steps < steps < TRIAL_BAND * max_steps)
     solver = "kvaerno5" if steps >= TRIAL_BAND * max_steps else "tsit5"
+    if trial:
+        verdict = (f"within {TRIAL_BAND:g} times its budget of {max_steps} steps: Tsit5 on "
+                   "trial (Kvaerno5 if it runs out of steps)")
+    elif solver == "kvaerno5":
+        verdict = f"more than {TRIAL_BAND:g} times its budget of {max_steps} steps"
+    else:
+        verdict = f"not more than its budget of {max_steps} steps"
     reason = (f"fastest time constant {tau_min:.3g} s against a horizon of {horizon:.3g} s "
               f"(ratio {ratio:.3g}): an explicit solver would need >= {steps:.3g} steps for "
-              "stability if that time constant held throughout, " + (
-                  f"within {TRIAL_BAND:g} times its budget of {max_steps} steps: Tsit5 on "
-                  "trial (Kvaerno5 if it runs out of steps)" if trial else
-                  f"{'more' if solver == 'kvaerno5' else 'not more'} than "
-                  + (f"{TRIAL_BAND:g} times " if solver == "kvaerno5" else "")
-                  + f"its budget of {max_steps} steps"))
+              f"stability if that time constant held throughout, {verdict}")
     return solver, {"solver": solver, "reason": reason,
                     "fastest_time_constant_s": _finite(tau_min),
                     "slowest_time_constant_s": _finite(tau_max),
