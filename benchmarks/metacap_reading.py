@@ -67,6 +67,7 @@ import numpy as np
 
 from metacap_sim.laws.cap_3d import land, solve_cap_3d
 from metacap_sim.errors import MetacapError
+from metacap_sim.numerics import find_root
 from metacap_sim.laws.shell_geometry import DEG, CapGeometry, NeoHookean
 
 OUT = Path(__file__).parent / "results" / "metacap_reading.json"
@@ -525,9 +526,10 @@ def _annotate(row):
 
 def _richardson(h, f):
     """The three-point Richardson model f = f_inf + C h^p through (h_i, f_i), h decreasing:
-    (p, f_inf, C), p found by bisection on (f1 - f2) / (f2 - f3) = (h1^p - h2^p) /
-    (h2^p - h3^p) (unequal ratios), or (None, None, reason) when the differences are not
-    monotone (no order exists) or the order is outside (0.05, 12)."""
+    (p, f_inf, C), p the bracketed root (metacap_sim.numerics.find_root) of
+    (f1 - f2) / (f2 - f3) = (h1^p - h2^p) / (h2^p - h3^p) (unequal ratios), or
+    (None, None, reason) when the differences are not monotone (no order exists) or the
+    order is outside (0.05, 12)."""
     (h1, h2, h3), (f1, f2, f3) = h, f
     if (f1 - f2) * (f2 - f3) <= 0:
         return None, None, "not monotone: the differences change sign"
@@ -539,10 +541,7 @@ def _richardson(h, f):
     lo, hi = 0.05, 12.0
     if g(lo) * g(hi) > 0:
         return None, None, f"no order in ({lo}, {hi}): difference ratio {ratio:.3g}"
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if g(lo) * g(mid) > 0 else (lo, mid)
-    q = 0.5 * (lo + hi)
+    q = float(find_root(g, lo, hi))
     c = (f2 - f3) / (h2 ** q - h3 ** q)
     return q, f3 - c * h3 ** q, c
 
